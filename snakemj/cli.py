@@ -1,0 +1,116 @@
+"""Command line: ``snakemj evaluate | validate``.
+
+The command line only parses arguments, calls the library and writes its
+results; user errors become one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Sequence
+
+from snakemj.evaluate import BACKENDS, evaluate
+from snakemj.mjcf_model import GROUNDS
+from snakemj.params import FRICTION_CASES, Gait, ParameterError, Robot, SearchSpace
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _add_robot_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--friction", choices=FRICTION_CASES, default="sliding")
+    p.add_argument("--links", type=int, default=6, help="number of links n (>= 2)")
+    p.add_argument("--ct", type=_number, default=0.1, help="tangential friction c_t, N s/m")
+    p.add_argument("--cn", type=_number, default=10.0, help="normal friction c_n, N s/m")
+    p.add_argument("--mass", type=_number, default=1.0, help="link mass m, kg")
+    p.add_argument("--half-length", type=_number, default=1.0, help="link half-length l, m")
+
+
+def _robot(args: argparse.Namespace) -> Robot:
+    return Robot(n_links=args.links, mass=args.mass, half_length=args.half_length,
+                 c_t=args.ct, c_n=args.cn, friction=args.friction)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="snakemj", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    ev = sub.add_parser("evaluate", help="score one gait by mean input power and forward speed")
+    ev.add_argument("--alpha", type=_number, required=True, help="amplitude, deg (3-90)")
+    ev.add_argument("--beta", type=_number, required=True, help="phase lag, deg (6-180)")
+    ev.add_argument("--omega", type=_number, required=True, help="frequency, rad/s (0.5-5)")
+    ev.add_argument("--backend", choices=BACKENDS, default="mujoco")
+    ev.add_argument("--ground", choices=GROUNDS, default="contact")
+    ev.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_robot_options(ev)
+
+    va = sub.add_parser("validate", help="cross-validate MuJoCo, analytic and kinematic backends")
+    va.add_argument("--json", action="store_true", help="print the rows as JSON")
+    return parser
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    gait = Gait.from_degrees(args.alpha, args.beta, args.omega)
+    SearchSpace().check(gait)
+    result = evaluate(gait, _robot(args), backend=args.backend, ground=args.ground)
+    rec = result.record(0)
+    if args.json:
+        print(json.dumps(rec))
+    else:
+        print(
+            f"gait        alpha {rec['alpha_deg']:g} deg, beta {rec['beta_deg']:g} deg, "
+            f"omega {rec['omega']:g} rad/s ({args.friction}, {args.backend}"
+            + (f", {args.ground} ground)" if args.backend == "mujoco" else ")")
+        )
+        if rec["status"] == "unstable":
+            print("status      unstable: the simulation diverged; no numbers")
+            return 1
+        print(f"power       {rec['power']:.6g} W")
+        print(f"speed       {rec['speed']:.6g} m/s")
+        print(f"lateral     {rec['lateral_speed']:.3g} m/s, heading drift "
+              f"{rec['heading_rate']:.3g} rad/s, travel {math.degrees(rec['drift_angle']):.2f} deg "
+              "off the mean heading")
+        print(f"tracking    max |phi - phi_r| {math.degrees(rec['max_tracking_error']):.3g} deg")
+        print(f"status      {rec['status']} after {rec['cycles']:g} measured cycles")
+    return 0 if rec["status"] != "unstable" else 1
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from snakemj.validate import cross_validation, format_table, worst_case
+
+    rows = cross_validation()
+    if args.json:
+        print(json.dumps([r.__dict__ for r in rows]))
+        return 0
+    print(format_table(rows))
+    for a in ("mujoco-viscous", "mujoco-contact", "kinematic"):
+        w = worst_case(rows, a, "analytic")
+        print(f"worst |relative difference| {a} vs analytic over {w['rows']} moving gaits: "
+              f"power {w['power']:.2e}, speed {w['speed']:.2e}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``snakemj`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "evaluate":
+            return _cmd_evaluate(args)
+        return _cmd_validate(args)
+    except ParameterError as exc:
+        print(f"snakemj: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,207 @@
+"""The one entry point for scoring gaits: :func:`evaluate`.
+
+Every consumer (command line, grid, surrogate, NSGA-II, validation, rendering)
+calls :func:`evaluate` with a batch of gaits; a single gait is a batch of one.
+
+Definitions (all backends):
+
+* ``power`` (W): mean over whole gait cycles at periodic steady state of the
+  input power sum_j u_j phi_j' (eq. 22, u doing positive work on phi).
+* ``speed`` (m/s): |CoM displacement over the measured whole cycle| / T, with the
+  sign of its projection on the mean body heading (mean link angle). This is
+  the forward speed of eq. 23 measured along the snake's own direction of
+  travel, so that a heading offset left by the start does not bias it.
+* ``vx``, ``vy`` (m/s): the same displacement in the world frame;
+  ``lateral_speed`` (m/s): its component normal to the mean heading;
+  ``heading_rate`` (rad/s): drift of the mean heading; ``drift_angle`` (rad):
+  direction of travel minus mean heading.
+* ``max_tracking_error`` (rad): max |phi - phi_r| over the measured window
+  (zero for the perfect-tracking backend).
+* ``steady``: consecutive half-cycle averages agreed within ``Simulation.steady_rtol``
+  (see :mod:`snakemj.measure`).
+* ``status``: ``ok``, ``not_steady`` (numbers kept, steady state not reached
+  within ``max_cycles``) or ``unstable`` (NaN or MuJoCo reset; numbers are NaN).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Callable, Sequence
+
+import numpy as np
+
+from snakemj import integrate, mujoco_backend
+from snakemj.gait import as_gait_array
+from snakemj.mjcf_model import check_ground
+from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
+
+BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
+FIELDS: tuple[str, ...] = (
+    "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
+    "dissipated", "max_tracking_error", "cycles",
+)
+Progress = Callable[[int], None]
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """Results for a batch of B gaits; every array has shape (B,).
+
+    ``dissipated`` is the mean power dissipated by friction (W) where the backend
+    measures it (NaN for MuJoCo on the ``contact`` ground).
+    """
+
+    gaits: np.ndarray  # (B, 3) alpha rad, beta rad, omega rad/s
+    power: np.ndarray  # W
+    speed: np.ndarray  # m/s
+    vx: np.ndarray  # m/s
+    vy: np.ndarray  # m/s
+    lateral_speed: np.ndarray  # m/s
+    heading_rate: np.ndarray  # rad/s
+    drift_angle: np.ndarray  # rad
+    dissipated: np.ndarray  # W
+    max_tracking_error: np.ndarray  # rad
+    cycles: np.ndarray  # measured whole cycles
+    steady: np.ndarray  # bool
+    status: np.ndarray  # str: ok | not_steady | unstable
+    backend: str
+    ground: str
+
+    def __len__(self) -> int:
+        return len(self.gaits)
+
+    @property
+    def ok(self) -> np.ndarray:
+        """(B,) True where the gait produced numbers (status is not ``unstable``)."""
+        return self.status != "unstable"
+
+    def record(self, i: int) -> dict:
+        """Gait i as a flat dict (alpha and beta in degrees) for JSON or CSV."""
+        out = {
+            "alpha_deg": float(np.degrees(self.gaits[i, 0])),
+            "beta_deg": float(np.degrees(self.gaits[i, 1])),
+            "omega": float(self.gaits[i, 2]),
+        }
+        for name in FIELDS:
+            v = float(getattr(self, name)[i])
+            out[name] = v if np.isfinite(v) else None
+        out["steady"] = bool(self.steady[i])
+        out["status"] = str(self.status[i])
+        out["backend"], out["ground"] = self.backend, self.ground
+        return out
+
+    @staticmethod
+    def concatenate(parts: Sequence["Evaluation"]) -> "Evaluation":
+        """Join evaluations of the same backend and ground, in order."""
+        first = parts[0]
+        arrays = {
+            f.name: np.concatenate([getattr(p, f.name) for p in parts])
+            for f in dataclasses.fields(Evaluation)
+            if f.name not in ("backend", "ground")
+        }
+        return Evaluation(**arrays, backend=first.backend, ground=first.ground)
+
+    def take(self, idx: np.ndarray) -> "Evaluation":
+        """The sub-batch at indices ``idx``."""
+        arrays = {
+            f.name: getattr(self, f.name)[idx]
+            for f in dataclasses.fields(Evaluation)
+            if f.name not in ("backend", "ground")
+        }
+        return Evaluation(**arrays, backend=self.backend, ground=self.ground)
+
+
+def check_backend(backend: str) -> str:
+    """Return ``backend`` if known.
+
+    Raises:
+        ParameterError: listing the allowed names.
+    """
+    if backend not in BACKENDS:
+        raise ParameterError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    return backend
+
+
+def evaluate(
+    gaits: Gait | Sequence[Gait] | np.ndarray,
+    robot: Robot = Robot(),
+    *,
+    backend: str = "mujoco",
+    ground: str = "contact",
+    controller: Controller = Controller(),
+    sim: Simulation = Simulation(),
+    nthread: int | None = None,
+    batch_size: int = 256,
+    progress: Progress | None = None,
+) -> Evaluation:
+    """Score a batch of gaits by mean input power and forward speed.
+
+    Args:
+        gaits: one :class:`Gait`, a sequence of them, or a (B, 3) array of
+            (alpha rad, beta rad, omega rad/s).
+        robot: robot parameters (n, m, l, c_t, c_n, friction case).
+        backend: ``mujoco`` (MJCF model), ``analytic`` (eq. 4 under the same PD
+            controller, fixed-step RK4) or ``kinematic`` (perfect tracking).
+        ground: ``contact`` or ``viscous`` (``mujoco`` backend only).
+        controller: joint PD gains (ignored by ``kinematic``).
+        sim: time step, settling, steady-state test.
+        nthread: MuJoCo rollout threads (default: all cores).
+        batch_size: gaits simulated together (bounds memory).
+        progress: called with the number of gaits finished after each batch.
+
+    Returns:
+        An :class:`Evaluation` in the order of ``gaits``.
+
+    Raises:
+        ParameterError: for malformed gaits or an unknown backend or ground.
+    """
+    G = as_gait_array(gaits)
+    check_backend(backend)
+    check_ground(ground)
+    if batch_size < 1:
+        raise ParameterError(f"batch_size must be >= 1, got {batch_size}")
+    nthread = os.cpu_count() or 1 if nthread is None else int(nthread)
+    # Similar periods run together so that no gait in a batch waits for a slower one.
+    order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
+    parts: list[tuple[np.ndarray, dict]] = []
+    for start in range(0, len(G), batch_size):
+        idx = order[start:start + batch_size]
+        parts.append((idx, _evaluate_batch(G[idx], robot, backend, ground, controller, sim,
+                                           nthread)))
+        if progress is not None:
+            progress(len(idx))
+    B = len(G)
+    merged: dict[str, np.ndarray] = {}
+    for key in FIELDS + ("steady", "unstable"):
+        dtype = bool if key in ("steady", "unstable") else float
+        merged[key] = np.zeros(B, dtype=dtype)
+        for idx, out in parts:
+            merged[key][idx] = out[key]
+    status = np.where(merged["steady"], "ok", "not_steady").astype(object)
+    status[merged["unstable"]] = "unstable"
+    for key in FIELDS:
+        merged[key][merged["unstable"]] = np.nan
+    return Evaluation(
+        gaits=G, **{k: merged[k] for k in FIELDS}, steady=merged["steady"],
+        status=status.astype(str), backend=backend,
+        ground=ground if backend == "mujoco" else "viscous",
+    )
+
+
+def _evaluate_batch(G, robot, backend, ground, controller, sim, nthread) -> dict:
+    if backend == "kinematic":
+        out = integrate.simulate_kinematic(G, robot)
+        out["unstable"] = out["failed"]
+        return out
+    y0 = integrate.warm_start(G, robot) if sim.warm_start else integrate.cold_start(G, robot)
+    if backend == "analytic":
+        out = integrate.simulate_closed_loop(G, y0, robot, controller=controller, sim=sim)
+        out["unstable"] = out["failed"]
+        return out
+    out = mujoco_backend.simulate(G, y0, robot, ground=ground, controller=controller, sim=sim,
+                                  nthread=nthread)
+    out["unstable"] = out["unstable"] | out["failed"]
+    if ground == "contact":
+        out["dissipated"] = np.full(len(G), np.nan)
+    return out

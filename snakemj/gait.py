@@ -1,0 +1,113 @@
+"""The serpenoid reference (eq. 20) and the chain geometry it implies.
+
+Conventions used everywhere in snakemj (0-based indices in code):
+
+* link ``i`` (0..n-1) has centre ``(x_i, y_i)`` and absolute angle ``theta_i``;
+  its axis points from joint ``i-1`` to joint ``i``, so link ``i+1`` hangs off
+  the ``+axis`` end of link ``i``;
+* joint ``j`` (0..n-2) joins links ``j`` and ``j+1``; its angle is
+  ``phi_j = theta_{j+1} - theta_j`` (eq. 21), i.e. ``D theta = -phi`` with D of eq. 16;
+* the reference is ``phi_j(t) = alpha sin(omega t + j beta)`` (eq. 20 with i = j+1).
+
+Gaits are given as an array ``G`` of shape (B, 3) holding (alpha rad, beta rad, omega rad/s).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from snakemj.params import Gait, ParameterError
+
+
+def as_gait_array(gaits: Gait | Sequence[Gait] | np.ndarray) -> np.ndarray:
+    """Normalise one gait, a sequence of gaits or a (B, 3) array into a (B, 3) float array.
+
+    Raises:
+        ParameterError: if the array has the wrong shape, is not finite, or omega <= 0.
+    """
+    if isinstance(gaits, Gait):
+        return gaits.as_array()[None, :]
+    if isinstance(gaits, (list, tuple)) and gaits and isinstance(gaits[0], Gait):
+        return np.stack([g.as_array() for g in gaits])
+    arr = np.asarray(gaits, dtype=float)
+    if arr.ndim == 1 and arr.shape[0] == 3:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ParameterError(f"gaits must have shape (B, 3) (alpha, beta, omega), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError("gait values must be finite")
+    if np.any(arr[:, 2] <= 0):
+        raise ParameterError("omega must be > 0 for every gait")
+    return arr
+
+
+def joint_reference(
+    gaits: np.ndarray, t: np.ndarray | float, n_links: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reference joint angles and their first two time derivatives (eq. 20).
+
+    Args:
+        gaits: (B, 3) array of (alpha rad, beta rad, omega rad/s).
+        t: time in s, scalar or broadcastable to (B,) or (B, T).
+        n_links: number of links n.
+
+    Returns:
+        phi, phi_dot, phi_ddot, each of shape (B, n-1) for scalar or (B,) t, or
+        (B, T, n-1) for (B, T) t; rad, rad/s, rad/s^2.
+    """
+    alpha, beta, omega = (gaits[:, k] for k in range(3))
+    t = np.asarray(t, dtype=float)
+    j = np.arange(n_links - 1)
+    extra = (None,) * max(t.ndim - 1, 0)
+    if t.ndim == 0:
+        t = np.broadcast_to(t, alpha.shape)
+    a = alpha[(slice(None),) + extra + (None,)]
+    b = beta[(slice(None),) + extra + (None,)]
+    w = omega[(slice(None),) + extra + (None,)]
+    phase = w * t[..., None] + j * b
+    s, c = np.sin(phase), np.cos(phase)
+    return a * s, a * w * c, -a * w * w * s
+
+
+def cumulative_matrix(n_links: int) -> np.ndarray:
+    """T of shape (n, n-1) with theta = theta_0 e + T phi: T[i, j] = 1 if j < i."""
+    return np.tril(np.ones((n_links, n_links - 1)), k=-1)
+
+
+def link_angles(phi: np.ndarray, theta0: np.ndarray) -> np.ndarray:
+    """Absolute link angles from joint angles, theta_i = theta_0 + sum_{j<i} phi_j.
+
+    Args:
+        phi: (..., n-1) joint angles, rad.
+        theta0: (...) angle of link 0, rad.
+
+    Returns:
+        (..., n) absolute angles, rad.
+    """
+    zeros = np.zeros(phi.shape[:-1] + (1,))
+    return theta0[..., None] + np.concatenate([zeros, np.cumsum(phi, axis=-1)], axis=-1)
+
+
+def centred_positions(theta: np.ndarray, half_length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Link centres relative to the centre of mass: x = -N cos(theta), y = -N sin(theta).
+
+    Equivalent to the report's eq. 11 (N = l D'(DD')^-1 A) for equal links, computed
+    here by walking the chain and subtracting the mean.
+
+    Args:
+        theta: (..., n) absolute angles, rad.
+        half_length: l, m.
+
+    Returns:
+        x, y, each (..., n), m, with zero mean over links.
+    """
+    c, s = np.cos(theta), np.sin(theta)
+    # centre_i = centre_0 + l cos th_0 + 2 l sum_{0<k<i} cos th_k + l cos th_i
+    steps_x = half_length * (c[..., :-1] + c[..., 1:])
+    steps_y = half_length * (s[..., :-1] + s[..., 1:])
+    zeros = np.zeros(theta.shape[:-1] + (1,))
+    x = np.concatenate([zeros, np.cumsum(steps_x, axis=-1)], axis=-1)
+    y = np.concatenate([zeros, np.cumsum(steps_y, axis=-1)], axis=-1)
+    return x - x.mean(axis=-1, keepdims=True), y - y.mean(axis=-1, keepdims=True)

@@ -1,0 +1,261 @@
+"""Time integration of the analytic model: fixed-step batched RK4, solve_ivp, periodic orbits.
+
+* :func:`simulate_closed_loop` advances B gaits at once under the PD controller
+  (classical RK4 with per-gait time steps that divide the period exactly) and
+  measures them with the same :class:`~snakemj.measure.CycleMeter` as MuJoCo.
+* :func:`simulate_ivp` is the tight-tolerance reference: scipy ``solve_ivp``
+  (DOP853) one gait at a time, with power and dissipation integrated as extra states.
+* :func:`periodic_orbit` finds the perfect-tracking periodic orbit by Newton
+  shooting on the three rigid-body velocities; it is the kinematic backend and
+  the warm start of the others.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from snakemj.analytic import (
+    chain_matrices,
+    closed_loop_rhs,
+    full_state_from_kinematic,
+    kinematic_rhs,
+    rk4_step,
+    split_state,
+)
+from snakemj.gait import joint_reference
+from snakemj.measure import CycleMeter
+from snakemj.params import Controller, Robot, Simulation
+
+KINEMATIC_HALF_STEPS = 24  # RK4 steps per half cycle of the perfect-tracking model, at least
+KINEMATIC_MAX_DT = 0.02  # s; the friction rate c_n / m is 10 /s (measured: 3e-6 in speed)
+WARM_START_MAX_DT = 0.04  # s; a start only (measured: 6e-4 in speed)
+
+
+def cold_start(gaits: np.ndarray, robot: Robot) -> np.ndarray:
+    """Full state at t = 0 on the reference, with zero mean link angle and rate, CoM at rest at 0.
+
+    Returns:
+        (B, 2n+4) state.
+    """
+    ch = chain_matrices(robot)
+    phi, phi_dot, _ = joint_reference(gaits, 0.0, robot.n_links)
+    theta = phi @ ch.T.T
+    theta_dot = phi_dot @ ch.T.T
+    theta -= theta.mean(axis=1, keepdims=True)
+    theta_dot -= theta_dot.mean(axis=1, keepdims=True)
+    zeros = np.zeros((len(gaits), 2))
+    return np.concatenate([theta, zeros, theta_dot, zeros], axis=1)
+
+
+def _rotate(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
+
+
+def _kinematic_dt(gaits: np.ndarray, max_dt: float) -> tuple[np.ndarray, np.ndarray]:
+    # Step counts come in powers of two times KINEMATIC_HALF_STEPS so that a
+    # batch falls into a few large groups that vectorise well.
+    period = 2 * np.pi / gaits[:, 2]
+    need = np.maximum(period / (2 * max_dt * KINEMATIC_HALF_STEPS), 1.0)
+    half = (KINEMATIC_HALF_STEPS * 2 ** np.ceil(np.log2(need))).astype(int)
+    return period / (2 * half), half
+
+
+def _kinematic_cycle(gaits, z, robot, dt, steps, meter=None):
+    """Integrate the perfect-tracking model over `steps` steps (per-gait dt) from t = 0."""
+    t = np.zeros(len(gaits))
+    n_max = int(steps.max())
+    ch = chain_matrices(robot)
+    avg = ch.T.mean(axis=0)
+    for k in range(n_max):
+        live = k < steps
+        z_new, samples = rk4_step(lambda tt, zz: kinematic_rhs(tt, zz, gaits, robot), t, z, dt)
+        if meter is not None:
+            phi, _, _ = joint_reference(gaits, t, robot.n_links)
+            meter.add(k, samples["power"][:, None], z[:, None, 1:3],
+                      (z[:, 0] + phi @ avg)[:, None], np.zeros((len(gaits), 1)),
+                      samples["dissipated"][:, None])
+        z = np.where(live[:, None], z_new, z)
+        t = np.where(live, t + dt, t)
+    return z
+
+
+def periodic_orbit(
+    gaits: np.ndarray,
+    robot: Robot,
+    *,
+    max_dt: float = KINEMATIC_MAX_DT,
+    iterations: int = 5,
+    tol: float = 1e-9,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Perfect-tracking periodic orbit by Newton shooting (batched).
+
+    The unknowns are the body-frame CoM velocity and theta_0' at phase 0; the
+    orientation and position are free (the dynamics are invariant under planar
+    rotations and translations). The Jacobian is built once by forward
+    differences and reused (chord Newton): the map is nearly linear in the
+    velocities, so the residual still falls by orders of magnitude per cycle.
+    Gaits are grouped by step count so that no gait waits for a slower one.
+
+    Args:
+        max_dt: largest RK4 step, s.
+
+    Returns:
+        z0: (B, 6) reduced state (theta_0, w, theta_0', w') at t = 0 on the orbit,
+        with w = 0 and zero mean link angle.
+        residual: (B,) final max |P(v) - v| in body-frame velocities (m/s, rad/s).
+    """
+    dt, half = _kinematic_dt(gaits, max_dt)
+    z0 = np.empty((len(gaits), 6))
+    residual = np.empty(len(gaits))
+    for steps in np.unique(half):
+        idx = np.flatnonzero(half == steps)
+        z0[idx], residual[idx] = _shoot_group(gaits[idx], robot, dt[idx], 2 * steps, iterations, tol)
+    return z0, residual
+
+
+def _shoot_group(gaits, robot, dt, steps, iterations, tol):
+    B = len(gaits)
+    ch = chain_matrices(robot)
+    phi0, _, _ = joint_reference(gaits, 0.0, robot.n_links)
+    theta0 = -(phi0 @ ch.T.T).mean(axis=1)
+    x = np.zeros((B, 3))  # body-frame CoM velocity (vx, vy) and theta_0'
+    eps = 1e-6
+
+    def shoot(x_b: np.ndarray) -> np.ndarray:
+        reps = len(x_b) // B
+        th0 = np.tile(theta0, reps)
+        z = np.column_stack([th0, np.zeros((len(x_b), 2)), x_b[:, 2], _rotate(x_b[:, :2], th0)])
+        zT = _kinematic_cycle(np.tile(gaits, (reps, 1)), z, robot, np.tile(dt, reps),
+                              np.full(len(x_b), steps))
+        return np.column_stack([_rotate(zT[:, 4:6], -zT[:, 0]), zT[:, 3]]) - x_b
+
+    probes = [x] + [x + eps * np.eye(3)[i] for i in range(3)]
+    r_all = shoot(np.concatenate(probes))
+    r0 = r_all[:B]
+    J = np.stack([(r_all[(i + 1) * B:(i + 2) * B] - r0) / eps for i in range(3)], axis=2)
+    residual = np.abs(r0).max(axis=1)
+    for _ in range(iterations):
+        x = x - np.linalg.solve(J, r0[..., None])[..., 0]
+        r0 = shoot(x)
+        residual = np.abs(r0).max(axis=1)
+        if np.all(residual < tol):
+            break
+    z0 = np.column_stack([theta0, np.zeros((B, 2)), x[:, 2], _rotate(x[:, :2], theta0)])
+    return z0, residual
+
+
+def warm_start(gaits: np.ndarray, robot: Robot) -> np.ndarray:
+    """Full (B, 2n+4) state at t = 0 on the perfect-tracking periodic orbit."""
+    z0, _ = periodic_orbit(gaits, robot, max_dt=WARM_START_MAX_DT, tol=1e-7)
+    return full_state_from_kinematic(0.0, z0, gaits, robot)
+
+
+def simulate_kinematic(gaits: np.ndarray, robot: Robot) -> dict[str, np.ndarray]:
+    """Perfect-tracking backend: one measured cycle on the periodic orbit.
+
+    Returns:
+        :meth:`CycleMeter.results` dict plus ``orbit_residual`` (B,).
+    """
+    z0, residual = periodic_orbit(gaits, robot)
+    dt, half = _kinematic_dt(gaits, KINEMATIC_MAX_DT)
+    meter = CycleMeter(np.zeros(len(gaits), int), half, dt, min_cycles=1, max_cycles=1, rtol=1.0)
+    _kinematic_cycle(gaits, z0, robot, dt, 2 * half + 1, meter)
+    out = meter.results()
+    out["steady"] = residual < 1e-6
+    out["orbit_residual"] = residual
+    return out
+
+
+def simulate_closed_loop(
+    gaits: np.ndarray,
+    y0: np.ndarray,
+    robot: Robot,
+    *,
+    controller: Controller,
+    sim: Simulation,
+) -> dict[str, np.ndarray]:
+    """Analytic model under the PD controller, batched fixed-step RK4, measured like MuJoCo."""
+    n = robot.n_links
+    period = 2 * np.pi / gaits[:, 2]
+    half = np.ceil(period / (2 * sim.timestep)).astype(np.int64)
+    dt = period / (2 * half)
+    settle = np.ceil(sim.settle_time / dt).astype(np.int64)
+    meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
+                       rtol=sim.steady_rtol)
+    y = y0.copy()
+    t = np.zeros(len(gaits))
+    k = 0
+    active = np.arange(len(gaits))
+    while active.size:
+        g = gaits[active]
+        y_new, s = rk4_step(lambda tt, yy: closed_loop_rhs(tt, yy, g, robot, controller),
+                            t[active], y[active], dt[active])
+        theta, w, _, _ = split_state(y[active], n)
+        heading = theta.mean(axis=1)
+        meter.add(k, s["power"][:, None], w[:, None, :], heading[:, None],
+                  np.abs(s["phi_error"]).max(1)[:, None], s["dissipated"][:, None], rows=active)
+        y[active] = y_new
+        t[active] += dt[active]
+        k += 1
+        active = np.flatnonzero(~meter.done)
+    return meter.results()
+
+
+def simulate_ivp(
+    gait: np.ndarray,
+    y0: np.ndarray,
+    robot: Robot,
+    *,
+    controller: Controller,
+    t_measure: float,
+    cycles: int = 1,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+) -> dict[str, float]:
+    """Tight-tolerance reference for one gait: solve_ivp (DOP853) on the PD closed loop.
+
+    Integrates from t = 0 to t_measure + cycles T, with input power and
+    dissipation as extra states, and measures over [t_measure, t_measure + cycles T].
+
+    Args:
+        gait: (3,) gait. y0: (2n+4,) initial state at t = 0.
+
+    Returns:
+        dict with ``power`` W, ``dissipated`` W, ``speed`` m/s (signed |dw|/T as in
+        :class:`CycleMeter`), ``vx``, ``vy`` m/s, and ``y_end`` final state.
+    """
+    n = robot.n_links
+    g = np.asarray(gait, dtype=float)[None, :]
+    T = 2 * math.pi / g[0, 2]
+
+    def rhs(t, yy):
+        y_dot, s = closed_loop_rhs(t, yy[None, :-2], g, robot, controller)
+        return np.concatenate([y_dot[0], s["power"], s["dissipated"]])
+
+    def heading(y):
+        return float(np.mean(y[:n]))
+
+    y_start = np.concatenate([y0, [0.0, 0.0]])
+    sol1 = solve_ivp(rhs, (0.0, t_measure), y_start, method="DOP853", rtol=rtol, atol=atol)
+    ya = sol1.y[:, -1].copy()
+    ya[-2:] = 0.0
+    t_end = t_measure + cycles * T
+    sol2 = solve_ivp(rhs, (t_measure, t_end), ya, method="DOP853", rtol=rtol, atol=atol)
+    yb = sol2.y[:, -1]
+    disp = yb[n:n + 2] - ya[n:n + 2]
+    psi = 0.5 * (heading(ya) + heading(yb))
+    along = disp @ np.array([math.cos(psi), math.sin(psi)])
+    dist = float(np.hypot(*disp))
+    span = cycles * T
+    return {
+        "power": yb[-2] / span,
+        "dissipated": yb[-1] / span,
+        "speed": (dist if along >= 0 else -dist) / span,
+        "vx": disp[0] / span,
+        "vy": disp[1] / span,
+        "y_end": yb[:-2],
+    }

@@ -1,0 +1,191 @@
+"""MuJoCo backend: batched rollouts of the MJCF snake, measured from sensor data.
+
+All gaits of a batch run through :func:`mujoco.rollout` on a thread pool with
+the GIL released; time is cut into chunks of ``chunk_steps`` steps so memory
+stays bounded, and each chunk's sensor data is reduced into a
+:class:`~snakemj.measure.CycleMeter` at once. Every gait gets its own copy of
+the model with a time step that divides its period exactly.
+
+Results do not depend on batch composition: chunk boundaries are global step
+indices, each trajectory is integrated independently, and a gait stops being
+measured once it is done.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import math
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from snakemj.analytic import chain_matrices, split_state
+from snakemj.gait import joint_reference
+from snakemj.measure import CycleMeter
+from snakemj.mjcf_model import compile_model, scene
+from snakemj.params import Controller, Robot, Simulation
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+@functools.lru_cache(maxsize=32)
+def compiled_model(
+    robot: Robot, ground: str, controller: Controller, integrator: str
+) -> mujoco.MjModel:
+    """The calibrated, compiled model (cached per robot, ground, controller and integrator)."""
+    return compile_model(scene(robot, ground=ground, controller=controller, integrator=integrator))
+
+
+@functools.lru_cache(maxsize=8)
+def _pool(nthread: int) -> rollout.Rollout:
+    return rollout.Rollout(nthread=nthread)
+
+
+class Layout:
+    """Indices of the actuators, sensors and state entries the backend reads."""
+
+    def __init__(self, model: mujoco.MjModel, n: int) -> None:
+        def sensor(name: str) -> int:
+            return int(model.sensor_adr[model.sensor(name).id])
+
+        self.kp_torque = np.array([sensor(f"kp_torque{j}") for j in range(n - 1)])
+        self.kd_torque = np.array([sensor(f"kd_torque{j}") for j in range(n - 1)])
+        self.phi = np.array([sensor(f"phi{j}") for j in range(n - 1)])
+        self.phi_dot = np.array([sensor(f"phi_dot{j}") for j in range(n - 1)])
+        self.com = sensor("com") + np.arange(2)
+        self.yaw = sensor("yaw")
+        names = [model.actuator(i).name for i in range(model.nu)]
+        self.kp_ctrl = np.array([i for i, a in enumerate(names) if a.startswith("kp")])
+        self.kd_ctrl = np.array([i for i, a in enumerate(names) if a.startswith("kd")])
+        fr = [model.sensor(i).name for i in range(model.nsensor)]
+        self.friction_frc = np.array(
+            [sensor(s) for s in fr if s.startswith("friction") and s.endswith("_frc")], dtype=int
+        )
+        self.friction_vel = np.array(
+            [sensor(s) for s in fr if s.startswith("friction") and s.endswith("_vel")], dtype=int
+        )
+        self.kp_act = model.actuator_actadr[self.kp_ctrl]
+        self.kd_act = model.actuator_actadr[self.kd_ctrl]
+
+
+def initial_mujoco_state(
+    model: mujoco.MjModel, y0: np.ndarray, gaits: np.ndarray, robot: Robot
+) -> np.ndarray:
+    """Map analytic full states (B, 2n+4) at t = 0 to MuJoCo FULLPHYSICS states (B, nstate).
+
+    qpos = (link-0 centre x, y, theta_0, phi), qvel likewise; the activations of
+    the kp and kd actuators hold the references phi_r(0) and phi_r'(0).
+    """
+    n = robot.n_links
+    ch = chain_matrices(robot)
+    theta, w, theta_dot, w_dot = split_state(y0, n)
+    x0 = w[:, 0] - np.cos(theta) @ ch.N.T[:, 0]
+    y0_ = w[:, 1] - np.sin(theta) @ ch.N.T[:, 0]
+    s, c = np.sin(theta), np.cos(theta)
+    xd0 = w_dot[:, 0] + (s * theta_dot) @ ch.N.T[:, 0]
+    yd0 = w_dot[:, 1] - (c * theta_dot) @ ch.N.T[:, 0]
+    phi_r, phi_r_dot, _ = joint_reference(gaits, 0.0, n)
+    data = mujoco.MjData(model)
+    states = np.empty((len(gaits), mujoco.mj_stateSize(model, STATE_SPEC)))
+    lay = Layout(model, n)
+    for b in range(len(gaits)):
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = np.concatenate([[x0[b], y0_[b], theta[b, 0]], -(theta[b] @ ch.D.T)])
+        data.qvel[:] = np.concatenate(
+            [[xd0[b], yd0[b], theta_dot[b, 0]], -(theta_dot[b] @ ch.D.T)]
+        )
+        data.act[lay.kp_act] = phi_r[b]
+        data.act[lay.kd_act] = phi_r_dot[b]
+        mujoco.mj_getState(model, data, states[b], STATE_SPEC)
+    return states
+
+
+def step_plan(gaits: np.ndarray, sim: Simulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-gait time step (<= sim.timestep, dividing T/2 exactly), half-cycle and settle steps."""
+    period = 2 * np.pi / gaits[:, 2]
+    half = np.ceil(period / (2 * sim.timestep)).astype(np.int64)
+    dt = period / (2 * half)
+    settle = np.ceil(sim.settle_time / dt).astype(np.int64)
+    return dt, half, settle
+
+
+def simulate(
+    gaits: np.ndarray,
+    y0: np.ndarray,
+    robot: Robot,
+    *,
+    ground: str,
+    controller: Controller,
+    sim: Simulation,
+    nthread: int = 1,
+    chunk_steps: int = 256,
+) -> dict[str, np.ndarray]:
+    """Simulate B gaits in MuJoCo and measure them.
+
+    Args:
+        gaits: (B, 3) gait array. y0: (B, 2n+4) analytic initial states at t = 0.
+        robot, ground, controller, sim: model and measurement settings.
+        nthread: rollout threads. chunk_steps: steps per rollout call.
+
+    Returns:
+        The :meth:`CycleMeter.results` dict, plus ``unstable`` (B,) bool.
+    """
+    n = robot.n_links
+    base = compiled_model(robot, ground, controller, sim.integrator)
+    lay = Layout(base, n)
+    dt, half, settle = step_plan(gaits, sim)
+    meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
+                       rtol=sim.steady_rtol)
+    models = []
+    for b in range(len(gaits)):
+        m = copy.copy(base)
+        m.opt.timestep = dt[b]
+        models.append(m)
+    state = initial_mujoco_state(base, y0, gaits, robot)
+    unstable = np.zeros(len(gaits), dtype=bool)
+    avg = np.tril(np.ones((n, n - 1)), k=-1).mean(axis=0)  # mean link angle = yaw + avg . phi
+    pool = _pool(nthread)
+    datas = [mujoco.MjData(base) for _ in range(max(nthread, 1))]
+    k0 = 0
+    active = np.flatnonzero(~meter.done)
+    while active.size:
+        K = chunk_steps
+        # Reference at steps k0-1 .. k0+K: ctrl of step k is the slope over [t_k, t_k+1].
+        t = (k0 - 1 + np.arange(K + 2))[None, :] * dt[active, None]
+        phi_r, phi_r_dot, _ = joint_reference(gaits[active], t, n)
+        slope = np.diff(phi_r, axis=1) / dt[active, None, None]  # (b, K+1, n-1)
+        slope_dot = np.diff(phi_r_dot, axis=1) / dt[active, None, None]
+        ctrl = np.zeros((active.size, K, base.nu))
+        ctrl[:, :, lay.kp_ctrl] = slope[:, 1:]
+        ctrl[:, :, lay.kd_ctrl] = slope_dot[:, 1:]
+        st, sd = pool.rollout([models[b] for b in active], datas, state[active], ctrl)
+        # Sensor rows are evaluated at the start of each step: row k is time (k0 + k) dt.
+        time_ok = np.isclose(st[:, -1, 0], (k0 + K) * dt[active], rtol=1e-9, atol=1e-9)
+        bad = ~time_ok | ~np.isfinite(st).all(axis=(1, 2))
+        unstable[active[bad]] = True
+        torque = sd[:, :, lay.kp_torque] + sd[:, :, lay.kd_torque]
+        phi_dot = sd[:, :, lay.phi_dot]
+        phi = sd[:, :, lay.phi]
+        # The PD torque is continuous but its slope jumps at every step by
+        # kink = kp (slope_k - slope_k-1) + kd (slope'_k - slope'_k-1). The
+        # Euler-Maclaurin end correction dt^2/12 * sum(kink . phi') makes the
+        # step-sampled mean power exact to O(dt^4) instead of O(dt^2).
+        kink = controller.kp * np.diff(slope, axis=1) + controller.kd * np.diff(slope_dot, axis=1)
+        power = (torque * phi_dot).sum(-1) + dt[active, None] / 12.0 * (kink * phi_dot).sum(-1)
+        dissipated = None
+        if lay.friction_frc.size:
+            dissipated = -(sd[:, :, lay.friction_frc] * sd[:, :, lay.friction_vel]).sum(-1)
+        heading = sd[:, :, lay.yaw] + phi @ avg
+        error = np.abs(phi - phi_r[:, 1:-1]).max(-1)
+        com = sd[:, :, lay.com]
+        power[bad] = np.nan
+        meter.add(k0, power, com, heading, error, dissipated, rows=active)
+        meter.failed[active[bad]] = True
+        state[active] = st[:, -1]
+        k0 += K
+        active = np.flatnonzero(~meter.done)
+    out = meter.results()
+    out["unstable"] = unstable
+    return out

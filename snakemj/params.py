@@ -1,0 +1,232 @@
+"""Parameters of the robot, the gait, the controller and the simulation.
+
+All parameters are frozen dataclasses in SI units (angles in radians unless a name
+says ``_deg``). Sweeps use :func:`dataclasses.replace`; validation happens in
+``__post_init__`` so that an invalid value never reaches the physics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+import numpy as np
+
+FrictionCase = Literal["sliding", "rolling"]
+FRICTION_CASES: tuple[str, ...] = ("sliding", "rolling")
+INTEGRATORS: tuple[str, ...] = ("RK4", "implicitfast", "implicit", "Euler")
+
+
+class ParameterError(ValueError):
+    """A user-supplied parameter is invalid; the message says what is allowed."""
+
+
+def _require_finite(name: str, value: float) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise ParameterError(f"{name} must be finite, got {value!r}")
+    return value
+
+
+def _require_positive(name: str, value: float) -> float:
+    value = _require_finite(name, value)
+    if value <= 0.0:
+        raise ParameterError(f"{name} must be > 0, got {value!r}")
+    return value
+
+
+def _require_non_negative(name: str, value: float) -> float:
+    value = _require_finite(name, value)
+    if value < 0.0:
+        raise ParameterError(f"{name} must be >= 0, got {value!r}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class Robot:
+    """The planar n-link snake of the report's section 2.
+
+    Friction coefficients are per link: a link moving normal to itself at 1 m/s
+    feels ``c_n`` newtons in total (eq. 18-19).
+    """
+
+    n_links: int = 6  # links (the report leaves n open; six as in Mehta et al. 2008)
+    mass: float = 1.0  # kg, per link
+    half_length: float = 1.0  # m, l (link length is 2 l)
+    radius: float = 0.05  # m, capsule radius (drawing and contact only)
+    c_t: float = 0.1  # N s/m, tangential viscous coefficient per link
+    c_n: float = 10.0  # N s/m, normal viscous coefficient per link
+    friction: FrictionCase = "sliding"  # 'sliding' (eq. 5 torque) or 'rolling' (none)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_links, bool) or not isinstance(self.n_links, (int, np.integer)):
+            raise ParameterError(f"n_links must be an integer, got {self.n_links!r}")
+        if self.n_links < 2:
+            raise ParameterError(f"n_links must be >= 2, got {self.n_links}")
+        object.__setattr__(self, "n_links", int(self.n_links))
+        for name in ("mass", "half_length", "radius"):
+            object.__setattr__(self, name, _require_positive(name, getattr(self, name)))
+        for name in ("c_t", "c_n"):
+            object.__setattr__(self, name, _require_non_negative(name, getattr(self, name)))
+        if self.friction not in FRICTION_CASES:
+            raise ParameterError(
+                f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}"
+            )
+
+    @property
+    def inertia(self) -> float:
+        """J = m l^2 / 3, kg m^2: a slender rod of length 2 l about its centre."""
+        return self.mass * self.half_length**2 / 3.0
+
+    @property
+    def total_mass(self) -> float:
+        """M = n m, kg (eq. 8)."""
+        return self.n_links * self.mass
+
+    @property
+    def c_rot(self) -> float:
+        """Rotational viscous coefficient, N m s/rad: c_n J/m when sliding (eq. 5), else 0."""
+        return self.c_n * self.inertia / self.mass if self.friction == "sliding" else 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Gait:
+    """Serpenoid gait phi_i = alpha sin(omega t + (i-1) beta) (eq. 20).
+
+    Any finite alpha and beta are accepted (a negative beta reverses the wave);
+    the report's bounds are enforced by :class:`SearchSpace`, not here.
+    """
+
+    alpha: float  # rad, joint amplitude
+    beta: float  # rad, phase lag between consecutive joints
+    omega: float  # rad/s, angular frequency
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha", _require_finite("alpha", self.alpha))
+        object.__setattr__(self, "beta", _require_finite("beta", self.beta))
+        object.__setattr__(self, "omega", _require_positive("omega", self.omega))
+
+    @classmethod
+    def from_degrees(cls, alpha_deg: float, beta_deg: float, omega: float) -> "Gait":
+        """Build a gait from alpha and beta in degrees and omega in rad/s."""
+        a = _require_finite("alpha", alpha_deg)
+        b = _require_finite("beta", beta_deg)
+        return cls(math.radians(a), math.radians(b), omega)
+
+    @property
+    def period(self) -> float:
+        """Gait period 2 pi / omega, s."""
+        return 2.0 * math.pi / self.omega
+
+    def as_array(self) -> np.ndarray:
+        """(alpha, beta, omega) as a float array of shape (3,)."""
+        return np.array([self.alpha, self.beta, self.omega])
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchSpace:
+    """Bounds of the gait variables (eq. 24): alpha 3-90 deg, beta 6-180 deg, omega 0.5-5 rad/s."""
+
+    alpha_deg: tuple[float, float] = (3.0, 90.0)  # deg
+    beta_deg: tuple[float, float] = (6.0, 180.0)  # deg
+    omega: tuple[float, float] = (0.5, 5.0)  # rad/s
+
+    def __post_init__(self) -> None:
+        for name in ("alpha_deg", "beta_deg", "omega"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ParameterError(f"{name} bounds must be finite with lo < hi, got {(lo, hi)}")
+            object.__setattr__(self, name, (lo, hi))
+        if self.omega[0] <= 0:
+            raise ParameterError(f"omega lower bound must be > 0, got {self.omega[0]}")
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower bounds (alpha rad, beta rad, omega rad/s), shape (3,)."""
+        return np.array(
+            [math.radians(self.alpha_deg[0]), math.radians(self.beta_deg[0]), self.omega[0]]
+        )
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper bounds (alpha rad, beta rad, omega rad/s), shape (3,)."""
+        return np.array(
+            [math.radians(self.alpha_deg[1]), math.radians(self.beta_deg[1]), self.omega[1]]
+        )
+
+    def check(self, gait: Gait) -> None:
+        """Raise ParameterError if the gait lies outside the bounds (1e-9 slack for rounding).
+
+        Raises:
+            ParameterError: naming the variable, its value and the allowed range.
+        """
+        values = (
+            ("alpha", math.degrees(gait.alpha), self.alpha_deg, "deg"),
+            ("beta", math.degrees(gait.beta), self.beta_deg, "deg"),
+            ("omega", gait.omega, self.omega, "rad/s"),
+        )
+        for name, value, (lo, hi), unit in values:
+            if not (lo - 1e-9 <= value <= hi + 1e-9):
+                raise ParameterError(
+                    f"{name} = {value:g} {unit} is outside the allowed range {lo:g}-{hi:g} {unit}"
+                )
+
+
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    """Joint PD controller with reference velocity: u = kp (phi_r - phi) + kd (phi_r' - phi').
+
+    The report used a PID "following the reference very closely" without gains;
+    NOTES.md measured these to track within about 0.05 deg up to omega = 5 rad/s.
+    """
+
+    kp: float = 1.0e5  # N m/rad
+    kd: float = 200.0  # N m s/rad
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kp", _require_non_negative("kp", self.kp))
+        object.__setattr__(self, "kd", _require_non_negative("kd", self.kd))
+
+
+@dataclasses.dataclass(frozen=True)
+class Simulation:
+    """How a gait is simulated and measured.
+
+    A run starts on (or near) the periodic orbit (the perfect-tracking orbit when
+    ``warm_start``), settles for ``settle_time`` and then measures whole gait
+    cycles until two consecutive half-cycle averages of power and |CoM
+    displacement| agree within ``steady_rtol`` (or ``max_cycles`` is reached,
+    which is reported as not steady). Each gait's step is the largest
+    ``dt <= timestep`` that divides its half period exactly.
+    """
+
+    timestep: float = 2.0e-3  # s, largest step (RK4 with kp = 1e5 went unstable at 2.5 ms)
+    integrator: str = "RK4"  # MuJoCo integrator
+    settle_time: float = 0.5  # s, simulated before the first measured cycle
+    min_cycles: int = 1  # measured cycles before the steady-state test may pass
+    max_cycles: int = 6  # measured cycles at most
+    steady_rtol: float = 1.0e-4  # relative change between consecutive half-cycle averages
+    warm_start: bool = True  # start from the perfect-tracking periodic orbit
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "timestep", _require_positive("timestep", self.timestep))
+        object.__setattr__(
+            self, "settle_time", _require_non_negative("settle_time", self.settle_time)
+        )
+        object.__setattr__(self, "steady_rtol", _require_positive("steady_rtol", self.steady_rtol))
+        if self.integrator not in INTEGRATORS:
+            raise ParameterError(
+                f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
+            )
+        if int(self.min_cycles) < 1 or int(self.max_cycles) < int(self.min_cycles):
+            raise ParameterError(
+                f"need 1 <= min_cycles <= max_cycles, got {self.min_cycles}, {self.max_cycles}"
+            )
+
+
+TIGHT = Simulation(timestep=2.5e-4, settle_time=4.0, min_cycles=2, max_cycles=40, steady_rtol=1e-8)
+"""Settings of the tight reference: 8x smaller step, long settling, 1e-8 steady test."""
