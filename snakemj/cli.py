@@ -7,11 +7,13 @@ results; user errors become one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import sys
 from typing import Sequence
 
+from snakemj.commands import PLUGINS
 from snakemj.evaluate import BACKENDS, evaluate
 from snakemj.mjcf_model import GROUNDS
 from snakemj.params import FRICTION_CASES, Gait, ParameterError, Robot, SearchSpace
@@ -56,6 +58,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     va = sub.add_parser("validate", help="cross-validate MuJoCo, analytic and kinematic backends")
     va.add_argument("--json", action="store_true", help="print the rows as JSON")
+    ev.set_defaults(func=_cmd_evaluate)
+    va.set_defaults(func=_cmd_validate)
+    for name in PLUGINS:
+        try:
+            module = importlib.import_module(f"snakemj.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"snakemj.commands.{name}":
+                raise
+            continue
+        module.add_parser(sub)
     return parser
 
 
@@ -104,9 +116,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``snakemj`` console script."""
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "evaluate":
-            return _cmd_evaluate(args)
-        return _cmd_validate(args)
+        return int(args.func(args))
     except ParameterError as exc:
         print(f"snakemj: error: {exc}", file=sys.stderr)
         return 2
