@@ -7,7 +7,7 @@
 <mujoco model="snakemj">
   <compiler angle="radian" autolimits="true"/>
   <!-- Planar robot, no gravity: the ground acts only through the friction law. -->
-  <option gravity="0 0 0" cone="elliptic" jacobian="dense" integrator="RK4" timestep="0.0025">
+  <option gravity="0 0 0" cone="elliptic" jacobian="dense" integrator="RK4" timestep="0.002">
     <flag energy="disable"/>
   </option>
   <size memory="4M"/>

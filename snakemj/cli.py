@@ -39,6 +39,10 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
 
 
 def _robot(args: argparse.Namespace) -> Robot:
+    # The library accepts zero friction (invariant tests); a user asking for it is a mistake.
+    for name, value in (("c_t", args.ct), ("c_n", args.cn)):
+        if value <= 0:
+            raise ParameterError(f"{name} must be > 0, got {value:g}")
     return Robot(n_links=args.links, mass=args.mass, half_length=args.half_length,
                  c_t=args.ct, c_n=args.cn, friction=args.friction)
 

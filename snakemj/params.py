@@ -204,7 +204,7 @@ class Simulation:
     ``dt <= timestep`` that divides its half period exactly.
     """
 
-    timestep: float = 2.0e-3  # s, largest step (RK4 with kp = 1e5 went unstable at 2.5 ms)
+    timestep: float = 1.0e-3  # s, largest step (measured: 2 ms biased P by 0.2-0.4 % on low-power gaits)
     integrator: str = "RK4"  # MuJoCo integrator
     settle_time: float = 0.5  # s, simulated before the first measured cycle
     min_cycles: int = 1  # measured cycles before the steady-state test may pass

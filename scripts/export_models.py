@@ -1,0 +1,21 @@
+"""Write the default MJCF models (n = 6, both grounds, both friction cases) into models/."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from snakemj.mjcf_model import GROUNDS, default_model_path, model_xml
+from snakemj.params import FRICTION_CASES, Robot
+
+
+def main() -> None:
+    for ground in GROUNDS:
+        for friction in FRICTION_CASES:
+            robot = dataclasses.replace(Robot(), friction=friction)
+            path = default_model_path(robot, ground)
+            path.write_text(model_xml(robot, ground))
+            print(path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,684 @@
+"""The report's whole pipeline (sections 4-5, Table 1) as library functions returning data.
+
+For each friction case (sliding, rolling):
+
+1. ``grid``: the graphical method, every gait of the grid through :func:`evaluate`
+   (:mod:`snakemj.grid`); its non-dominated set is the 'known' front.
+2. ``pa``: NSGA-II (population 100, 250 generations) on the cubic surrogate of the grid
+   (the report's polynomial approximation, PA), one run per seed.
+3. ``study``: the parametrization study of section 5.3 on the surrogate (start at 12 and
+   20, add 12 and 20 per cycle until the change in MSE is below 5 %).
+4. ``as``: NSGA-II on the actual simulation (AS), one whole population per
+   :func:`evaluate` call, population 48 and 80 generations (or the study's sizes), one run
+   per seed. Every simulated gait is memoised on disk (:class:`EvaluationStore`), so a
+   resumed run replays the finished generations of the same seed without simulating.
+5. ``compare``: the same grid with a second backend (the analytic eq. 4 model, or the
+   perfect-tracking kinematic model), and its front against MuJoCo's.
+
+Then :func:`summarise` computes the metrics (MSE, DI, S of eqs. 27-29, hypervolume, IGD)
+of PA and AS against the known front, the slopes d(omega)/d(v_x) along each front, the
+alpha and beta ranges along them, the spread over seeds and the evaluation counts.
+
+Every stage is cached in ``<out>/cache`` under a hash of its settings, written
+atomically, so a second run with the same settings only reads files, and an interrupted
+run resumes: grids chunk by chunk, NSGA-II on the simulation generation by generation.
+Stages run stage-major (both grids first), so the cheapest complete results come first.
+Nothing here prints; progress is reported through a callback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from snakemj.evaluate import BACKENDS, evaluate
+from snakemj.grid import (
+    DEFAULT_CHUNK,
+    GridData,
+    GridFront,
+    GridSpec,
+    atomic_savez,
+    atomic_write_text,
+    compute_grid,
+    known_front,
+    settings_dict,
+    settings_key,
+    versions,
+)
+from snakemj.metrics import FrontMetrics, default_ref_point, front_metrics
+from snakemj.mjcf_model import check_ground
+from snakemj.optimize import (
+    V_MAX,
+    OptimizationResult,
+    StudyCycle,
+    parametrization_study,
+    run_nsga2,
+)
+from snakemj.params import FRICTION_CASES, Controller, ParameterError, Robot, SearchSpace, Simulation
+from snakemj.pareto import front_indices, front_slope
+from snakemj.surrogate import CubicSurrogate
+
+Progress = Callable[[str, int, int], None]
+"""progress(label, advance, total): ``advance`` more units of a stage of ``total`` done."""
+
+REPORT = {
+    "slope": {"PA": {"sliding": 0.8505, "rolling": 0.8551},
+              "AS": {"sliding": 0.8470, "rolling": 0.8418},
+              "literature": {"sliding": 0.8327, "rolling": 0.8841}},
+    "table1": {  # MSE W, DI, S
+        "sliding": {"PA": (2.8592, 1.0000, 0.0229), "AS": (2.1895, 1.0000, 0.0191)},
+        "rolling": {"PA": (1.2107, 0.9999, 0.0104), "AS": (1.0295, 0.9999, 0.0090)},
+    },
+    "alpha_deg": {"sliding": (15.0, 25.0), "rolling": (25.0, 25.0)},
+    "beta_deg": {"sliding": (60.0, 60.0), "rolling": (70.0, 70.0)},
+    "study": {"pop_size": 48, "n_gen": 80, "cycles": 4},
+    "evaluations": {"grid": 9000, "AS": 3840},
+}
+"""The report's numbers (sections 5.2-5.4, Table 1, conclusions)."""
+
+QUICK_GRID = GridSpec(alpha_step_deg=21.75, beta_step_deg=43.5, omega_step=1.0,
+                      space=SearchSpace(omega=(2.0, 5.0)))
+"""5 x 5 x 4 gaits; omega from 2 rad/s, since a gait at 0.5 rad/s costs 12.6 s of simulated time."""
+
+
+def _seeds(name: str, seeds: object) -> tuple[int, ...]:
+    try:
+        out = tuple(int(s) for s in seeds)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a sequence of integers, got {seeds!r}") from None
+    if not out or any(s < 0 for s in out) or len(set(out)) != len(out):
+        raise ParameterError(f"{name} must hold at least one distinct seed >= 0, got {seeds!r}")
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class ReproduceConfig:
+    """Every setting of the pipeline (the report's values by default).
+
+    The robot's ``friction`` is replaced by each entry of ``frictions`` in turn.
+    """
+
+    grid: GridSpec = GridSpec()  # the report's 30 x 30 x 10 grid
+    frictions: tuple[str, ...] = FRICTION_CASES
+    robot: Robot = Robot()
+    backend: str = "mujoco"  # the 'actual simulation'
+    ground: str = "contact"  # MuJoCo ground model
+    controller: Controller = Controller()
+    sim: Simulation = Simulation()
+    compare_backend: str | None = "analytic"  # second model on the same grid; None skips it
+    surrogate_method: str = "convolution"  # MATLAB interp3 'cubic'
+    pa_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    pa_pop: int = 100
+    pa_gen: int = 250
+    study_pop0: int = 12
+    study_gen0: int = 20
+    study_tol: float = 0.05  # fraction
+    study_max_cycles: int = 10
+    study_seed: int = 0
+    as_seeds: tuple[int, ...] = (0, 1)
+    as_pop: int = 48
+    as_gen: int = 80
+    as_from_study: bool = False  # use the study's converged sizes for AS instead
+    v_max: float = V_MAX  # m/s, eq. 26
+    quick: bool = False  # a coarse smoke run; recorded so that it is never mistaken
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ParameterError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if self.compare_backend is not None and self.compare_backend not in BACKENDS:
+            raise ParameterError(
+                f"compare_backend must be one of {', '.join(BACKENDS)} or None, "
+                f"got {self.compare_backend!r}"
+            )
+        check_ground(self.ground)
+        frictions = tuple(self.frictions)
+        if not frictions or any(f not in FRICTION_CASES for f in frictions):
+            raise ParameterError(
+                f"frictions must be a non-empty subset of {FRICTION_CASES}, got {self.frictions!r}"
+            )
+        object.__setattr__(self, "frictions", frictions)
+        object.__setattr__(self, "pa_seeds", _seeds("pa_seeds", self.pa_seeds))
+        object.__setattr__(self, "as_seeds", _seeds("as_seeds", self.as_seeds))
+        for name, low in (("pa_pop", 2), ("pa_gen", 1), ("study_pop0", 2), ("study_gen0", 1),
+                          ("study_max_cycles", 1), ("study_seed", 0), ("as_pop", 2),
+                          ("as_gen", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ParameterError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not (np.isfinite(self.study_tol) and self.study_tol > 0):
+            raise ParameterError(f"study_tol must be a positive fraction, got {self.study_tol!r}")
+        if self.surrogate_method not in ("convolution", "spline"):
+            raise ParameterError(
+                f"surrogate_method must be 'convolution' or 'spline', got {self.surrogate_method!r}"
+            )
+
+    @classmethod
+    def quick_config(cls, **overrides: object) -> "ReproduceConfig":
+        """A coarse configuration that runs in about two minutes on two cores.
+
+        5 x 5 x 4 grid over the report's alpha and beta bounds and omega 2-5 rad/s
+        (:data:`QUICK_GRID`), PA population 40 x 40 generations
+        for 2 seeds, a study of at most 3 cycles, AS population 8 x 5 generations for one
+        seed, and the kinematic model as the second backend. ``overrides`` replace fields.
+        """
+        base = dict(grid=QUICK_GRID, pa_seeds=(0, 1), pa_pop=40, pa_gen=40,
+                    study_max_cycles=3, as_seeds=(0,), as_pop=8, as_gen=5,
+                    compare_backend="kinematic", quick=True)
+        base.update(overrides)
+        return cls(**base)  # type: ignore[arg-type]
+
+    def robot_for(self, friction: str) -> Robot:
+        """The robot of one friction case."""
+        return dataclasses.replace(self.robot, friction=friction)
+
+    def as_dict(self) -> dict:
+        """All settings as a JSON-ready dict."""
+        return _jsonable(dataclasses.asdict(self))
+
+
+@dataclasses.dataclass(frozen=True)
+class StageTiming:
+    """Wall time of one stage: in this run, and when its result was computed."""
+
+    seconds: float  # s, wall time in this run (reading the cache when cached)
+    computed_seconds: float  # s, wall time of the run that computed the result
+    cached: bool  # True when this run reused a stored result
+
+
+@dataclasses.dataclass(frozen=True)
+class CaseResult:
+    """Everything computed for one friction case."""
+
+    friction: str
+    grid: GridData  # the actual-simulation grid
+    known: GridFront  # its non-dominated set
+    surrogate_filled: int  # grid nodes whose NaN the surrogate filled from a neighbour
+    pa: tuple[OptimizationResult, ...]  # one per PA seed
+    study: tuple[StudyCycle, ...]
+    as_runs: tuple[OptimizationResult, ...]  # one per AS seed
+    as_simulated: int  # distinct gaits in the case's simulation store
+    compare_grid: GridData | None
+    compare_known: GridFront | None
+
+
+@dataclasses.dataclass(frozen=True)
+class ReproduceResult:
+    """The pipeline's output: per-case data, timings and the JSON-ready summary."""
+
+    config: ReproduceConfig
+    cases: Mapping[str, CaseResult]
+    timings: Mapping[str, StageTiming]  # by stage label, in run order
+    summary: Mapping[str, object]  # see :func:`summarise`
+    cache_dir: Path
+
+
+class EvaluationStore:
+    """On-disk memo of simulated gaits, keyed by the gait rounded to 1e-12.
+
+    One ``.npz`` per set of simulation settings; :meth:`save` rewrites it atomically.
+    Results do not depend on the batch a gait was simulated in, so a memoised value is
+    the value a fresh simulation would give.
+    """
+
+    _DECIMALS = 12
+
+    def __init__(self, path: str | os.PathLike, settings: Mapping[str, object]) -> None:
+        """Open (or start) the store at ``path`` for these settings.
+
+        A stored file whose settings differ is ignored and overwritten on the next save.
+        """
+        self.path = Path(path)
+        self.settings = _jsonable(settings)
+        self._data: dict[bytes, tuple[float, float, str]] = {}
+        self._dirty = False
+        meta = self.path.with_suffix(".json")
+        if self.path.exists() and meta.exists():
+            try:
+                if json.loads(meta.read_text()).get("settings") == self.settings:
+                    with np.load(self.path, allow_pickle=False) as z:
+                        for g, p, v, s in zip(z["gaits"], z["power"], z["speed"], z["status"],
+                                              strict=True):
+                            self._data[self._key(g)] = (float(p), float(v), str(s))
+            except (OSError, ValueError, KeyError):
+                self._data.clear()
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def _key(self, gait: np.ndarray) -> bytes:
+        return np.round(np.asarray(gait, dtype=float), self._DECIMALS).tobytes()
+
+    def lookup(self, G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Memoised power (W), speed (m/s) and a hit mask for gaits G (B, 3); NaN where missed."""
+        power, speed = np.full(len(G), np.nan), np.full(len(G), np.nan)
+        hit = np.zeros(len(G), dtype=bool)
+        for i, g in enumerate(G):
+            found = self._data.get(self._key(g))
+            if found is not None:
+                power[i], speed[i], hit[i] = found[0], found[1], True
+        return power, speed, hit
+
+    def add(self, G: np.ndarray, power: np.ndarray, speed: np.ndarray, status: np.ndarray) -> None:
+        """Memoise results for gaits G (B, 3)."""
+        for g, p, v, s in zip(G, power, speed, status, strict=True):
+            self._data[self._key(g)] = (float(p), float(v), str(s))
+        self._dirty = True
+
+    def save(self) -> None:
+        """Write the store atomically if anything was added."""
+        if not self._dirty:
+            return
+        keys = list(self._data)
+        gaits = np.array([np.frombuffer(k, dtype=float) for k in keys]).reshape(-1, 3)
+        vals = [self._data[k] for k in keys]
+        atomic_savez(self.path, gaits=gaits, power=np.array([v[0] for v in vals]),
+                     speed=np.array([v[1] for v in vals]),
+                     status=np.array([v[2] for v in vals], dtype="<U10"))
+        atomic_write_text(self.path.with_suffix(".json"),
+                          json.dumps({"settings": self.settings, "n": len(keys),
+                                      "versions": versions()}, indent=1))
+        self._dirty = False
+
+
+def simulation_objective(
+    config: ReproduceConfig,
+    friction: str,
+    store: EvaluationStore,
+    *,
+    nthread: int | None = None,
+    on_call: Callable[[int], None] | None = None,
+) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The AS objective: X (B, 3) -> (power W, speed m/s), one :func:`evaluate` call per batch.
+
+    Gaits already in ``store`` are not simulated again; new results are added and the
+    store is saved after every call. Unstable gaits give NaN (a failed gait to NSGA-II).
+    """
+    robot = config.robot_for(friction)
+
+    def objective(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = np.asarray(X, dtype=float)
+        power, speed, hit = store.lookup(X)
+        if not hit.all():
+            # Duplicates inside one population are simulated once.
+            missing = np.unique(np.round(X[~hit], EvaluationStore._DECIMALS), axis=0)
+            result = evaluate(missing, robot, backend=config.backend, ground=config.ground,
+                              controller=config.controller, sim=config.sim, nthread=nthread,
+                              batch_size=max(len(missing), 1))
+            store.add(missing, result.power, result.speed, result.status)
+            store.save()
+            power, speed, _ = store.lookup(X)
+        if on_call is not None:
+            on_call(len(X))
+        return power, speed
+
+    return objective
+
+
+def reproduce(
+    config: ReproduceConfig,
+    out_dir: str | os.PathLike,
+    *,
+    nthread: int | None = None,
+    chunk_size: int = DEFAULT_CHUNK,
+    progress: Progress | None = None,
+) -> ReproduceResult:
+    """Run (or resume, or reread) the whole pipeline.
+
+    Args:
+        config: All settings.
+        out_dir: Output folder; the caches go to ``<out_dir>/cache``.
+        nthread: MuJoCo rollout threads (default: all cores); does not change results.
+        chunk_size: Grid gaits per :func:`evaluate` call and per stored update.
+        progress: ``progress(label, advance, total)`` after each unit of work (grid gaits,
+            generations, study cycles, simulated populations).
+
+    Returns:
+        The per-case data, the wall time per stage and the summary.
+
+    Raises:
+        ParameterError: on invalid settings.
+    """
+    cache = Path(out_dir) / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, StageTiming] = {}
+    report = progress or (lambda label, advance, total: None)
+    space = config.grid.extent  # NSGA-II searches the box the surrogate covers
+    t_start = time.perf_counter()
+
+    grids: dict[str, GridData] = {}
+    for f in config.frictions:
+        grids[f] = _grid_stage(config, f, config.backend, cache, timings, report, nthread,
+                               chunk_size)
+    knowns = {f: known_front(grids[f]) for f in config.frictions}
+    surrogates = {}
+    for f in config.frictions:
+        values = grids[f].objectives()
+        surrogates[f] = CubicSurrogate(grids[f].spec.axes, values, method=config.surrogate_method,
+                                       nan_policy="nearest")
+
+    def surrogate_objective(f: str) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        s = surrogates[f]
+        return lambda X: tuple(s(X).T)  # type: ignore[return-value]
+
+    grid_keys = {f: grids[f].metadata["settings"] for f in config.frictions}
+    pa: dict[str, list[OptimizationResult]] = {f: [] for f in config.frictions}
+    for f in config.frictions:
+        for seed in config.pa_seeds:
+            label = f"PA {f} seed {seed}"
+            settings = {"stage": "pa", "grid": grid_keys[f], "method": config.surrogate_method,
+                        "pop": config.pa_pop, "gen": config.pa_gen, "seed": seed,
+                        "v_max": config.v_max, "space": dataclasses.asdict(space)}
+
+            def run_pa(f=f, seed=seed, label=label) -> dict:
+                res = run_nsga2(surrogate_objective(f), pop_size=config.pa_pop,
+                                n_gen=config.pa_gen, seed=seed, v_max=config.v_max, space=space,
+                                callback=lambda alg: report(label, 1, config.pa_gen))
+                return _result_to_dict(res)
+
+            pa[f].append(_result_from_dict(
+                _stage(cache, "pa", settings, run_pa, timings, label, report, config.pa_gen)))
+
+    study: dict[str, list[StudyCycle]] = {}
+    for f in config.frictions:
+        label = f"study {f}"
+        settings = {"stage": "study", "grid": grid_keys[f], "method": config.surrogate_method,
+                    "pop0": config.study_pop0, "gen0": config.study_gen0,
+                    "tol": config.study_tol, "max_cycles": config.study_max_cycles,
+                    "seed": config.study_seed, "v_max": config.v_max,
+                    "space": dataclasses.asdict(space)}
+
+        def run_study(f=f, label=label) -> dict:
+            cycles = parametrization_study(
+                surrogate_objective(f), knowns[f].front, pop0=config.study_pop0,
+                gen0=config.study_gen0, tol=config.study_tol, seed=config.study_seed,
+                max_cycles=config.study_max_cycles, v_max=config.v_max, space=space,
+                progress=lambda c: report(label, 1, config.study_max_cycles))
+            return {"cycles": [_cycle_to_dict(c) for c in cycles]}
+
+        stored = _stage(cache, "study", settings, run_study, timings, label, report,
+                        config.study_max_cycles)
+        study[f] = [_cycle_from_dict(c) for c in stored["cycles"]]
+
+    as_runs: dict[str, list[OptimizationResult]] = {f: [] for f in config.frictions}
+    as_simulated: dict[str, int] = {}
+    for f in config.frictions:
+        pop, gen = config.as_pop, config.as_gen
+        if config.as_from_study:
+            pop, gen = study[f][-1].pop_size, study[f][-1].n_gen
+        eval_settings = _eval_settings(config, f)
+        store = EvaluationStore(
+            cache / f"evals-{config.backend}-{f}-{settings_key(eval_settings)}.npz", eval_settings)
+        for seed in config.as_seeds:
+            label = f"AS {f} seed {seed}"
+            settings = {"stage": "as", "evaluation": eval_settings, "pop": pop, "gen": gen,
+                        "seed": seed, "v_max": config.v_max, "space": dataclasses.asdict(space)}
+
+            def run_as(f=f, seed=seed, label=label, pop=pop, gen=gen) -> dict:
+                objective = simulation_objective(
+                    config, f, store, nthread=nthread,
+                    on_call=lambda n: report(label, 1, gen))
+                res = run_nsga2(objective, pop_size=pop, n_gen=gen, seed=seed,
+                                v_max=config.v_max, space=space)
+                return _result_to_dict(res)
+
+            as_runs[f].append(_result_from_dict(
+                _stage(cache, "as", settings, run_as, timings, label, report, gen)))
+        as_simulated[f] = len(store)
+
+    compare: dict[str, GridData | None] = {f: None for f in config.frictions}
+    if config.compare_backend is not None:
+        for f in config.frictions:
+            compare[f] = _grid_stage(config, f, config.compare_backend, cache, timings, report,
+                                     nthread, chunk_size, prefix="compare grid")
+
+    cases = {}
+    for f in config.frictions:
+        cases[f] = CaseResult(
+            friction=f, grid=grids[f], known=knowns[f], surrogate_filled=surrogates[f].n_filled,
+            pa=tuple(pa[f]), study=tuple(study[f]), as_runs=tuple(as_runs[f]),
+            as_simulated=as_simulated[f], compare_grid=compare[f],
+            compare_known=None if compare[f] is None else known_front(compare[f]),
+        )
+    t0 = time.perf_counter()
+    summary = summarise(config, cases)
+    timings["analysis"] = StageTiming(time.perf_counter() - t0, time.perf_counter() - t0, False)
+    timings["total"] = StageTiming(time.perf_counter() - t_start,
+                                   sum(t.computed_seconds for t in timings.values()),
+                                   all(t.cached for t in timings.values()))
+    summary = dict(summary)
+    summary["wall_time_s"] = {k: dataclasses.asdict(v) for k, v in timings.items()}
+    return ReproduceResult(config=config, cases=cases, timings=timings, summary=summary,
+                           cache_dir=cache)
+
+
+def _eval_settings(config: ReproduceConfig, friction: str) -> dict:
+    robot = config.robot_for(friction)
+    settings = settings_dict(config.grid, robot, backend=config.backend, ground=config.ground,
+                             controller=config.controller, sim=config.sim)
+    settings.pop("grid")
+    return settings
+
+
+def _grid_stage(config, friction, backend, cache, timings, report, nthread, chunk_size,
+                prefix="grid"):
+    label = f"{prefix} {friction} ({backend})"
+    total = config.grid.size
+    t0 = time.perf_counter()
+    report(label, 0, total)
+    data = compute_grid(config.grid, config.robot_for(friction), cache_dir=cache, backend=backend,
+                        ground=config.ground, controller=config.controller, sim=config.sim,
+                        nthread=nthread, chunk_size=chunk_size,
+                        progress=lambda n: report(label, n, total))
+    seconds = time.perf_counter() - t0
+    computed = float(data.metadata.get("compute_seconds", seconds))
+    timings[label] = StageTiming(seconds, computed, cached=seconds < 0.5 * computed)
+    return data
+
+
+def _stage(cache: Path, name: str, settings: dict, compute: Callable[[], dict],
+           timings: dict, label: str, report: Progress, total: int) -> dict:
+    """Return the cached result of a stage with these settings, or compute and store it."""
+    settings = _jsonable(settings)
+    path = cache / f"{name}-{settings_key(settings)}.json"
+    t0 = time.perf_counter()
+    report(label, 0, total)
+    if path.exists():
+        try:
+            stored = json.loads(path.read_text())
+            if stored.get("settings") == settings:
+                timings[label] = StageTiming(time.perf_counter() - t0,
+                                             float(stored["compute_seconds"]), True)
+                report(label, total, total)
+                return stored["result"]
+        except (OSError, ValueError, KeyError):
+            pass  # unreadable: recompute
+    result = compute()
+    seconds = time.perf_counter() - t0
+    atomic_write_text(path, json.dumps({"settings": settings, "compute_seconds": seconds,
+                                        "versions": versions(), "result": _jsonable(result)}))
+    timings[label] = StageTiming(seconds, seconds, False)
+    return result
+
+
+def _result_to_dict(r: OptimizationResult) -> dict:
+    return {"X": r.X.tolist(), "power": r.power.tolist(), "speed": r.speed.tolist(),
+            "n_evaluations": r.n_evaluations, "n_calls": r.n_calls, "n_failed": r.n_failed,
+            "seed": r.seed, "pop_size": r.pop_size, "n_gen": r.n_gen, "v_max": r.v_max}
+
+
+def _result_from_dict(d: Mapping[str, object]) -> OptimizationResult:
+    return OptimizationResult(
+        X=np.asarray(d["X"], dtype=float).reshape(-1, 3), power=np.asarray(d["power"], float),
+        speed=np.asarray(d["speed"], float), n_evaluations=int(d["n_evaluations"]),
+        n_calls=int(d["n_calls"]), n_failed=int(d["n_failed"]), seed=int(d["seed"]),
+        pop_size=int(d["pop_size"]), n_gen=int(d["n_gen"]), v_max=float(d["v_max"]))
+
+
+def _cycle_to_dict(c: StudyCycle) -> dict:
+    return {"cycle": c.cycle, "pop_size": c.pop_size, "n_gen": c.n_gen,
+            "metrics": dataclasses.asdict(c.metrics), "mse_change_percent": c.mse_change_percent,
+            "n_evaluations": c.n_evaluations, "converged": c.converged,
+            "result": _result_to_dict(c.result)}
+
+
+def _cycle_from_dict(d: Mapping[str, object]) -> StudyCycle:
+    return StudyCycle(cycle=int(d["cycle"]), pop_size=int(d["pop_size"]), n_gen=int(d["n_gen"]),
+                      metrics=FrontMetrics(**d["metrics"]),
+                      mse_change_percent=float(d["mse_change_percent"]),
+                      n_evaluations=int(d["n_evaluations"]), converged=bool(d["converged"]),
+                      result=_result_from_dict(d["result"]))
+
+
+def design_ranges(X: np.ndarray) -> dict:
+    """Alpha and beta (deg) along a front: extremes, quantiles, and medians at low/high omega.
+
+    Args:
+        X: Gaits along the front, shape (M, 3): alpha rad, beta rad, omega rad/s.
+
+    Returns:
+        ``{"alpha_deg": {...}, "beta_deg": {...}, "omega": [min, max]}``; "low_omega" and
+        "high_omega" are medians over the points in the lowest and highest quarter of the
+        front's omega range.
+    """
+    X = np.asarray(X, dtype=float).reshape(-1, 3)
+    w = X[:, 2]
+    span = w.max() - w.min() if len(w) else 0.0
+    low = w <= w.min() + 0.25 * span if len(w) else w.astype(bool)
+    high = w >= w.max() - 0.25 * span if len(w) else w.astype(bool)
+    out: dict = {"omega": [float(w.min()), float(w.max())] if len(w) else [None, None]}
+    for name, col in (("alpha_deg", 0), ("beta_deg", 1)):
+        v = np.degrees(X[:, col])
+        out[name] = {} if len(v) == 0 else {
+            "min": float(v.min()), "p10": float(np.percentile(v, 10)),
+            "median": float(np.median(v)), "p90": float(np.percentile(v, 90)),
+            "max": float(v.max()), "low_omega": float(np.median(v[low])),
+            "high_omega": float(np.median(v[high])),
+        }
+    return out
+
+
+def _slope(X: np.ndarray, speed: np.ndarray) -> float | None:
+    try:
+        return front_slope(np.asarray(X)[:, 2], np.asarray(speed))
+    except ParameterError:
+        return None
+
+
+def _spread(values: list[float | None]) -> dict:
+    v = np.array([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return {"mean": None, "std": None, "min": None, "max": None, "n": 0}
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
+            "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
+
+
+def summarise(config: ReproduceConfig, cases: Mapping[str, CaseResult]) -> dict:
+    """The numbers of the report, computed from the pipeline's data (JSON-ready).
+
+    Metrics of every PA and AS front against the case's known (grid) front, with one
+    hypervolume reference point per case (:func:`default_ref_point` of the known front);
+    Table 1 takes the first seed of each method, as the report shows a single seed, and
+    ``spread`` gives mean, standard deviation and range over the seeds.
+    """
+    out: dict = {"config": config.as_dict(), "versions": versions(), "report": _jsonable(REPORT),
+                 "cases": {}}
+    for f, case in cases.items():
+        known = case.known.front
+        ref = default_ref_point(known)
+        c: dict = {"known_front_points": int(len(known)), "grid_status": case.grid.counts(),
+                   "surrogate_filled_nodes": case.surrogate_filled,
+                   "hv_ref_point": ref.tolist()}
+        c["metrics"] = {}
+        for method, runs in (("PA", case.pa), ("AS", case.as_runs)):
+            per_seed = [dataclasses.asdict(front_metrics(r.front, known, ref_point=ref))
+                        if len(r.power) else None for r in runs]
+            c["metrics"][method] = {
+                "seeds": [r.seed for r in runs], "per_seed": per_seed,
+                "table1": per_seed[0],
+                "spread": {k: _spread([m[k] if m else None for m in per_seed])
+                           for k in ("mse", "di", "s", "hv", "igd")},
+            }
+        c["metrics"]["grid"] = dataclasses.asdict(front_metrics(known, known, ref_point=ref))
+        c["slopes"] = {
+            "grid": _slope(case.known.X, case.known.speed),
+            "PA": [_slope(r.X, r.speed) for r in case.pa],
+            "AS": [_slope(r.X, r.speed) for r in case.as_runs],
+        }
+        c["slopes"]["spread"] = {m: _spread(c["slopes"][m]) for m in ("PA", "AS")}
+        c["ranges"] = {"grid": design_ranges(case.known.X), "PA": design_ranges(case.pa[0].X),
+                       "AS": design_ranges(case.as_runs[0].X)}
+        last = case.study[-1]
+        c["study"] = {
+            "cycles": [{"cycle": s.cycle, "pop_size": s.pop_size, "n_gen": s.n_gen,
+                        "mse_change_percent": s.mse_change_percent,
+                        "n_evaluations": s.n_evaluations, "converged": s.converged,
+                        **dataclasses.asdict(s.metrics)} for s in case.study],
+            "converged": last.converged, "pop_size": last.pop_size, "n_gen": last.n_gen,
+            "n_cycles": last.cycle,
+        }
+        as_pop = case.as_runs[0].pop_size
+        as_gen = case.as_runs[0].n_gen
+        c["as_settings"] = {"pop_size": as_pop, "n_gen": as_gen,
+                            "from_study": config.as_from_study}
+        c["evaluations"] = {
+            "grid": int(case.grid.spec.size),
+            "AS_per_seed": [r.n_evaluations for r in case.as_runs],
+            "AS_simulated_distinct": case.as_simulated,
+            "PA_surrogate_per_seed": [r.n_evaluations for r in case.pa],
+            "study_surrogate_total": int(sum(s.n_evaluations for s in case.study)),
+            "AS_fraction_of_grid": case.as_runs[0].n_evaluations / case.grid.spec.size,
+        }
+        c["drift"] = _drift(case.grid)
+        if case.compare_grid is not None and case.compare_known is not None:
+            c["compare"] = _compare(config.compare_backend, case, ref)
+        out["cases"][f] = c
+    return out
+
+
+def _drift(grid: GridData) -> dict:
+    """Lateral drift (m/s) relative to speed along the known front and over the grid."""
+    lat = np.abs(grid.fields["lateral_speed"]).ravel()
+    v = np.abs(grid.speed).ravel()
+    ok = np.isfinite(lat) & np.isfinite(v) & (v > 1e-6)
+    idx = front_indices(grid.power.ravel(), grid.speed.ravel())
+    on_front = idx[ok[idx]]
+    ratio = lat[ok] / v[ok]
+    return {"grid_median_lateral_over_speed": float(np.median(ratio)) if ratio.size else None,
+            "front_max_lateral_over_speed":
+                float(np.max(lat[on_front] / v[on_front])) if on_front.size else None}
+
+
+def _compare(backend: str | None, case: CaseResult, ref: np.ndarray) -> dict:
+    a, b = case.grid, case.compare_grid
+    assert b is not None and case.compare_known is not None
+    dp = np.abs(a.power - b.power) / np.abs(b.power)
+    dv = np.abs(a.speed - b.speed) / np.maximum(np.abs(b.speed), 1e-3)
+    ok = np.isfinite(dp) & np.isfinite(dv)
+    m = front_metrics(case.compare_known.front, case.known.front, ref_point=ref)
+    return {
+        "backend": backend,
+        "front_points": int(len(case.compare_known.power)),
+        "slope": _slope(case.compare_known.X, case.compare_known.speed),
+        "metrics_vs_mujoco_front": dataclasses.asdict(m),
+        "node_power_rel_diff": {"median": float(np.median(dp[ok])), "max": float(np.max(dp[ok]))},
+        "node_speed_rel_diff": {"median": float(np.median(dv[ok])), "max": float(np.max(dv[ok]))},
+        "ranges": design_ranges(case.compare_known.X),
+    }
+
+
+def _jsonable(obj: object) -> object:
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj

@@ -1,0 +1,25 @@
+"""Shared fixtures: small, fast settings and gaits used across the test modules."""
+
+import os
+import warnings
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+warnings.filterwarnings("ignore", message=".*DISPLAY.*")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from snakemj.params import Gait, Simulation  # noqa: E402
+
+# A cheap measurement: short settling, at most 3 cycles. Accurate enough for
+# cross-backend comparisons because every backend sees the same settings.
+FAST = Simulation(settle_time=0.3, min_cycles=1, max_cycles=3)
+
+
+@pytest.fixture
+def fast_sim() -> Simulation:
+    return FAST
+
+
+def gait_array(*gaits_deg: tuple[float, float, float]) -> np.ndarray:
+    return np.stack([Gait.from_degrees(*g).as_array() for g in gaits_deg])

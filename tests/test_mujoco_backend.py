@@ -1,0 +1,133 @@
+"""MuJoCo against the analytic model, batch against single, failures inside a batch."""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from conftest import FAST, gait_array
+from snakemj.evaluate import evaluate
+from snakemj.mjcf_model import (
+    calibrate_friction_damping, compile_model, default_model_path, model_xml, scene,
+)
+from snakemj.params import Robot, Simulation
+
+# Spread over the bounds of eq. 24: low/high amplitude, phase lag and frequency.
+SPREAD = gait_array((10, 30, 1.5), (30, 60, 2.0), (60, 120, 5.0), (90, 170, 4.0))
+ACCURATE = dataclasses.replace(FAST, max_cycles=4)  # 1 ms: measured <= 1.1e-5 apart
+
+
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+def test_viscous_ground_matches_analytic_model(friction):
+    """Same controller, same start, same measurement: 1e-4 in power and speed.
+
+    Both converge as dt^4 to the same limit: measured 1.6e-4 apart at 2 ms,
+    1.1e-5 at 1 ms, 1.5e-6 at 0.5 ms (alpha 60 deg, omega 5 rad/s).
+    """
+    robot = Robot(friction=friction)
+    mj = evaluate(SPREAD, robot, ground="viscous", sim=ACCURATE)
+    an = evaluate(SPREAD, robot, backend="analytic", sim=ACCURATE)
+    np.testing.assert_allclose(mj.power, an.power, rtol=1e-4)
+    moving = np.abs(an.speed) > 0.1
+    np.testing.assert_allclose(mj.speed[moving], an.speed[moving], rtol=1e-4)
+    # MuJoCo's own energy balance: input power = power dissipated by the friction actuators
+    np.testing.assert_allclose(mj.power, mj.dissipated, rtol=1e-4)
+
+
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+def test_contact_ground_matches_analytic_model_within_one_percent(friction):
+    robot = Robot(friction=friction)
+    mj = evaluate(SPREAD, robot, ground="contact", sim=FAST)
+    an = evaluate(SPREAD, robot, backend="analytic", sim=FAST)
+    moving = np.abs(an.speed) > 0.1
+    assert moving.sum() >= 3
+    np.testing.assert_allclose(mj.power[moving], an.power[moving], rtol=1e-2)
+    np.testing.assert_allclose(mj.speed[moving], an.speed[moving], rtol=1e-2)
+
+
+@pytest.mark.parametrize("n", [3, 10])
+def test_number_of_links_is_a_true_parameter(n):
+    robot = Robot(n_links=n)
+    G = gait_array((30, 60, 3.0))
+    mj = evaluate(G, robot, ground="viscous", sim=FAST)
+    an = evaluate(G, robot, backend="analytic", sim=FAST)
+    assert mj.power[0] == pytest.approx(an.power[0], rel=2e-4)
+    assert mj.speed[0] == pytest.approx(an.speed[0], rel=2e-4)
+
+
+def test_batch_equals_single_value_for_value():
+    """The rollouts are batch-independent bit for bit; the numpy warm start (batched
+    BLAS) can differ in the last bit, which reaches the results at 1e-15."""
+    G = gait_array((30, 60, 3.0), (50, 90, 4.5), (20, 40, 3.5))
+    batch = evaluate(G, ground="viscous", sim=FAST, nthread=2)
+    for i in range(len(G)):
+        one = evaluate(G[i:i + 1], ground="viscous", sim=FAST, nthread=1)
+        assert one.power[0] == pytest.approx(batch.power[i], rel=1e-12, abs=0)
+        assert one.speed[0] == pytest.approx(batch.speed[i], rel=1e-12, abs=0)
+        assert one.status[0] == batch.status[i]
+
+
+def test_an_unstable_gait_fails_alone_inside_a_batch():
+    """At 4 ms the stiff PD (kp = 1e5) diverges under RK4: that gait is a failure, not a number."""
+    G = gait_array((30, 60, 3.0), (90, 180, 5.0))
+    sim = dataclasses.replace(FAST, timestep=4e-3)
+    out = evaluate(G, ground="viscous", sim=sim)
+    assert set(out.status) <= {"ok", "not_steady", "unstable"}
+    assert "unstable" in out.status
+    assert np.isnan(out.power[out.status == "unstable"]).all()
+    good = evaluate(G[:1], ground="viscous", sim=FAST)
+    ok = out.status != "unstable"
+    if ok.any():
+        assert np.isfinite(out.power[ok]).all()
+    assert good.status[0] == "ok"
+
+
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+def test_contact_friction_acts_as_the_viscous_law(friction):
+    """Each contact's friction force over its slip velocity is -c/2 along and across the link."""
+    robot = Robot(friction=friction)
+    model = compile_model(scene(robot, ground="contact"))
+    data = mujoco.MjData(model)
+    data.qpos[3:] = np.radians([20, -30, 40, -10, 25])  # a bent chain
+    data.qvel[:3] = [0.3, 0.7, 0.2]
+    model.actuator_gainprm[:] = 0.0
+    model.actuator_biasprm[:] = 0.0
+    mujoco.mj_forward(model, data)
+    assert data.ncon == 2 * robot.n_links
+    f = data.efc_force.reshape(-1, 3)
+    v = data.efc_vel.reshape(-1, 3)
+    np.testing.assert_allclose(-f[:, 1] / v[:, 1], robot.c_t / 2, rtol=1e-3)
+    np.testing.assert_allclose(-f[:, 2] / v[:, 2], robot.c_n / 2, rtol=1e-3)
+    # the friction cone never binds: friction is far inside mu * normal force
+    assert np.all(np.abs(f[:, 1:]).max(1) < 1e-3 * model.pair_friction[0, 0] * f[:, 0])
+
+
+def test_calibration_does_not_depend_on_the_pose():
+    """MuJoCo's regulariser uses the reference-pose body weights, so one calibration holds."""
+    robot = Robot()
+    b = calibrate_friction_damping(robot)
+    assert b.shape == (6,) and np.all(b > 0)
+    np.testing.assert_allclose(b, b[::-1])  # the chain is symmetric end to end
+
+
+@pytest.mark.parametrize("ground", ["contact", "viscous"])
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+def test_committed_models_equal_the_builder_output(ground, friction):
+    robot = Robot(friction=friction)
+    path = default_model_path(robot, ground)
+    assert path.read_text() == model_xml(robot, ground), "run scripts/export_models.py"
+    model = mujoco.MjModel.from_xml_path(str(path))
+    np.testing.assert_allclose(model.body_inertia[1:, 2], robot.inertia)  # J = m l^2 / 3
+    np.testing.assert_allclose(model.body_mass[1:], robot.mass)
+
+
+@pytest.mark.parametrize("ground", ["contact", "viscous"])
+def test_random_controls_raise_no_simulator_warning(ground):
+    model = mujoco.MjModel.from_xml_path(str(default_model_path(Robot(), ground)))
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        data.ctrl[:] = rng.normal(scale=0.5, size=model.nu)
+        mujoco.mj_step(model, data)
+    assert all(w.number == 0 for w in data.warning)

@@ -1,0 +1,68 @@
+import dataclasses
+import math
+
+import pytest
+
+from snakemj.params import Controller, Gait, ParameterError, Robot, SearchSpace, Simulation
+
+
+def test_robot_defaults_are_the_report_values():
+    r = Robot()
+    assert (r.n_links, r.mass, r.half_length, r.c_t, r.c_n) == (6, 1.0, 1.0, 0.1, 10.0)
+    assert r.inertia == pytest.approx(1.0 / 3.0)  # J = m l^2 / 3
+    assert r.total_mass == 6.0  # eq. 8
+    assert r.c_rot == pytest.approx(10.0 / 3.0)  # eq. 5: c_n J / m
+    assert dataclasses.replace(r, friction="rolling").c_rot == 0.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"n_links": 1}, "n_links must be >= 2"),
+        ({"n_links": 2.5}, "n_links must be an integer"),
+        ({"mass": 0.0}, "mass must be > 0"),
+        ({"half_length": -1.0}, "half_length must be > 0"),
+        ({"c_t": -0.1}, "c_t must be >= 0"),
+        ({"c_n": float("nan")}, "c_n must be finite"),
+        ({"friction": "icy"}, "friction must be one of sliding, rolling"),
+    ],
+)
+def test_robot_rejects_bad_values(kwargs, message):
+    with pytest.raises(ParameterError, match=message):
+        Robot(**kwargs)
+
+
+def test_gait_from_degrees_and_period():
+    g = Gait.from_degrees(30.0, 60.0, 2.0)
+    assert g.alpha == pytest.approx(math.pi / 6) and g.beta == pytest.approx(math.pi / 3)
+    assert g.period == pytest.approx(math.pi)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), "x", None])
+def test_gait_rejects_non_numbers(bad):
+    with pytest.raises(ParameterError):
+        Gait(bad, 1.0, 1.0)
+
+
+def test_gait_rejects_non_positive_omega():
+    with pytest.raises(ParameterError, match="omega must be > 0"):
+        Gait(0.1, 0.1, 0.0)
+
+
+def test_search_space_bounds_of_eq_24():
+    space = SearchSpace()
+    space.check(Gait.from_degrees(3, 6, 0.5))
+    space.check(Gait.from_degrees(90, 180, 5.0))
+    with pytest.raises(ParameterError, match="alpha = 91 deg is outside the allowed range 3-90 deg"):
+        space.check(Gait.from_degrees(91, 60, 2))
+    with pytest.raises(ParameterError, match="omega"):
+        space.check(Gait.from_degrees(30, 60, 5.5))
+
+
+def test_controller_and_simulation_validation():
+    with pytest.raises(ParameterError):
+        Controller(kp=-1.0)
+    with pytest.raises(ParameterError, match="integrator"):
+        Simulation(integrator="Verlet")
+    with pytest.raises(ParameterError, match="min_cycles"):
+        Simulation(min_cycles=3, max_cycles=2)
