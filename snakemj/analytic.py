@@ -53,6 +53,16 @@ def chain_matrices(robot: Robot) -> ChainMatrices:
     return _chain(robot.n_links, robot.half_length, robot.mass)
 
 
+def apply(M: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """M x for every row x of X: (B, k) -> (B, m) for M of shape (m, k).
+
+    Written with einsum rather than ``X @ M.T`` so that each gait's result does
+    not depend on the batch it is computed in (BLAS may block a matrix product
+    differently for different batch sizes, which changes the last bits).
+    """
+    return np.einsum("ij,bj->bi", M, X)
+
+
 def link_velocities(
     theta: np.ndarray, theta_dot: np.ndarray, w_dot: np.ndarray, N: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -67,8 +77,8 @@ def link_velocities(
         x_dot, y_dot: (B, n) m/s.
     """
     s, c = np.sin(theta), np.cos(theta)
-    x_dot = w_dot[:, :1] + (s * theta_dot) @ N.T
-    y_dot = w_dot[:, 1:] - (c * theta_dot) @ N.T
+    x_dot = w_dot[:, :1] + apply(N, s * theta_dot)
+    y_dot = w_dot[:, 1:] - apply(N, c * theta_dot)
     return x_dot, y_dot
 
 
@@ -109,7 +119,7 @@ def dynamics_terms(
     x_dot, y_dot = link_velocities(theta, theta_dot, w_dot, ch.N)
     f_x, f_y = viscous_friction(theta, x_dot, y_dot, robot.c_t, robot.c_n)
     s, c = np.sin(theta), np.cos(theta)
-    generalised_friction = s * (f_x @ ch.N) - c * (f_y @ ch.N)  # L' f, eq. 10
+    generalised_friction = s * apply(ch.N.T, f_x) - c * apply(ch.N.T, f_y)  # L' f, eq. 10
     tau = robot.c_rot * theta_dot  # eq. 5 (zero when rolling)
     bias = coriolis - generalised_friction + tau
     com_acc = np.stack([f_x.sum(axis=1), f_y.sum(axis=1)], axis=1) / robot.total_mass
@@ -151,11 +161,11 @@ def closed_loop_rhs(
     ch = chain_matrices(robot)
     theta, _, theta_dot, w_dot = split_state(y, n)
     phi_r, phi_r_dot, _ = joint_reference(gaits, t, n)
-    phi = -theta @ ch.D.T
-    phi_dot = -theta_dot @ ch.D.T
+    phi = -apply(ch.D, theta)
+    phi_dot = -apply(ch.D, theta_dot)
     u = pd_torque(phi, phi_dot, phi_r, phi_r_dot, controller)
     inertia, bias, com_acc, dissipated = dynamics_terms(theta, theta_dot, w_dot, robot)
-    theta_ddot = np.linalg.solve(inertia, (-u @ ch.D - bias)[..., None])[..., 0]
+    theta_ddot = np.linalg.solve(inertia, (-apply(ch.D.T, u) - bias)[..., None])[..., 0]
     y_dot = np.concatenate([theta_dot, w_dot, theta_ddot, com_acc], axis=1)
     samples = {
         "power": (u * phi_dot).sum(axis=1),
@@ -183,14 +193,14 @@ def kinematic_rhs(
     """
     ch = chain_matrices(robot)
     phi, phi_dot, phi_ddot = joint_reference(gaits, t, robot.n_links)
-    theta = z[:, :1] + phi @ ch.T.T
-    theta_dot = z[:, 3:4] + phi_dot @ ch.T.T
+    theta = z[:, :1] + apply(ch.T, phi)
+    theta_dot = z[:, 3:4] + apply(ch.T, phi_dot)
     inertia, bias, com_acc, dissipated = dynamics_terms(theta, theta_dot, z[:, 4:6], robot)
-    rhs_known = np.einsum("bij,bj->bi", inertia, phi_ddot @ ch.T.T) + bias
+    rhs_known = np.einsum("bij,bj->bi", inertia, apply(ch.T, phi_ddot)) + bias
     theta0_ddot = -rhs_known.sum(axis=1) / inertia.sum(axis=(1, 2))
-    theta_ddot = theta0_ddot[:, None] + phi_ddot @ ch.T.T
+    theta_ddot = theta0_ddot[:, None] + apply(ch.T, phi_ddot)
     residual = np.einsum("bij,bj->bi", inertia, theta_ddot) + bias
-    u = -residual @ ch.DDt_inv_D.T
+    u = -apply(ch.DDt_inv_D, residual)
     z_dot = np.concatenate([z[:, 3:6], theta0_ddot[:, None], com_acc], axis=1)
     return z_dot, {"power": (u * phi_dot).sum(axis=1), "dissipated": dissipated, "torque": u}
 
@@ -201,8 +211,8 @@ def full_state_from_kinematic(
     """Expand a (B, 6) perfect-tracking state at time t into the (B, 2n+4) full state."""
     ch = chain_matrices(robot)
     phi, phi_dot, _ = joint_reference(gaits, t, robot.n_links)
-    theta = z[:, :1] + phi @ ch.T.T
-    theta_dot = z[:, 3:4] + phi_dot @ ch.T.T
+    theta = z[:, :1] + apply(ch.T, phi)
+    theta_dot = z[:, 3:4] + apply(ch.T, phi_dot)
     return np.concatenate([theta, z[:, 1:3], theta_dot, z[:, 4:6]], axis=1)
 
 

@@ -43,6 +43,29 @@ FIELDS: tuple[str, ...] = (
 )
 Progress = Callable[[int], None]
 
+# The step-sampled input power of the stiff closed loop (RK4) is off by about
+# C (P_peak / P) (dt / 1 ms)^4, relative: u = kp e + kd e' inherits the error of
+# the fast PD mode, and a gait whose power is mostly reactive (peak >> mean)
+# magnifies it. C bounds 40 gaits drawn from the report's grid, both friction
+# cases, against 0.25 ms (measured C up to 2.6e-4; median 1.5e-6).
+POWER_ERROR_COEFF = 3.0e-4
+
+
+def timestep_for(sim: Simulation, reactive_ratio: np.ndarray) -> np.ndarray:
+    """Largest step per gait, s, that meets ``sim.power_rtol`` by the error model above.
+
+    Args:
+        reactive_ratio: (B,) peak |power| / mean power on the perfect-tracking orbit.
+
+    Returns:
+        (B,) steps clipped to [sim.min_timestep, sim.timestep].
+    """
+    ratio = np.where(np.isfinite(reactive_ratio), np.maximum(reactive_ratio, 1.0), 1e12)
+    if sim.power_rtol <= 0:
+        return np.full(ratio.shape, sim.timestep)
+    dt = 1e-3 * (sim.power_rtol / (POWER_ERROR_COEFF * ratio)) ** 0.25
+    return np.clip(dt, sim.min_timestep, sim.timestep)
+
 
 @dataclasses.dataclass(frozen=True)
 class Evaluation:
@@ -194,13 +217,18 @@ def _evaluate_batch(G, robot, backend, ground, controller, sim, nthread) -> dict
         out = integrate.simulate_kinematic(G, robot)
         out["unstable"] = out["failed"]
         return out
-    y0 = integrate.warm_start(G, robot) if sim.warm_start else integrate.cold_start(G, robot)
+    if sim.warm_start:
+        y0, ratio = integrate.warm_start(G, robot)
+        max_dt = timestep_for(sim, ratio)
+    else:  # no orbit to learn the reactive ratio from: the plain step bound
+        y0, max_dt = integrate.cold_start(G, robot), np.full(len(G), sim.timestep)
     if backend == "analytic":
-        out = integrate.simulate_closed_loop(G, y0, robot, controller=controller, sim=sim)
+        out = integrate.simulate_closed_loop(G, y0, robot, controller=controller, sim=sim,
+                                             max_dt=max_dt)
         out["unstable"] = out["failed"]
         return out
     out = mujoco_backend.simulate(G, y0, robot, ground=ground, controller=controller, sim=sim,
-                                  nthread=nthread)
+                                  nthread=nthread, max_dt=max_dt)
     out["unstable"] = out["unstable"] | out["failed"]
     if ground == "contact":
         out["dissipated"] = np.full(len(G), np.nan)

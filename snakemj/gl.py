@@ -33,7 +33,7 @@ KNOWN_BACKENDS: tuple[str, ...] = ("egl", "osmesa", "glfw", "glx")  # accepted i
 INSTALL_HINTS: dict[str, str] = {
     "egl": "apt-get install libegl1 libgl1 libgl1-mesa-dri",
     "osmesa": "apt-get install libosmesa6",
-    "glfw": "a display (DISPLAY or WAYLAND_DISPLAY) and apt-get install libglfw3",
+    "glfw": "apt-get install libglfw3",  # and a display: GLFW opens a window
 }
 PROBE_TIMEOUT = 60.0  # s, per probed back-end (a first EGL start can be slow)
 
@@ -145,6 +145,15 @@ def choose_backend(
     )
 
 
+def backend_failure(backend: str, exc: BaseException) -> RenderBackendError:
+    """The one-line error for a back-end that failed with ``exc``, with what to install."""
+    hint = INSTALL_HINTS.get(_module_name(backend), INSTALL_HINTS["egl"])
+    return RenderBackendError(
+        f"cannot render with the {backend} OpenGL back-end ({type(exc).__name__}: "
+        f"{_last_line(str(exc))}); install it with `{hint}` or choose another with MUJOCO_GL"
+    )
+
+
 def create_context(backend: str, width: int, height: int) -> Any:
     """Create and make current an OpenGL context of the given back-end.
 
@@ -162,7 +171,6 @@ def create_context(backend: str, width: int, height: int) -> Any:
             context cannot be created (one line, with what to install).
     """
     module = _module_name(backend)
-    hint = INSTALL_HINTS.get(module, INSTALL_HINTS["egl"])
     platform = os.environ.get("PYOPENGL_PLATFORM", "").lower().strip()
     if module in HEADLESS_BACKENDS and platform and platform != module:
         raise RenderBackendError(
@@ -179,8 +187,5 @@ def create_context(backend: str, width: int, height: int) -> Any:
         context = importlib.import_module(f"mujoco.{module}").GLContext(width, height)
         context.make_current()
     except Exception as exc:  # noqa: BLE001 - any OpenGL failure becomes one line
-        raise RenderBackendError(
-            f"cannot start the {backend} OpenGL back-end ({type(exc).__name__}: "
-            f"{_last_line(str(exc))}); install it with `{hint}` or choose another with MUJOCO_GL"
-        ) from None
+        raise backend_failure(backend, exc) from None
     return context

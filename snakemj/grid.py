@@ -43,7 +43,7 @@ Progress = Callable[[int], None]
 STATUS_PENDING = "pending"  # status of a grid node not evaluated yet
 _MIN_NODES = 4  # per axis: the cubic surrogate needs four
 _STEP_SLACK = 1e-9  # relative slack when counting the nodes that fit in a range
-DEFAULT_CHUNK = 150  # gaits per chunk (about a minute of MuJoCo on two cores)
+DEFAULT_CHUNK = 96  # gaits per chunk: one evaluate call and one stored update
 
 
 @dataclasses.dataclass(frozen=True)

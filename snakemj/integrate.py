@@ -18,6 +18,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from snakemj.analytic import (
+    apply,
     chain_matrices,
     closed_loop_rhs,
     full_state_from_kinematic,
@@ -42,8 +43,8 @@ def cold_start(gaits: np.ndarray, robot: Robot) -> np.ndarray:
     """
     ch = chain_matrices(robot)
     phi, phi_dot, _ = joint_reference(gaits, 0.0, robot.n_links)
-    theta = phi @ ch.T.T
-    theta_dot = phi_dot @ ch.T.T
+    theta = apply(ch.T, phi)
+    theta_dot = apply(ch.T, phi_dot)
     theta -= theta.mean(axis=1, keepdims=True)
     theta_dot -= theta_dot.mean(axis=1, keepdims=True)
     zeros = np.zeros((len(gaits), 2))
@@ -76,7 +77,7 @@ def _kinematic_cycle(gaits, z, robot, dt, steps, meter=None):
         if meter is not None:
             phi, _, _ = joint_reference(gaits, t, robot.n_links)
             meter.add(k, samples["power"][:, None], z[:, None, 1:3],
-                      (z[:, 0] + phi @ avg)[:, None], np.zeros((len(gaits), 1)),
+                      (z[:, 0] + np.einsum('bj,j->b', phi, avg))[:, None], np.zeros((len(gaits), 1)),
                       samples["dissipated"][:, None])
         z = np.where(live[:, None], z_new, z)
         t = np.where(live, t + dt, t)
@@ -121,37 +122,65 @@ def _shoot_group(gaits, robot, dt, steps, iterations, tol):
     B = len(gaits)
     ch = chain_matrices(robot)
     phi0, _, _ = joint_reference(gaits, 0.0, robot.n_links)
-    theta0 = -(phi0 @ ch.T.T).mean(axis=1)
+    theta0 = -apply(ch.T, phi0).mean(axis=1)
     x = np.zeros((B, 3))  # body-frame CoM velocity (vx, vy) and theta_0'
     eps = 1e-6
 
-    def shoot(x_b: np.ndarray) -> np.ndarray:
-        reps = len(x_b) // B
-        th0 = np.tile(theta0, reps)
+    def shoot(x_b: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Residual P(x) - x for rows x_b belonging to gaits idx."""
+        th0 = theta0[idx]
         z = np.column_stack([th0, np.zeros((len(x_b), 2)), x_b[:, 2], _rotate(x_b[:, :2], th0)])
-        zT = _kinematic_cycle(np.tile(gaits, (reps, 1)), z, robot, np.tile(dt, reps),
-                              np.full(len(x_b), steps))
+        zT = _kinematic_cycle(gaits[idx], z, robot, dt[idx], np.full(len(x_b), steps))
         return np.column_stack([_rotate(zT[:, 4:6], -zT[:, 0]), zT[:, 3]]) - x_b
 
     probes = [x] + [x + eps * np.eye(3)[i] for i in range(3)]
-    r_all = shoot(np.concatenate(probes))
+    r_all = shoot(np.concatenate(probes), np.tile(np.arange(B), 4))
     r0 = r_all[:B]
     J = np.stack([(r_all[(i + 1) * B:(i + 2) * B] - r0) / eps for i in range(3)], axis=2)
     residual = np.abs(r0).max(axis=1)
+    # Converged gaits are frozen, so a gait's orbit does not depend on its batch.
     for _ in range(iterations):
-        x = x - np.linalg.solve(J, r0[..., None])[..., 0]
-        r0 = shoot(x)
-        residual = np.abs(r0).max(axis=1)
-        if np.all(residual < tol):
+        live = residual >= tol
+        if not live.any():
             break
+        x[live] = x[live] - np.linalg.solve(J[live], r0[live][..., None])[..., 0]
+        r_live = shoot(x[live], np.flatnonzero(live))
+        r0[live] = r_live
+        residual[live] = np.abs(r_live).max(axis=1)
     z0 = np.column_stack([theta0, np.zeros((B, 2)), x[:, 2], _rotate(x[:, :2], theta0)])
     return z0, residual
 
 
-def warm_start(gaits: np.ndarray, robot: Robot) -> np.ndarray:
-    """Full (B, 2n+4) state at t = 0 on the perfect-tracking periodic orbit."""
-    z0, _ = periodic_orbit(gaits, robot, max_dt=WARM_START_MAX_DT, tol=1e-7)
-    return full_state_from_kinematic(0.0, z0, gaits, robot)
+def kinematic_cycle_results(
+    gaits: np.ndarray, robot: Robot, *, max_dt: float = KINEMATIC_MAX_DT, tol: float = 1e-9
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Periodic orbit of the perfect-tracking model and one measured cycle on it.
+
+    Returns:
+        z0 (B, 6) orbit state at t = 0, and the :meth:`CycleMeter.results` dict
+        plus ``orbit_residual`` (B,).
+    """
+    z0, residual = periodic_orbit(gaits, robot, max_dt=max_dt, tol=tol)
+    dt, half = _kinematic_dt(gaits, max_dt)
+    meter = CycleMeter(np.zeros(len(gaits), int), half, dt, min_cycles=1, max_cycles=1, rtol=1.0)
+    _kinematic_cycle(gaits, z0, robot, dt, 2 * half + 1, meter)
+    out = meter.results()
+    out["steady"] = residual < 1e-6
+    out["orbit_residual"] = residual
+    return z0, out
+
+
+def warm_start(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    """Start on the perfect-tracking periodic orbit.
+
+    Returns:
+        y0: (B, 2n+4) full state at t = 0.
+        reactive_ratio: (B,) peak |input power| / mean input power on that orbit,
+        which sets how finely the stiff closed loop must be stepped.
+    """
+    z0, out = kinematic_cycle_results(gaits, robot, max_dt=WARM_START_MAX_DT, tol=1e-7)
+    ratio = out["peak_power"] / np.maximum(np.abs(out["power"]), 1e-300)
+    return full_state_from_kinematic(0.0, z0, gaits, robot), ratio
 
 
 def simulate_kinematic(gaits: np.ndarray, robot: Robot) -> dict[str, np.ndarray]:
@@ -160,14 +189,26 @@ def simulate_kinematic(gaits: np.ndarray, robot: Robot) -> dict[str, np.ndarray]
     Returns:
         :meth:`CycleMeter.results` dict plus ``orbit_residual`` (B,).
     """
-    z0, residual = periodic_orbit(gaits, robot)
-    dt, half = _kinematic_dt(gaits, KINEMATIC_MAX_DT)
-    meter = CycleMeter(np.zeros(len(gaits), int), half, dt, min_cycles=1, max_cycles=1, rtol=1.0)
-    _kinematic_cycle(gaits, z0, robot, dt, 2 * half + 1, meter)
-    out = meter.results()
-    out["steady"] = residual < 1e-6
-    out["orbit_residual"] = residual
-    return out
+    return kinematic_cycle_results(gaits, robot)[1]
+
+
+def step_plan(
+    gaits: np.ndarray, sim: Simulation, max_dt: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-gait time step (the largest <= max_dt dividing T/2 exactly), half-cycle and settle steps.
+
+    Args:
+        max_dt: (B,) largest step per gait, s (default ``sim.timestep`` for all).
+
+    Returns:
+        dt (B,) s, half (B,) steps per half cycle, settle (B,) steps before measuring.
+    """
+    period = 2 * np.pi / gaits[:, 2]
+    limit = np.full(len(gaits), sim.timestep) if max_dt is None else np.asarray(max_dt)
+    half = np.ceil(period / (2 * limit)).astype(np.int64)
+    dt = period / (2 * half)
+    settle = np.ceil(sim.settle_time / dt).astype(np.int64)
+    return dt, half, settle
 
 
 def simulate_closed_loop(
@@ -177,13 +218,15 @@ def simulate_closed_loop(
     *,
     controller: Controller,
     sim: Simulation,
+    max_dt: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Analytic model under the PD controller, batched fixed-step RK4, measured like MuJoCo."""
+    """Analytic model under the PD controller, batched fixed-step RK4, measured like MuJoCo.
+
+    Args:
+        max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
+    """
     n = robot.n_links
-    period = 2 * np.pi / gaits[:, 2]
-    half = np.ceil(period / (2 * sim.timestep)).astype(np.int64)
-    dt = period / (2 * half)
-    settle = np.ceil(sim.settle_time / dt).astype(np.int64)
+    dt, half, settle = step_plan(gaits, sim, max_dt)
     meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
                        rtol=sim.steady_rtol)
     y = y0.copy()

@@ -56,6 +56,7 @@ class CycleMeter:
         self.com = np.full((B, H + 1, 2), np.nan)
         self.heading = np.full((B, H + 1), np.nan)
         self.max_error = np.zeros(B)
+        self.peak_power = np.zeros(B)
         self.halves_done = np.zeros(B, dtype=np.int64)  # complete halves with end boundary
         self.steady = np.zeros(B, dtype=bool)
         self.failed = np.zeros(B, dtype=bool)
@@ -100,6 +101,8 @@ class CycleMeter:
         np.add.at(self.power, (r_idx[inside], h[inside]), power[inside])
         if dissipated is not None:
             np.add.at(self.dissipated, (r_idx[inside], h[inside]), dissipated[inside])
+        peak = np.where(inside, np.abs(np.nan_to_num(power, nan=np.inf)), 0.0).max(1)
+        self.peak_power[rows] = np.maximum(self.peak_power[rows], peak)
         err = np.where(rel >= 0, error, 0.0)
         self.max_error[rows] = np.maximum(self.max_error[rows], np.nan_to_num(err, nan=np.inf).max(1))
         boundary = (rel >= 0) & (np.remainder(rel, self.half[rows, None]) == 0) & (h <= self.max_halves)
@@ -140,7 +143,8 @@ class CycleMeter:
             heading), ``vx``, ``vy`` m/s (world frame), ``lateral_speed`` m/s
             (travel normal to the mean heading), ``heading_rate`` rad/s,
             ``drift_angle`` rad (travel direction minus mean heading),
-            ``max_tracking_error`` rad, ``steady`` bool, ``cycles`` (measured
+            ``max_tracking_error`` rad, ``peak_power`` W (max |sample|),
+            ``steady`` bool, ``cycles`` (measured
             whole cycles, float), ``failed`` bool.
         """
         B = self.settle.shape[0]
@@ -169,6 +173,7 @@ class CycleMeter:
             "heading_rate": (self.heading[rows, h1 + 1] - self.heading[rows, h0]) / T,
             "drift_angle": np.arctan2(across, along),
             "max_tracking_error": self.max_error,
+            "peak_power": self.peak_power,
             "steady": self.steady & ~failed,
             "cycles": self.halves_done / 2.0,
             "failed": failed,

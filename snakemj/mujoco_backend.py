@@ -23,6 +23,7 @@ from mujoco import rollout
 
 from snakemj.analytic import chain_matrices, split_state
 from snakemj.gait import joint_reference
+from snakemj.integrate import step_plan
 from snakemj.measure import CycleMeter
 from snakemj.mjcf_model import compile_model, scene
 from snakemj.params import Controller, Robot, Simulation
@@ -102,15 +103,6 @@ def initial_mujoco_state(
     return states
 
 
-def step_plan(gaits: np.ndarray, sim: Simulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-gait time step (<= sim.timestep, dividing T/2 exactly), half-cycle and settle steps."""
-    period = 2 * np.pi / gaits[:, 2]
-    half = np.ceil(period / (2 * sim.timestep)).astype(np.int64)
-    dt = period / (2 * half)
-    settle = np.ceil(sim.settle_time / dt).astype(np.int64)
-    return dt, half, settle
-
-
 def simulate(
     gaits: np.ndarray,
     y0: np.ndarray,
@@ -121,6 +113,7 @@ def simulate(
     sim: Simulation,
     nthread: int = 1,
     chunk_steps: int = 256,
+    max_dt: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Simulate B gaits in MuJoCo and measure them.
 
@@ -128,6 +121,7 @@ def simulate(
         gaits: (B, 3) gait array. y0: (B, 2n+4) analytic initial states at t = 0.
         robot, ground, controller, sim: model and measurement settings.
         nthread: rollout threads. chunk_steps: steps per rollout call.
+        max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
 
     Returns:
         The :meth:`CycleMeter.results` dict, plus ``unstable`` (B,) bool.
@@ -135,7 +129,7 @@ def simulate(
     n = robot.n_links
     base = compiled_model(robot, ground, controller, sim.integrator)
     lay = Layout(base, n)
-    dt, half, settle = step_plan(gaits, sim)
+    dt, half, settle = step_plan(gaits, sim, max_dt)
     meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
                        rtol=sim.steady_rtol)
     models = []

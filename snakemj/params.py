@@ -201,7 +201,9 @@ class Simulation:
     cycles until two consecutive half-cycle averages of power and |CoM
     displacement| agree within ``steady_rtol`` (or ``max_cycles`` is reached,
     which is reported as not steady). Each gait's step is the largest
-    ``dt <= timestep`` that divides its half period exactly.
+    ``dt <= timestep`` that divides its half period exactly; with ``power_rtol``
+    > 0, ``timestep`` is first lowered per gait to meet that accuracy (see
+    :func:`snakemj.evaluate.timestep_for`).
     """
 
     timestep: float = 1.0e-3  # s, largest step (measured: 2 ms biased P by 0.2-0.4 % on low-power gaits)
@@ -210,6 +212,8 @@ class Simulation:
     min_cycles: int = 1  # measured cycles before the steady-state test may pass
     max_cycles: int = 6  # measured cycles at most
     steady_rtol: float = 1.0e-4  # relative change between consecutive half-cycle averages
+    power_rtol: float = 5.0e-4  # accuracy target of the power; sets each gait's step (0: off)
+    min_timestep: float = 1.25e-4  # s, the smallest step the accuracy target may ask for
     warm_start: bool = True  # start from the perfect-tracking periodic orbit
 
     def __post_init__(self) -> None:
@@ -218,6 +222,8 @@ class Simulation:
             self, "settle_time", _require_non_negative("settle_time", self.settle_time)
         )
         object.__setattr__(self, "steady_rtol", _require_positive("steady_rtol", self.steady_rtol))
+        object.__setattr__(self, "power_rtol", _require_non_negative("power_rtol", self.power_rtol))
+        object.__setattr__(self, "min_timestep", _require_positive("min_timestep", self.min_timestep))
         if self.integrator not in INTEGRATORS:
             raise ParameterError(
                 f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
@@ -228,5 +234,6 @@ class Simulation:
             )
 
 
-TIGHT = Simulation(timestep=2.5e-4, settle_time=4.0, min_cycles=2, max_cycles=40, steady_rtol=1e-8)
-"""Settings of the tight reference: 8x smaller step, long settling, 1e-8 steady test."""
+TIGHT = Simulation(timestep=1.25e-4, settle_time=4.0, min_cycles=2, max_cycles=40,
+                   steady_rtol=1e-8, power_rtol=0.0)
+"""Settings of the tight reference: 0.125 ms everywhere, long settling, 1e-8 steady test."""

@@ -193,7 +193,7 @@ def simulate_frames(
     dt = interval / per_sample
     model = copy.copy(base)  # the cached model is shared: never change its time step
     model.opt.timestep = dt
-    y0 = integrate.warm_start(G, robot)
+    y0, _ = integrate.warm_start(G, robot)
     state0 = mujoco_backend.initial_mujoco_state(base, y0, G, robot)[0]
     lay = mujoco_backend.Layout(model, n)
     total = (count - 1) * per_sample
@@ -272,9 +272,7 @@ class FrameRenderer:
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         except Exception as exc:  # noqa: BLE001 - an OpenGL failure becomes one line
             self._context.free()
-            raise gl.RenderBackendError(
-                f"the {self.backend} back-end cannot render ({type(exc).__name__}: {exc})"
-            ) from None
+            raise gl.backend_failure(self.backend, exc) from None
         self._scene = mujoco.MjvScene(model, maxgeom=model.ngeom + MAX_TRAIL + 64)
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
@@ -421,10 +419,12 @@ def _scores(gait: Gait, robot: Robot, ground: str, evaluation: Evaluation | None
 
 
 def _caption(gait: Gait, t: float, speed: float, power: float, power_now: float) -> list[str]:
+    if abs(power_now) < 1e-3 * abs(power):  # no "-0.0001 W" at the start (zero PD error)
+        power_now = 0.0
     return [
         f"alpha {math.degrees(gait.alpha):.1f} deg   beta {math.degrees(gait.beta):.1f} deg   "
         f"omega {gait.omega:.2f} rad/s",
-        f"t {t:.2f} s   mean {speed:.3f} m/s, {power:.2f} W   now {round(power_now, 1) + 0.0:.1f} W",
+        f"t {t:.2f} s   mean {speed:.4g} m/s, {power:.4g} W   now {power_now:.3g} W",
     ]
 
 
@@ -689,7 +689,7 @@ def body_strip(
     ax.set_title(
         f"alpha {math.degrees(gait.alpha):.1f} deg, beta {math.degrees(gait.beta):.1f} deg, "
         f"omega {gait.omega:.2f} rad/s ({robot.friction}, {ground} ground): "
-        f"{speed:.3f} m/s, {power:.2f} W", fontsize=10,
+        f"{speed:.4g} m/s, {power:.4g} W (cycle means)", fontsize=10,
     )
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,8 @@ from snakemj.params import Robot, Simulation
 
 # Spread over the bounds of eq. 24: low/high amplitude, phase lag and frequency.
 SPREAD = gait_array((10, 30, 1.5), (30, 60, 2.0), (60, 120, 5.0), (90, 170, 4.0))
-ACCURATE = dataclasses.replace(FAST, max_cycles=4)  # 1 ms: measured <= 1.1e-5 apart
+# A 20x tighter accuracy target than the default (about half the step) for a 1e-4 check.
+ACCURATE = dataclasses.replace(FAST, max_cycles=4, power_rtol=2e-5)
 
 
 @pytest.mark.parametrize("friction", ["sliding", "rolling"])
@@ -31,8 +32,10 @@ def test_viscous_ground_matches_analytic_model(friction):
     np.testing.assert_allclose(mj.power, an.power, rtol=1e-4)
     moving = np.abs(an.speed) > 0.1
     np.testing.assert_allclose(mj.speed[moving], an.speed[moving], rtol=1e-4)
-    # MuJoCo's own energy balance: input power = power dissipated by the friction actuators
-    np.testing.assert_allclose(mj.power, mj.dissipated, rtol=1e-4)
+    # MuJoCo's own energy balance: input power = power dissipated by the friction actuators.
+    # What is left is the slow transient the 1e-4 half-cycle test lets through (rolling,
+    # alpha 10 deg: 9.5e-5, the same at 1 ms and 0.25 ms).
+    np.testing.assert_allclose(mj.power, mj.dissipated, rtol=2e-4)
 
 
 @pytest.mark.parametrize("friction", ["sliding", "rolling"])
@@ -57,14 +60,13 @@ def test_number_of_links_is_a_true_parameter(n):
 
 
 def test_batch_equals_single_value_for_value():
-    """The rollouts are batch-independent bit for bit; the numpy warm start (batched
-    BLAS) can differ in the last bit, which reaches the results at 1e-15."""
+    """Rollouts, warm start (einsum, per-gait Newton freezing) and measurement are
+    all independent of the batch, so the results are identical bit for bit."""
     G = gait_array((30, 60, 3.0), (50, 90, 4.5), (20, 40, 3.5))
     batch = evaluate(G, ground="viscous", sim=FAST, nthread=2)
     for i in range(len(G)):
         one = evaluate(G[i:i + 1], ground="viscous", sim=FAST, nthread=1)
-        assert one.power[0] == pytest.approx(batch.power[i], rel=1e-12, abs=0)
-        assert one.speed[0] == pytest.approx(batch.speed[i], rel=1e-12, abs=0)
+        assert one.power[0] == batch.power[i] and one.speed[0] == batch.speed[i]
         assert one.status[0] == batch.status[i]
 
 

@@ -88,7 +88,9 @@ def run(args: argparse.Namespace) -> int:
         render.check_sheet_path(args.sheet)
     scores = evaluate(gait, robot, ground=args.ground)
     try:
-        with tqdm(total=render.frame_count(args.seconds, args.fps), desc="render", unit="frame", file=sys.stderr,
+        frames = render.frame_count(args.seconds, args.fps)
+        # disable=None: a bar on a terminal, nothing in logs.
+        with tqdm(total=frames, desc="render", unit="frame", file=sys.stderr,
                   disable=None) as bar:
             start = time.perf_counter()
             info = render.render_gait(
