@@ -13,10 +13,14 @@ import math
 import sys
 from typing import Sequence
 
+from tqdm import tqdm
+
 from snakemj.commands import PLUGINS
+from snakemj.distributed import SCHEDULER_ENV, scheduler_address
 from snakemj.evaluate import BACKENDS, evaluate
 from snakemj.mjcf_model import GROUNDS
 from snakemj.params import FRICTION_CASES, Gait, ParameterError, Robot, SearchSpace
+from snakemj.tables import read_gait_table, result_rows, write_rows
 
 
 def _number(text: str) -> float:
@@ -51,10 +55,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="snakemj", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
-    ev = sub.add_parser("evaluate", help="score one gait by mean input power and forward speed")
-    ev.add_argument("--alpha", type=_number, required=True, help="amplitude, deg (3-90)")
-    ev.add_argument("--beta", type=_number, required=True, help="phase lag, deg (6-180)")
-    ev.add_argument("--omega", type=_number, required=True, help="frequency, rad/s (0.5-5)")
+    ev = sub.add_parser("evaluate", help="score gaits by mean input power and forward speed")
+    ev.add_argument("--alpha", type=_number, help="amplitude, deg (3-90)")
+    ev.add_argument("--beta", type=_number, help="phase lag, deg (6-180)")
+    ev.add_argument("--omega", type=_number, help="frequency, rad/s (0.5-5)")
+    ev.add_argument("--gaits", metavar="FILE.csv",
+                    help="many gaits: a CSV with columns alpha,beta,omega (deg, deg, rad/s)")
+    ev.add_argument("--out", metavar="RESULTS.csv", help="with --gaits: write here, not stdout")
+    ev.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: all cores)")
+    ev.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                    help=f"send the batches to a Dask scheduler (or set {SCHEDULER_ENV})")
     ev.add_argument("--backend", choices=BACKENDS, default="mujoco")
     ev.add_argument("--ground", choices=GROUNDS, default="contact")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
@@ -75,10 +85,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _run(gaits, robot: Robot, args: argparse.Namespace, progress=None):
+    options = dict(backend=args.backend, ground=args.ground)
+    address = scheduler_address(args.scheduler)
+    if address is not None:
+        from snakemj.distributed import evaluate_distributed
+
+        return evaluate_distributed(gaits, robot, scheduler=address, progress=progress, **options)
+    if args.threads is not None and args.threads < 1:
+        raise ParameterError(f"--threads must be >= 1, got {args.threads}")
+    return evaluate(gaits, robot, nthread=args.threads, progress=progress, **options)
+
+
+def _cmd_evaluate_table(args: argparse.Namespace) -> int:
+    table = read_gait_table(args.gaits)
+    for line, reason in table.errors.items():
+        print(f"{args.gaits}:{line}: skipped: {reason}", file=sys.stderr)
+    robot = _robot(args)
+    result = None
+    if len(table.gaits):
+        with tqdm(total=len(table.gaits), unit="gait", file=sys.stderr, disable=None,
+                  desc="evaluate") as bar:
+            result = _run(table.gaits, robot, args, progress=bar.update)
+    write_rows(result_rows(table, result), args.out, stream=sys.stdout)
+    failed = 0 if result is None else int((result.status == "unstable").sum())
+    print(f"{len(table.gaits)} gaits evaluated, {failed} unstable, {len(table.errors)} rows "
+          f"refused" + (f"; results in {args.out}" if args.out else ""), file=sys.stderr)
+    return 0
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    if args.gaits is not None:
+        if any(v is not None for v in (args.alpha, args.beta, args.omega)):
+            raise ParameterError("give either --gaits FILE or --alpha/--beta/--omega, not both")
+        return _cmd_evaluate_table(args)
+    missing = [f"--{n}" for n in ("alpha", "beta", "omega") if getattr(args, n) is None]
+    if missing:
+        raise ParameterError(f"missing {', '.join(missing)} (or give --gaits FILE.csv)")
+    if args.out is not None:
+        raise ParameterError("--out goes with --gaits")
     gait = Gait.from_degrees(args.alpha, args.beta, args.omega)
     SearchSpace().check(gait)
-    result = evaluate(gait, _robot(args), backend=args.backend, ground=args.ground)
+    result = _run(gait, _robot(args), args)
     rec = result.record(0)
     if args.json:
         print(json.dumps(rec))

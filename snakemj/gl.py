@@ -28,6 +28,8 @@ import subprocess
 import sys
 from typing import Any, Callable, Mapping
 
+from snakemj import GL_DEFAULTED_ENV
+
 HEADLESS_BACKENDS: tuple[str, ...] = ("egl", "osmesa")  # probed in this order
 KNOWN_BACKENDS: tuple[str, ...] = ("egl", "osmesa", "glfw", "glx")  # accepted in MUJOCO_GL
 INSTALL_HINTS: dict[str, str] = {
@@ -123,6 +125,8 @@ def choose_backend(
     """
     environ = os.environ if environ is None else environ
     requested = environ.get("MUJOCO_GL", "").lower().strip()
+    if environ.get(GL_DEFAULTED_ENV) and requested == "disable":
+        requested = ""  # snakemj's own import-time placeholder, not the user's choice
     if requested:
         if requested not in KNOWN_BACKENDS:
             raise RenderBackendError(

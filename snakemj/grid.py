@@ -117,7 +117,10 @@ class GridSpec:
         return SearchSpace(alpha_deg=(a[0], a[-1]), beta_deg=(b[0], b[-1]), omega=(w[0], w[-1]))
 
     def gaits(self) -> np.ndarray:
-        """All nodes in C order of (na, nb, nw), shape (size, 3): alpha rad, beta rad, omega rad/s."""
+        """All nodes in C order of (na, nb, nw), shape (size, 3).
+
+        Columns: alpha rad, beta rad, omega rad/s.
+        """
         A, B, W = np.meshgrid(*self.axes, indexing="ij")
         return np.column_stack([A.ravel(), B.ravel(), W.ravel()])
 
@@ -244,7 +247,10 @@ def versions() -> dict[str, str]:
 
 
 def dataset_path(cache_dir: str | os.PathLike, settings: Mapping[str, object]) -> Path:
-    """Where the grid of these settings is stored: ``<cache_dir>/grid-<backend>-<friction>-<key>.npz``."""
+    """Where the grid of these settings is stored.
+
+    The name is ``<cache_dir>/grid-<backend>-<friction>-<key>.npz``.
+    """
     name = f"grid-{settings['backend']}-{settings['friction']}-{settings_key(settings)}.npz"
     return Path(cache_dir) / name
 
@@ -389,8 +395,8 @@ def _store(path, spec, settings, fields, status, done, computed_s) -> GridData:
     axes = spec.axes
     arrays = {k: v.reshape(shape) for k, v in fields.items()}
     atomic_savez(
-        path, alpha=axes[0], beta=axes[1], omega=axes[2], status=status.astype("<U10").reshape(shape),
-        done=done.reshape(shape), **arrays,
+        path, alpha=axes[0], beta=axes[1], omega=axes[2],
+        status=status.astype("<U10").reshape(shape), done=done.reshape(shape), **arrays,
     )
     names, counts = np.unique(status, return_counts=True)
     meta = {

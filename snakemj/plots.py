@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from snakemj.pareto import front_slope
 from snakemj.params import ParameterError
@@ -152,7 +153,8 @@ def study_mse_change(cases: Mapping[str, "CaseResult"], *, tol_percent: float = 
         ax.plot(k, [c.mse_change_percent for c in case.study], "o-",
                 color=_COLORS.get(friction), label=friction)
     ax.axhline(tol_percent, color="0.4", ls="--", lw=1, label=f"{tol_percent:g} % threshold")
-    ax.set_xlabel("parametrization cycle k (population 12k, 20k generations)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("parametrization cycle k (population k N_o, k n_gen,o generations)")
     ax.set_ylabel("change in MSE from the previous cycle (%)")
     ax.set_title("Parametrization study on the surrogate")
     ax.grid(alpha=0.3)
@@ -177,6 +179,7 @@ def study_metrics(cases: Mapping[str, "CaseResult"]) -> Figure:
         for friction, case in cases.items():
             ax.plot([c.cycle for c in case.study], [getattr(c.metrics, key) for c in case.study],
                     "o-", color=_COLORS.get(friction), label=friction)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("cycle k")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)

@@ -60,7 +60,14 @@ from snakemj.optimize import (
     parametrization_study,
     run_nsga2,
 )
-from snakemj.params import FRICTION_CASES, Controller, ParameterError, Robot, SearchSpace, Simulation
+from snakemj.params import (
+    FRICTION_CASES,
+    Controller,
+    ParameterError,
+    Robot,
+    SearchSpace,
+    Simulation,
+)
 from snakemj.pareto import front_indices, front_slope
 from snakemj.surrogate import CubicSurrogate
 
@@ -130,7 +137,9 @@ class ReproduceConfig:
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
-            raise ParameterError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+            raise ParameterError(
+                f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}"
+            )
         if self.compare_backend is not None and self.compare_backend not in BACKENDS:
             raise ParameterError(
                 f"compare_backend must be one of {', '.join(BACKENDS)} or None, "
@@ -465,8 +474,9 @@ def _eval_settings(config: ReproduceConfig, friction: str) -> dict:
     return settings
 
 
-def _grid_stage(config, friction, backend, cache, timings, report, nthread, chunk_size,
-                prefix="grid"):
+def _grid_stage(config: ReproduceConfig, friction: str, backend: str, cache: Path,
+                timings: dict[str, StageTiming], report: Progress, nthread: int | None,
+                chunk_size: int, prefix: str = "grid") -> GridData:
     label = f"{prefix} {friction} ({backend})"
     total = config.grid.size
     t0 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""Tests of snakemj.grid: the report's grid, the stored dataset, reuse, resume and the known front."""
+"""Tests of snakemj.grid: the report's grid, the stored dataset, reuse, resume, known front."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of snakemj.reproduce, snakemj.report_writer and the ``reproduce`` command: wiring end to end."""
+"""Tests of snakemj.reproduce, snakemj.report_writer and ``snakemj reproduce``, end to end."""
 
 from __future__ import annotations
 

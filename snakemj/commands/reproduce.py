@@ -35,7 +35,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "method), NSGA-II on the cubic surrogate, parametrization study, NSGA-II "
                     "on the simulation, metrics, slopes and figures. Cached and resumable.")
     p.add_argument("--quick", action="store_true",
-                   help="coarse 5x5x4 grid (omega 2-5 rad/s), small populations, 1-2 seeds (about 2 minutes)")
+                   help="coarse 5x5x4 grid (omega 2-5 rad/s), small populations, 1-2 seeds "
+                        "(about 2 minutes)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT,
                    help=f"output folder; caches go to OUT/cache (default {DEFAULT_OUT})")
     p.add_argument("--ground", choices=GROUNDS, default="contact", help="MuJoCo ground model")
@@ -92,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
         options["pa_seeds"] = tuple(range(args.seeds))
         options["as_seeds"] = tuple(range(min(args.seeds, 1 if args.quick else 2)))
     if args.compare_backend is not None:
-        options["compare_backend"] = None if args.compare_backend == "none" else args.compare_backend
+        compare = args.compare_backend
+        options["compare_backend"] = None if compare == "none" else compare
     config = ReproduceConfig.quick_config(**options) if args.quick else ReproduceConfig(**options)
     bars = _Bars(enabled=not args.no_progress)
     try:
