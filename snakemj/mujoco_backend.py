@@ -82,11 +82,13 @@ def initial_mujoco_state(
     n = robot.n_links
     ch = chain_matrices(robot)
     theta, w, theta_dot, w_dot = split_state(y0, n)
-    x0 = w[:, 0] - np.cos(theta) @ ch.N.T[:, 0]
-    y0_ = w[:, 1] - np.sin(theta) @ ch.N.T[:, 0]
+    # Link 0's centre and velocity (eq. 11), row by row (einsum, batch-independent bits).
+    n0 = ch.N[0]
     s, c = np.sin(theta), np.cos(theta)
-    xd0 = w_dot[:, 0] + (s * theta_dot) @ ch.N.T[:, 0]
-    yd0 = w_dot[:, 1] - (c * theta_dot) @ ch.N.T[:, 0]
+    x0 = w[:, 0] - np.einsum("bj,j->b", c, n0)
+    y0_ = w[:, 1] - np.einsum("bj,j->b", s, n0)
+    xd0 = w_dot[:, 0] + np.einsum("bj,j->b", s * theta_dot, n0)
+    yd0 = w_dot[:, 1] - np.einsum("bj,j->b", c * theta_dot, n0)
     phi_r, phi_r_dot, _ = joint_reference(gaits, 0.0, n)
     data = mujoco.MjData(model)
     states = np.empty((len(gaits), mujoco.mj_stateSize(model, STATE_SPEC)))
@@ -171,7 +173,7 @@ def simulate(
         dissipated = None
         if lay.friction_frc.size:
             dissipated = -(sd[:, :, lay.friction_frc] * sd[:, :, lay.friction_vel]).sum(-1)
-        heading = sd[:, :, lay.yaw] + phi @ avg
+        heading = sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
         error = np.abs(phi - phi_r[:, 1:-1]).max(-1)
         com = sd[:, :, lay.com]
         power[bad] = np.nan

@@ -22,7 +22,8 @@ alpha and beta ranges along them, the spread over seeds and the evaluation count
 Every stage is cached in ``<out>/cache`` under a hash of its settings, written
 atomically, so a second run with the same settings only reads files, and an interrupted
 run resumes: grids chunk by chunk, NSGA-II on the simulation generation by generation.
-Stages run stage-major (both grids first), so the cheapest complete results come first.
+Grid, PA and study run case by case, then AS and the comparison for every case, so that
+the first case's surrogate results exist before the second case's grid is computed.
 Nothing here prints; progress is reported through a callback.
 """
 
@@ -131,7 +132,7 @@ class ReproduceConfig:
     as_seeds: tuple[int, ...] = (0, 1)
     as_pop: int = 48
     as_gen: int = 80
-    as_from_study: bool = False  # use the study's converged sizes for AS instead
+    as_from_study: bool = False  # size AS by the study's last cycle (converged or not) instead
     v_max: float = V_MAX  # m/s, eq. 26
     quick: bool = False  # a coarse smoke run; recorded so that it is never mistaken
 
@@ -361,50 +362,51 @@ def reproduce(
     t_start = time.perf_counter()
 
     grids: dict[str, GridData] = {}
+    knowns: dict[str, GridFront] = {}
+    filled: dict[str, int] = {}
+    pa: dict[str, list[OptimizationResult]] = {f: [] for f in config.frictions}
+    study: dict[str, list[StudyCycle]] = {}
+    # Case-major up to the study, so that one case's surrogate results exist before the
+    # next case's grid (hours on two cores) is computed.
     for f in config.frictions:
         grids[f] = _grid_stage(config, f, config.backend, cache, timings, report, nthread,
                                chunk_size)
-    knowns = {f: known_front(grids[f]) for f in config.frictions}
-    surrogates = {}
-    for f in config.frictions:
-        values = grids[f].objectives()
-        surrogates[f] = CubicSurrogate(grids[f].spec.axes, values, method=config.surrogate_method,
-                                       nan_policy="nearest")
+        knowns[f] = known_front(grids[f])
+        surrogate = CubicSurrogate(grids[f].spec.axes, grids[f].objectives(),
+                                   method=config.surrogate_method, nan_policy="nearest")
+        filled[f] = surrogate.n_filled
 
-    def surrogate_objective(f: str) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-        s = surrogates[f]
-        return lambda X: tuple(s(X).T)  # type: ignore[return-value]
+        def surrogate_objective(X: np.ndarray, s: CubicSurrogate = surrogate
+                                ) -> tuple[np.ndarray, np.ndarray]:
+            values = s(X)
+            return values[:, 0], values[:, 1]
 
-    grid_keys = {f: grids[f].metadata["settings"] for f in config.frictions}
-    pa: dict[str, list[OptimizationResult]] = {f: [] for f in config.frictions}
-    for f in config.frictions:
+        grid_key = grids[f].metadata["settings"]
         for seed in config.pa_seeds:
             label = f"PA {f} seed {seed}"
-            settings = {"stage": "pa", "grid": grid_keys[f], "method": config.surrogate_method,
+            settings = {"stage": "pa", "grid": grid_key, "method": config.surrogate_method,
                         "pop": config.pa_pop, "gen": config.pa_gen, "seed": seed,
                         "v_max": config.v_max, "space": dataclasses.asdict(space)}
 
-            def run_pa(f=f, seed=seed, label=label) -> dict:
-                res = run_nsga2(surrogate_objective(f), pop_size=config.pa_pop,
-                                n_gen=config.pa_gen, seed=seed, v_max=config.v_max, space=space,
+            def run_pa(objective=surrogate_objective, seed=seed, label=label) -> dict:
+                res = run_nsga2(objective, pop_size=config.pa_pop, n_gen=config.pa_gen,
+                                seed=seed, v_max=config.v_max, space=space,
                                 callback=lambda alg: report(label, 1, config.pa_gen))
                 return _result_to_dict(res)
 
             pa[f].append(_result_from_dict(
                 _stage(cache, "pa", settings, run_pa, timings, label, report, config.pa_gen)))
 
-    study: dict[str, list[StudyCycle]] = {}
-    for f in config.frictions:
         label = f"study {f}"
-        settings = {"stage": "study", "grid": grid_keys[f], "method": config.surrogate_method,
+        settings = {"stage": "study", "grid": grid_key, "method": config.surrogate_method,
                     "pop0": config.study_pop0, "gen0": config.study_gen0,
                     "tol": config.study_tol, "max_cycles": config.study_max_cycles,
                     "seed": config.study_seed, "v_max": config.v_max,
                     "space": dataclasses.asdict(space)}
 
-        def run_study(f=f, label=label) -> dict:
+        def run_study(objective=surrogate_objective, known=knowns[f], label=label) -> dict:
             cycles = parametrization_study(
-                surrogate_objective(f), knowns[f].front, pop0=config.study_pop0,
+                objective, known.front, pop0=config.study_pop0,
                 gen0=config.study_gen0, tol=config.study_tol, seed=config.study_seed,
                 max_cycles=config.study_max_cycles, v_max=config.v_max, space=space,
                 progress=lambda c: report(label, 1, config.study_max_cycles))
@@ -449,7 +451,7 @@ def reproduce(
     cases = {}
     for f in config.frictions:
         cases[f] = CaseResult(
-            friction=f, grid=grids[f], known=knowns[f], surrogate_filled=surrogates[f].n_filled,
+            friction=f, grid=grids[f], known=knowns[f], surrogate_filled=filled[f],
             pa=tuple(pa[f]), study=tuple(study[f]), as_runs=tuple(as_runs[f]),
             as_simulated=as_simulated[f], compare_grid=compare[f],
             compare_known=None if compare[f] is None else known_front(compare[f]),

@@ -156,6 +156,16 @@ def test_interrupted_simulation_optimisation_resumes(tmp_path, monkeypatch) -> N
                                   reference.cases["sliding"].as_runs[0].X)
 
 
+def test_as_sizes_from_study(tmp_path) -> None:
+    config = dataclasses.replace(WIRING, frictions=("sliding",), compare_backend=None,
+                                 pa_seeds=(0,), as_seeds=(0,), study_pop0=4, study_gen0=2,
+                                 study_max_cycles=1, as_from_study=True)
+    result = reproduce(config, tmp_path)
+    run = result.cases["sliding"].as_runs[0]
+    assert (run.pop_size, run.n_gen, run.n_evaluations) == (4, 2, 8)
+    assert result.summary["cases"]["sliding"]["as_settings"]["from_study"]
+
+
 def test_simulation_objective_memoises_mujoco_results(tmp_path, monkeypatch) -> None:
     """The AS objective with the MuJoCo backend: values equal a direct batch, and persist."""
     short = Simulation(settle_time=0.1, min_cycles=1, max_cycles=1)
