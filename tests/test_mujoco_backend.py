@@ -133,3 +133,44 @@ def test_random_controls_raise_no_simulator_warning(ground):
         data.ctrl[:] = rng.normal(scale=0.5, size=model.nu)
         mujoco.mj_step(model, data)
     assert all(w.number == 0 for w in data.warning)
+
+
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+def test_viscous_trajectories_match_analytic_link_angles_and_com(friction):
+    """Step by step over 2 s: link angles and CoM of MuJoCo (viscous) and eq. 4 agree."""
+    from mujoco import rollout
+
+    from snakemj import integrate, mujoco_backend
+    from snakemj.analytic import closed_loop_rhs, rk4_step, split_state
+    from snakemj.gait import joint_reference
+    from snakemj.params import Controller
+
+    robot, controller, dt, steps = Robot(friction=friction), Controller(), 1e-3, 2000
+    G = gait_array((40, 70, 3.0))
+    y, _ = integrate.warm_start(G, robot)
+    model = mujoco_backend.compiled_model(robot, "viscous", controller, "RK4")
+    model = __import__("copy").copy(model)
+    model.opt.timestep = dt
+    lay = mujoco_backend.Layout(model, robot.n_links)
+    state = mujoco_backend.initial_mujoco_state(model, y, G, robot)
+    t = np.arange(steps + 1)[None, :] * dt
+    phi_r, phi_r_dot, _ = joint_reference(G, t, robot.n_links)
+    ctrl = np.zeros((1, steps, model.nu))
+    ctrl[:, :, lay.kp_ctrl] = np.diff(phi_r, axis=1) / dt
+    ctrl[:, :, lay.kd_ctrl] = np.diff(phi_r_dot, axis=1) / dt
+    _, sd = rollout.rollout(model, mujoco.MjData(model), state, ctrl)
+    theta_mj = sd[0, :, lay.yaw][:, None] + np.concatenate(
+        [np.zeros((steps, 1)), np.cumsum(sd[0][:, lay.phi], axis=1)], axis=1)
+    com_mj = sd[0][:, lay.com]
+    tt = np.zeros(1)
+    theta_an, com_an = [], []
+    for _ in range(steps):
+        theta, w, _, _ = split_state(y, robot.n_links)
+        theta_an.append(theta[0].copy())
+        com_an.append(w[0].copy())
+        y, _ = rk4_step(lambda a, b: closed_loop_rhs(a, b, G, robot, controller), tt, y,
+                        np.full(1, dt))
+        tt = tt + dt
+    assert np.abs(np.array(theta_an) - theta_mj).max() < 1e-6  # rad
+    assert np.abs(np.array(com_an) - com_mj).max() < 1e-6  # m, over ~8 m travelled
+    assert np.hypot(*(com_mj[-1] - com_mj[0])) > 5.0
