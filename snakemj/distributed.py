@@ -12,11 +12,11 @@ period, longest first, exactly as :func:`snakemj.evaluate.evaluate` orders them,
 and cut every ``chunk`` gaits. A worker therefore integrates the same batch the
 local call does, and the result is bit-identical to
 ``evaluate(gaits, robot, batch_size=chunk, **options)``, in the order of
-``gaits``. (Per-gait values depend on batch composition at the 1e-9 relative
-level, through BLAS kernels chosen by batch shape and the warm start's
-batch-wide Newton stopping test; so a call with another ``batch_size`` agrees
-only to that level.) Longest periods first is also the order that balances
-load best: the slowest chunks start first.
+``gaits``, whatever the backend does inside a batch. (Per-gait values that
+depend on the batch, e.g. through BLAS kernels chosen by array shape, were
+measured at the 1e-9 relative level; a call with another ``batch_size`` is
+only guaranteed to agree to rounding.) Longest periods first is also the order
+that balances load best: the slowest chunks start first.
 
 Fault tolerance: when a worker dies the scheduler reschedules the tasks it was
 running or holding on the remaining workers (and the nanny restarts it), so no

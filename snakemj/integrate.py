@@ -32,7 +32,8 @@ from snakemj.params import Controller, Robot, Simulation
 
 KINEMATIC_HALF_STEPS = 24  # RK4 steps per half cycle of the perfect-tracking model, at least
 KINEMATIC_MAX_DT = 0.02  # s; the friction rate c_n / m is 10 /s (measured: 3e-6 in speed)
-WARM_START_MAX_DT = 0.04  # s; a start only (measured: 6e-4 in speed)
+WARM_START_HALF_STEPS = 16  # a start only: the closed loop settles from it
+WARM_START_MAX_DT = 0.06  # s (measured on 32 grid gaits: results within 5e-5 of a 24/0.04 start, 25 % less CPU)
 
 
 def cold_start(gaits: np.ndarray, robot: Robot) -> np.ndarray:
@@ -56,12 +57,14 @@ def _rotate(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
 
 
-def _kinematic_dt(gaits: np.ndarray, max_dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _kinematic_dt(
+    gaits: np.ndarray, max_dt: float, min_half: int = KINEMATIC_HALF_STEPS
+) -> tuple[np.ndarray, np.ndarray]:
     # Step counts come in powers of two times KINEMATIC_HALF_STEPS so that a
     # batch falls into a few large groups that vectorise well.
     period = 2 * np.pi / gaits[:, 2]
-    need = np.maximum(period / (2 * max_dt * KINEMATIC_HALF_STEPS), 1.0)
-    half = (KINEMATIC_HALF_STEPS * 2 ** np.ceil(np.log2(need))).astype(int)
+    need = np.maximum(period / (2 * max_dt * min_half), 1.0)
+    half = (min_half * 2 ** np.ceil(np.log2(need))).astype(int)
     return period / (2 * half), half
 
 
@@ -89,6 +92,7 @@ def periodic_orbit(
     robot: Robot,
     *,
     max_dt: float = KINEMATIC_MAX_DT,
+    min_half: int = KINEMATIC_HALF_STEPS,
     iterations: int = 5,
     tol: float = 1e-9,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -102,14 +106,14 @@ def periodic_orbit(
     Gaits are grouped by step count so that no gait waits for a slower one.
 
     Args:
-        max_dt: largest RK4 step, s.
+        max_dt: largest RK4 step, s. min_half: fewest steps per half cycle.
 
     Returns:
         z0: (B, 6) reduced state (theta_0, w, theta_0', w') at t = 0 on the orbit,
         with w = 0 and zero mean link angle.
         residual: (B,) final max |P(v) - v| in body-frame velocities (m/s, rad/s).
     """
-    dt, half = _kinematic_dt(gaits, max_dt)
+    dt, half = _kinematic_dt(gaits, max_dt, min_half)
     z0 = np.empty((len(gaits), 6))
     residual = np.empty(len(gaits))
     for steps in np.unique(half):
@@ -152,7 +156,12 @@ def _shoot_group(gaits, robot, dt, steps, iterations, tol):
 
 
 def kinematic_cycle_results(
-    gaits: np.ndarray, robot: Robot, *, max_dt: float = KINEMATIC_MAX_DT, tol: float = 1e-9
+    gaits: np.ndarray,
+    robot: Robot,
+    *,
+    max_dt: float = KINEMATIC_MAX_DT,
+    min_half: int = KINEMATIC_HALF_STEPS,
+    tol: float = 1e-9,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Periodic orbit of the perfect-tracking model and one measured cycle on it.
 
@@ -160,8 +169,8 @@ def kinematic_cycle_results(
         z0 (B, 6) orbit state at t = 0, and the :meth:`CycleMeter.results` dict
         plus ``orbit_residual`` (B,).
     """
-    z0, residual = periodic_orbit(gaits, robot, max_dt=max_dt, tol=tol)
-    dt, half = _kinematic_dt(gaits, max_dt)
+    z0, residual = periodic_orbit(gaits, robot, max_dt=max_dt, min_half=min_half, tol=tol)
+    dt, half = _kinematic_dt(gaits, max_dt, min_half)
     meter = CycleMeter(np.zeros(len(gaits), int), half, dt, min_cycles=1, max_cycles=1, rtol=1.0)
     _kinematic_cycle(gaits, z0, robot, dt, 2 * half + 1, meter)
     out = meter.results()
@@ -178,7 +187,8 @@ def warm_start(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray]
         reactive_ratio: (B,) peak |input power| / mean input power on that orbit,
         which sets how finely the stiff closed loop must be stepped.
     """
-    z0, out = kinematic_cycle_results(gaits, robot, max_dt=WARM_START_MAX_DT, tol=1e-7)
+    z0, out = kinematic_cycle_results(gaits, robot, max_dt=WARM_START_MAX_DT,
+                                      min_half=WARM_START_HALF_STEPS, tol=1e-7)
     ratio = out["peak_power"] / np.maximum(np.abs(out["power"]), 1e-300)
     return full_state_from_kinematic(0.0, z0, gaits, robot), ratio
 
@@ -261,44 +271,44 @@ def simulate_ivp(
 ) -> dict[str, float]:
     """Tight-tolerance reference for one gait: solve_ivp (DOP853) on the PD closed loop.
 
-    Integrates from t = 0 to t_measure + cycles T, with input power and
-    dissipation as extra states, and measures over [t_measure, t_measure + cycles T].
+    Integrates from t = 0 to t_measure + cycles T, with the input power, the
+    dissipation and cos/sin of the mean link angle as extra states (their time
+    integrals), and measures over [t_measure, t_measure + cycles T].
 
     Args:
         gait: (3,) gait. y0: (2n+4,) initial state at t = 0.
 
     Returns:
-        dict with ``power`` W, ``dissipated`` W, ``speed`` m/s (signed |dw|/T as in
-        :class:`CycleMeter`), ``vx``, ``vy`` m/s, and ``y_end`` final state.
+        dict with ``power`` W, ``dissipated`` W, ``speed`` m/s (signed |dw|/T along
+        the mean body heading, as in :class:`CycleMeter`), ``vx``, ``vy`` m/s, and
+        ``y_end`` final state.
     """
     n = robot.n_links
     g = np.asarray(gait, dtype=float)[None, :]
     T = 2 * math.pi / g[0, 2]
+    extra = 4  # power, dissipation, cos and sin of the mean link angle
 
     def rhs(t, yy):
-        y_dot, s = closed_loop_rhs(t, yy[None, :-2], g, robot, controller)
-        return np.concatenate([y_dot[0], s["power"], s["dissipated"]])
+        y_dot, s = closed_loop_rhs(t, yy[None, :-extra], g, robot, controller)
+        psi = np.mean(yy[:n])
+        return np.concatenate([y_dot[0], s["power"], s["dissipated"], [np.cos(psi), np.sin(psi)]])
 
-    def heading(y):
-        return float(np.mean(y[:n]))
-
-    y_start = np.concatenate([y0, [0.0, 0.0]])
+    y_start = np.concatenate([y0, np.zeros(extra)])
     sol1 = solve_ivp(rhs, (0.0, t_measure), y_start, method="DOP853", rtol=rtol, atol=atol)
     ya = sol1.y[:, -1].copy()
-    ya[-2:] = 0.0
+    ya[-extra:] = 0.0
     t_end = t_measure + cycles * T
     sol2 = solve_ivp(rhs, (t_measure, t_end), ya, method="DOP853", rtol=rtol, atol=atol)
     yb = sol2.y[:, -1]
     disp = yb[n:n + 2] - ya[n:n + 2]
-    psi = 0.5 * (heading(ya) + heading(yb))
-    along = disp @ np.array([math.cos(psi), math.sin(psi)])
+    along = disp @ yb[-2:]
     dist = float(np.hypot(*disp))
     span = cycles * T
     return {
-        "power": yb[-2] / span,
-        "dissipated": yb[-1] / span,
+        "power": yb[-4] / span,
+        "dissipated": yb[-3] / span,
         "speed": (dist if along >= 0 else -dist) / span,
         "vx": disp[0] / span,
         "vy": disp[1] / span,
-        "y_end": yb[:-2],
+        "y_end": yb[:-extra],
     }

@@ -53,6 +53,8 @@ class CycleMeter:
         B, H = self.settle.shape[0], self.max_halves
         self.power = np.zeros((B, H))
         self.dissipated = np.zeros((B, H))
+        self.heading_cos = np.zeros((B, H))  # sums of cos / sin of the mean link angle
+        self.heading_sin = np.zeros((B, H))
         self.com = np.full((B, H + 1, 2), np.nan)
         self.heading = np.full((B, H + 1), np.nan)
         self.max_error = np.zeros(B)
@@ -101,6 +103,8 @@ class CycleMeter:
         np.add.at(self.power, (r_idx[inside], h[inside]), power[inside])
         if dissipated is not None:
             np.add.at(self.dissipated, (r_idx[inside], h[inside]), dissipated[inside])
+        np.add.at(self.heading_cos, (r_idx[inside], h[inside]), np.cos(heading[inside]))
+        np.add.at(self.heading_sin, (r_idx[inside], h[inside]), np.sin(heading[inside]))
         peak = np.where(inside, np.abs(np.nan_to_num(power, nan=np.inf)), 0.0).max(1)
         self.peak_power[rows] = np.maximum(self.peak_power[rows], peak)
         err = np.where(rel >= 0, error, 0.0)
@@ -139,8 +143,8 @@ class CycleMeter:
 
         Returns:
             dict of (B,) arrays: ``power`` W, ``dissipated`` W, ``speed`` m/s
-            (|CoM displacement| / T, negative when travel opposes the body
-            heading), ``vx``, ``vy`` m/s (world frame), ``lateral_speed`` m/s
+            (|CoM displacement| / T, negative when travel opposes the mean body
+            heading, the circular mean over the cycle of the mean link angle), ``vx``, ``vy`` m/s (world frame), ``lateral_speed`` m/s
             (travel normal to the mean heading), ``heading_rate`` rad/s,
             ``drift_angle`` rad (travel direction minus mean heading),
             ``max_tracking_error`` rad, ``peak_power`` W (max |sample|),
@@ -156,8 +160,13 @@ class CycleMeter:
         power = (self.power[rows, h0] + self.power[rows, h1]) / (2 * n_half)
         dissipated = (self.dissipated[rows, h0] + self.dissipated[rows, h1]) / (2 * n_half)
         disp = self.com[rows, h1 + 1] - self.com[rows, h0]
-        psi_body = 0.5 * (self.heading[rows, h0] + self.heading[rows, h1 + 1])
-        axis = np.stack([np.cos(psi_body), np.sin(psi_body)], axis=1)
+        # Mean body heading: circular mean of the mean link angle over the cycle. On a
+        # mirror-symmetric orbit it lies along the mirror axis, the axis of travel; the
+        # heading at one instant can be far off it (a curled body at small beta).
+        hx = self.heading_cos[rows, h0] + self.heading_cos[rows, h1]
+        hy = self.heading_sin[rows, h0] + self.heading_sin[rows, h1]
+        norm = np.maximum(np.hypot(hx, hy), 1e-300)
+        axis = np.stack([hx / norm, hy / norm], axis=1)
         along = (disp * axis).sum(1)
         across = axis[:, 0] * disp[:, 1] - axis[:, 1] * disp[:, 0]
         dist = np.hypot(disp[:, 0], disp[:, 1])
