@@ -55,6 +55,7 @@ OMEGAS = (0.5, 2.0, 5.0)  # rad/s, single-gait probes
 PROBE_DEG = (30.0, 60.0)  # alpha, beta of the probes, deg
 GRID_POINTS = 9000
 IVP_RTOL, IVP_ATOL = 1e-6, 1e-9
+FAST_SPEED = 0.1  # m/s; relative speed errors are quoted only for gaits at least this fast
 CHUNK_STEPS = inspect.signature(mujoco_backend.simulate).parameters["chunk_steps"].default
 
 
@@ -63,15 +64,22 @@ class Plan:
     """How much to measure."""
 
     sample: int  # grid gaits timed as one batch
-    error_sample: int  # of those, also compared with the tight reference
-    ivp_sample: int  # of those, also run through solve_ivp
+    error_probes: tuple[int, ...]  # probes (indices into OMEGAS) compared with TIGHT
+    error_sample: int  # first sample gaits compared with MuJoCo at TIGHT
+    analytic_error_sample: int  # first sample gaits compared with the analytic model at TIGHT
+    ivp_sample: int  # first sample gaits also run through solve_ivp
     repeats: int  # repeats of a cheap single-gait run (median)
     cheap_s: float  # a run shorter than this is repeated, s
     analytic_tight: bool  # analytic model at TIGHT as reference (else MuJoCo viscous TIGHT)
 
 
-FULL = Plan(sample=64, error_sample=8, ivp_sample=4, repeats=5, cheap_s=2.0, analytic_tight=True)
-QUICK = Plan(sample=8, error_sample=0, ivp_sample=0, repeats=3, cheap_s=0.5, analytic_tight=False)
+# The analytic model at TIGHT costs ~1 ms per RK4 step in numpy whatever the batch, and a
+# batch runs as long as its slowest gait, so FULL compares it on fewer gaits than MuJoCo.
+FULL = Plan(sample=64, error_probes=(0, 1, 2), error_sample=8, analytic_error_sample=4,
+            ivp_sample=4, repeats=5, cheap_s=2.0, analytic_tight=True)
+# QUICK (< 3 min): references only at omega 2 and 5 (omega 0.5 at TIGHT alone takes ~45 s).
+QUICK = Plan(sample=8, error_probes=(1, 2), error_sample=0, analytic_error_sample=0,
+             ivp_sample=0, repeats=1, cheap_s=0.0, analytic_tight=False)
 
 
 def report_grid() -> np.ndarray:
@@ -82,71 +90,138 @@ def report_grid() -> np.ndarray:
     return np.stack(np.meshgrid(a, b, w, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def timed(fn: Callable[[], Any], plan: Plan) -> tuple[float, Any]:
-    """Median wall time of fn() over repeats (one run when it is not cheap), and its result."""
-    t0 = time.perf_counter()
+class Clock:
+    """Wall time and CPU time of this process (all threads), s, since construction."""
+
+    def __init__(self) -> None:
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+
+    def read(self) -> tuple[float, float]:
+        return time.perf_counter() - self.wall0, time.process_time() - self.cpu0
+
+
+def timed(fn: Callable[[], Any], plan: Plan) -> tuple[float, float, Any]:
+    """Median wall and CPU time of fn() over repeats (one run unless cheap), and its result."""
+    clock = Clock()
     out = fn()
-    times = [time.perf_counter() - t0]
-    while times[0] < plan.cheap_s and len(times) < plan.repeats:
-        t0 = time.perf_counter()
+    runs = [clock.read()]
+    while runs[0][0] < plan.cheap_s and len(runs) < plan.repeats:
+        clock = Clock()
         out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+        runs.append(clock.read())
+    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs), out
 
 
-def engine_steps(ev: Evaluation, sim: Simulation) -> np.ndarray:
-    """(B,) MuJoCo steps the engine took: whole rollout chunks up to the last measured boundary."""
-    _, half, settle = mujoco_backend.step_plan(ev.gaits, sim)
-    halves = np.where(np.isfinite(ev.cycles), 2 * ev.cycles, 2 * sim.max_cycles).astype(np.int64)
-    need = settle + halves * half + 1
-    return -(-need // CHUNK_STEPS) * CHUNK_STEPS
+def repeat_inner(fn: Callable[[], tuple[np.ndarray, Any]], plan: Plan) -> tuple[np.ndarray, Any]:
+    """Like :func:`timed` for a fn that times itself: returns median (wall, CPU) and its result."""
+    t, out = fn()
+    runs = [np.asarray(t).reshape(2)]
+    while runs[0][0] < plan.cheap_s and len(runs) < plan.repeats:
+        t, out = fn()
+        runs.append(np.asarray(t).reshape(2))
+    return np.median(runs, axis=0), out
 
 
-def _start(ground: str, gaits: np.ndarray, sim: Simulation, robot: Robot):
-    base = mujoco_backend.compiled_model(robot, ground, Controller(), sim.integrator)
-    y0 = integrate.warm_start(gaits, robot)
-    states = mujoco_backend.initial_mujoco_state(base, y0, gaits, robot)
-    dt, half, settle = mujoco_backend.step_plan(gaits, sim)
-    return base, states, dt, half, settle
+@dataclasses.dataclass(frozen=True)
+class EnginePlan:
+    """What the MuJoCo engine did for B gaits, in the caller's order (recorded, not re-derived)."""
+
+    gaits: np.ndarray  # (B, 3)
+    y0: np.ndarray  # (B, 2n+4) analytic start state at t = 0
+    dt: np.ndarray  # (B,) s
+    half: np.ndarray  # (B,) steps per half cycle
+    settle: np.ndarray  # (B,) settling steps
+    rollout_steps: int  # gait-steps summed over every rollout call
+
+    def steps(self, ev: Evaluation) -> np.ndarray:
+        """(B,) steps the engine took: whole rollout chunks up to the last measured boundary."""
+        halves = np.where(np.isfinite(ev.cycles), np.round(2 * ev.cycles), 0).astype(np.int64)
+        need = self.settle + halves * self.half + 1
+        return -(-need // CHUNK_STEPS) * CHUNK_STEPS
 
 
-def bare_steps(ground: str, gaits: np.ndarray, steps: np.ndarray, sim: Simulation,
-               robot: Robot) -> np.ndarray:
-    """(B,) seconds of mj_step(nstep=steps[b]) from each gait's start state, ctrl held at 0."""
-    base, states, dt, _, _ = _start(ground, gaits, sim, robot)
-    data = mujoco.MjData(base)
-    out = np.empty(len(gaits))
-    for b in range(len(gaits)):
+def recorded_evaluate(gaits: np.ndarray, **options: Any) -> tuple[Evaluation, EnginePlan]:
+    """evaluate(backend="mujoco", ...) that also records the engine's step plan and start states."""
+    parts: list[tuple] = []
+    last_plan: list[tuple] = []
+    steps = [0]
+    real_simulate, real_plan, real_pool = (mujoco_backend.simulate, mujoco_backend.step_plan,
+                                           mujoco_backend._pool)
+
+    def plan(*args, **kwargs):
+        last_plan.append(real_plan(*args, **kwargs))
+        return last_plan[-1]
+
+    def simulate(G, y0, *args, **kwargs):
+        out = real_simulate(G, y0, *args, **kwargs)
+        parts.append((G.copy(), y0.copy()) + tuple(last_plan[-1]))
+        return out
+
+    class CountingPool:
+        def __init__(self, pool) -> None:
+            self._pool = pool
+
+        def rollout(self, models, datas, state, ctrl, *args, **kwargs):
+            steps[0] += int(np.prod(np.shape(ctrl)[:2]))
+            return self._pool.rollout(models, datas, state, ctrl, *args, **kwargs)
+
+    mujoco_backend.simulate, mujoco_backend.step_plan = simulate, plan
+    mujoco_backend._pool = lambda nthread: CountingPool(real_pool(nthread))
+    try:
+        ev = evaluate(gaits, backend="mujoco", **options)
+    finally:
+        mujoco_backend.simulate, mujoco_backend.step_plan = real_simulate, real_plan
+        mujoco_backend._pool = real_pool
+    G, y0, dt, half, settle = (np.concatenate(x) for x in zip(*parts))
+    # evaluate() reorders gaits by period; put the records back in the caller's order.
+    where = {tuple(g): i for i, g in enumerate(G)}
+    order = np.array([where[tuple(g)] for g in ev.gaits])
+    return ev, EnginePlan(G[order], y0[order], dt[order], half[order], settle[order], steps[0])
+
+
+def _models(ground: str, plan: EnginePlan, robot: Robot):
+    base = mujoco_backend.compiled_model(robot, ground, Controller(), Simulation().integrator)
+    states = mujoco_backend.initial_mujoco_state(base, plan.y0, plan.gaits, robot)
+    models = []
+    for b in range(len(plan.gaits)):
         model = copy.copy(base)
-        model.opt.timestep = dt[b]
+        model.opt.timestep = plan.dt[b]
+        models.append(model)
+    return models, states
+
+
+def bare_steps(ground: str, plan: EnginePlan, steps: np.ndarray, robot: Robot) -> np.ndarray:
+    """(B, 2) wall and CPU s of mj_step(nstep=steps[b]) from the engine's start state, ctrl 0."""
+    models, states = _models(ground, plan, robot)
+    data = mujoco.MjData(models[0])
+    out = np.empty((len(models), 2))
+    for b, model in enumerate(models):
         mujoco.mj_setState(model, data, states[b], mujoco_backend.STATE_SPEC)
         data.ctrl[:] = 0.0
-        t0 = time.perf_counter()
+        clock = Clock()
         mujoco.mj_step(model, data, nstep=int(steps[b]))
-        out[b] = time.perf_counter() - t0
+        out[b] = clock.read()
     return out
 
 
-def python_loop(ground: str, gait: np.ndarray, steps: int, measured_end: int, sim: Simulation,
-                robot: Robot) -> tuple[float, float, float]:
-    """One gait stepped from Python: set ctrl, mj_step, read sensors, every step.
+def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int,
+                robot: Robot) -> tuple[np.ndarray, tuple[float, float]]:
+    """One gait (plan of one) stepped from Python: set ctrl, mj_step, read sensors, every step.
 
     Returns:
-        seconds, mean power over the whole cycle ending at step ``measured_end`` (W),
-        and |CoM displacement| / T over it (m/s).
+        (2,) wall and CPU seconds of the loop; mean power (W, rectangle rule) and
+        |CoM displacement| / T (m/s) over the whole cycle ending at step ``measured_end``.
     """
-    g = gait[None, :]
     n = robot.n_links
-    base, states, dt_, half_, _ = _start(ground, g, sim, robot)
-    dt, half = float(dt_[0]), int(half_[0])
-    model = copy.copy(base)
-    model.opt.timestep = dt
+    models, states = _models(ground, plan, robot)
+    model, g = models[0], plan.gaits
+    dt, half = float(plan.dt[0]), int(plan.half[0])
     data = mujoco.MjData(model)
     mujoco.mj_setState(model, data, states[0], mujoco_backend.STATE_SPEC)
     lay = mujoco_backend.Layout(model, n)
     k_start = measured_end - 2 * half
     power, com0, com1 = 0.0, None, None
-    t0 = time.perf_counter()
+    clock = Clock()
     for k in range(steps):
         phi_r, phi_r_dot, _ = joint_reference(g, np.array([[k * dt, (k + 1) * dt]]), n)
         data.ctrl[lay.kp_ctrl] = (phi_r[0, 1] - phi_r[0, 0]) / dt
@@ -159,22 +234,29 @@ def python_loop(ground: str, gait: np.ndarray, steps: int, measured_end: int, si
             com0 = s[lay.com].copy()
         if k == measured_end:
             com1 = s[lay.com].copy()
-    seconds = time.perf_counter() - t0
+    seconds = np.array(clock.read())
     speed = float(np.hypot(*(com1 - com0))) / (2 * half * dt) if com1 is not None else math.nan
-    return seconds, power / (2 * half), speed
+    return seconds, (power / (2 * half), speed)
+
+
+def take_plan(plan: EnginePlan, i: int) -> EnginePlan:
+    """Gait i of a plan as a plan of one."""
+    sl = slice(i, i + 1)
+    return EnginePlan(plan.gaits[sl], plan.y0[sl], plan.dt[sl], plan.half[sl], plan.settle[sl], 0)
 
 
 def run_ivp(gaits: np.ndarray, robot: Robot, sim: Simulation) -> tuple[np.ndarray, np.ndarray,
                                                                          np.ndarray]:
-    """(B,) seconds (warm start included), power W and speed m/s from simulate_ivp."""
-    sec, power, speed = (np.empty(len(gaits)) for _ in range(3))
+    """(B, 2) wall and CPU seconds (warm start included), (B,) power W and speed m/s."""
+    sec, power, speed = np.empty((len(gaits), 2)), np.empty(len(gaits)), np.empty(len(gaits))
     for b, g in enumerate(gaits):
-        t0 = time.perf_counter()
-        y0 = integrate.warm_start(g[None, :], robot)[0]
+        clock = Clock()
+        start = integrate.warm_start(g[None, :], robot)
+        y0 = (start[0] if isinstance(start, tuple) else start)[0]  # (y0, ratio) or y0
         out = integrate.simulate_ivp(g, y0, robot, controller=Controller(),
                                      t_measure=sim.settle_time, cycles=1,
                                      rtol=IVP_RTOL, atol=IVP_ATOL)
-        sec[b] = time.perf_counter() - t0
+        sec[b] = clock.read()
         power[b], speed[b] = out["power"], out["speed"]
     return sec, power, speed
 
@@ -182,7 +264,7 @@ def run_ivp(gaits: np.ndarray, robot: Robot, sim: Simulation) -> tuple[np.ndarra
 # --- where time goes inside evaluate ------------------------------------------------
 
 class Stopwatch:
-    """Accumulated wall time of wrapped functions, s."""
+    """Accumulated CPU time (process, all threads) of wrapped functions, s."""
 
     def __init__(self) -> None:
         self.totals: dict[str, float] = {}
@@ -190,11 +272,11 @@ class Stopwatch:
 
     def wrap(self, name: str, fn: Callable) -> Callable:
         def timed_fn(*args, **kwargs):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             try:
                 return fn(*args, **kwargs)
             finally:
-                self.totals[name] = self.totals.get(name, 0.0) + time.perf_counter() - t0
+                self.totals[name] = self.totals.get(name, 0.0) + time.process_time() - t0
                 self.calls[name] = self.calls.get(name, 0) + 1
         return timed_fn
 
@@ -222,6 +304,8 @@ def instrumented(sw: Stopwatch) -> Iterator[None]:
         (mujoco_backend, "_pool", lambda nthread: _TimedPool(real_pool(nthread), sw)),
         (measure.CycleMeter, "add", sw.wrap("CycleMeter.add", measure.CycleMeter.add)),
     ]
+    # Only what exists: the engine is refactored while this script is kept.
+    patches = [(obj, name, new) for obj, name, new in patches if hasattr(obj, name)]
     saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
     try:
         for obj, name, new in patches:
@@ -233,12 +317,12 @@ def instrumented(sw: Stopwatch) -> Iterator[None]:
 
 
 def breakdown(gaits: np.ndarray, **options: Any) -> dict[str, float]:
-    """Seconds per stage of one evaluate call; 'python reduction' is the rest of the backend."""
+    """CPU seconds per stage of one evaluate call; 'python reduction' is the rest of simulate."""
     sw = Stopwatch()
     with instrumented(sw):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         evaluate(gaits, **options)
-        total = time.perf_counter() - t0
+        total = time.process_time() - t0
     out = {"evaluate total": total, **sw.totals}
     if options.get("backend") == "mujoco":
         inner = sum(sw.totals.get(k, 0.0) for k in (
@@ -257,68 +341,110 @@ def rel_err(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.abs(np.asarray(x, float) - ref) / np.abs(ref)
 
 
+def _fast_rel(v: np.ndarray, ref: np.ndarray) -> float | None:
+    """Max relative speed error over gaits faster than FAST_SPEED (None if there are none)."""
+    fast = np.abs(ref) >= FAST_SPEED
+    return float(np.nanmax(rel_err(v[fast], ref[fast]))) if fast.any() else None
+
+
 def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
+    """Run every measurement; returns a JSON-ready dict (see :func:`markdown`)."""
     robot, sim = Robot(), Simulation()
     probes = np.array([[math.radians(PROBE_DEG[0]), math.radians(PROBE_DEG[1]), w]
                        for w in OMEGAS])
     grid = report_grid()
     sample = grid[np.random.default_rng(seed).choice(len(grid), plan.sample, replace=False)]
-    err_set = np.concatenate([probes, sample[:plan.error_sample]])
+    ep = list(plan.error_probes)
+    # Error sets: the chosen probes, then the first gaits of the sample.
+    err_sets = {"mujoco": np.concatenate([probes[ep], sample[:plan.error_sample]]),
+                "analytic": np.concatenate([probes[ep], sample[:plan.analytic_error_sample]])}
+    load_start = os.getloadavg()
 
     log("warm-up (compile and calibrate each model)")
+    cheap = Simulation(settle_time=0.0, max_cycles=1)
     for ground in GROUNDS:
-        evaluate(probes[2:], backend="mujoco", ground=ground, nthread=1)
-    evaluate(probes[2:], backend="analytic")
+        evaluate(probes[2:], backend="mujoco", ground=ground, sim=cheap, nthread=1)
+    evaluate(probes[2:], backend="analytic", sim=cheap)
     evaluate(probes[2:], backend="kinematic")
 
-    log(f"tight references on {len(err_set)} gaits")
     ref: dict[str, Evaluation] = {}
     ref_seconds: dict[str, float] = {}
+
+    def reference(key: str, gaits: np.ndarray, **options: Any) -> None:
+        log(f"  {key} at TIGHT on {len(gaits)} gaits")
+        clock = Clock()
+        ref[key] = evaluate(gaits, sim=TIGHT, **options)
+        ref_seconds[key] = clock.read()[0]
+        log(f"  ... {ref_seconds[key]:.1f} s wall")
+
+    log("tight references")
     for ground in GROUNDS:
-        t0 = time.perf_counter()
-        ref[ground] = evaluate(err_set, backend="mujoco", ground=ground, sim=TIGHT, nthread=2)
-        ref_seconds[f"mujoco {ground}"] = time.perf_counter() - t0
-        log(f"  mujoco {ground} TIGHT: {ref_seconds[f'mujoco {ground}']:.1f} s")
+        reference(ground, err_sets["mujoco"], backend="mujoco", ground=ground, nthread=2)
     if plan.analytic_tight:
-        t0 = time.perf_counter()
-        ref["analytic"] = evaluate(err_set, backend="analytic", sim=TIGHT)
-        ref_seconds["analytic"] = time.perf_counter() - t0
-        log(f"  analytic TIGHT: {ref_seconds['analytic']:.1f} s")
+        reference("analytic", err_sets["analytic"], backend="analytic")
         ref_note = "analytic model at TIGHT"
+        k = len(err_sets["analytic"])
+        v = ref["viscous"].take(np.arange(k))
+        cross = {"power": float(np.nanmax(rel_err(v.power, ref["analytic"].power))),
+                 "speed": float(np.nanmax(rel_err(v.speed, ref["analytic"].speed))), "gaits": k}
     else:
-        ref["analytic"] = ref["viscous"]
+        ref["analytic"] = ref["viscous"].take(np.arange(len(err_sets["analytic"])))
         ref_note = "MuJoCo viscous at TIGHT (stand-in for the analytic model at TIGHT, --quick)"
-    references = {k: {"power": v.power.tolist(), "speed": v.speed.tolist(),
+        cross = None
+    references = {k: {"gaits_deg": _deg(v.gaits), "power": v.power.tolist(),
+                      "speed": v.speed.tolist(), "cycles": v.cycles.tolist(),
                       "status": v.status.tolist()} for k, v in ref.items()}
-    cross = None
-    if plan.analytic_tight:
-        cross = {"power": float(np.nanmax(rel_err(ref["viscous"].power, ref["analytic"].power))),
-                 "speed": float(np.nanmax(rel_err(ref["viscous"].speed, ref["analytic"].speed)))}
 
     rows: list[dict] = []
 
-    def add_row(method: str, ground: str, probe_s, sample_s, n_sample, power, speed,
-                ref_key: str, steps_probe=None, steps_sample=None, status=None) -> dict:
-        r = ref[ref_key]
-        n = len(power)
-        pe = rel_err(power, r.power[:n]) if n else np.full(len(OMEGAS), np.nan)
-        se = rel_err(speed, r.speed[:n]) if n else np.full(len(OMEGAS), np.nan)
+    def add_row(method: str, ground: str, probe: np.ndarray, sample_s: np.ndarray | None,
+                n_sample: int, values: tuple | None, ref_key: str,
+                steps_sample: float | None = None, status: Evaluation | None = None) -> dict:
+        """probe: (3, 2) wall, CPU s per probe gait; sample_s: (2,) wall, CPU s per gait;
+        values: (probe power (3,), probe speed (3,), sample power, sample speed) or None."""
         row = {
             "method": method, "ground": ground,
-            "s_per_gait_probe": [float(x) for x in probe_s],
-            "s_per_gait_sample": None if sample_s is None else float(sample_s),
+            "wall_s_probe": [float(x) for x in probe[:, 0]],
+            "cpu_s_probe": [float(x) for x in probe[:, 1]],
+            "wall_s_per_gait_sample": None if sample_s is None else float(sample_s[0]),
+            "cpu_s_per_gait_sample": None if sample_s is None else float(sample_s[1]),
             "n_sample": n_sample,
-            "full_grid_h": None if sample_s is None else float(sample_s) * GRID_POINTS / 3600,
+            "full_grid_core_h":
+                None if sample_s is None else float(sample_s[1]) * GRID_POINTS / 3600,
             "steps_per_gait_sample": steps_sample,
-            "steps_probe": steps_probe,
-            "power_err_probe": pe[:len(OMEGAS)].tolist(), "speed_err_probe": se[:len(OMEGAS)].tolist(),
-            "power_err_max": float(np.nanmax(pe)) if n else None,
-            "speed_err_max": float(np.nanmax(se)) if n else None,
-            "n_err": int(n),
-            "status": None if status is None else list(status),
+            "power_err_probe": [None] * len(OMEGAS), "speed_err_probe": [None] * len(OMEGAS),
+            "power_err_max": None, "speed_err_max": None, "n_err": 0,
+            "status": None if status is None else
+            {str(k): int(c) for k, c in zip(*np.unique(status.status, return_counts=True))},
         }
+        if values is not None:
+            r = ref[ref_key]
+            probe_p, probe_v, sample_p, sample_v = (np.asarray(x, float) for x in values)
+            n_s = min(len(sample_p), len(r) - len(ep))
+            p = np.concatenate([probe_p[ep], sample_p[:n_s]])
+            v = np.concatenate([probe_v[ep], sample_v[:n_s]])
+            pe = rel_err(p, r.power[:len(p)])
+            se = np.abs(v - r.speed[:len(v)])  # m/s: some gaits barely move, so not relative
+            for j, i in enumerate(ep):
+                row["power_err_probe"][i], row["speed_err_probe"][i] = float(pe[j]), float(se[j])
+            row.update(power_err_max=float(np.nanmax(pe)), speed_err_max=float(np.nanmax(se)),
+                       n_err=len(pe), power=p.tolist(), speed=v.tolist(),
+                       speed_rel_err_max_fast=_fast_rel(v, r.speed[:len(v)]))
         rows.append(row)
         return row
+
+    def probe_runs(fn: Callable[[int], Any]) -> tuple[np.ndarray, list]:
+        times, outs = np.empty((len(OMEGAS), 2)), []
+        for i in range(len(OMEGAS)):
+            wall, cpu, out = timed(lambda: fn(i), plan)
+            times[i] = wall, cpu
+            outs.append(out)
+        return times, outs
+
+    def sample_run(fn: Callable[[], Any]) -> tuple[np.ndarray, Any]:
+        clock = Clock()
+        out = fn()
+        return np.array(clock.read()) / len(sample), out
 
     speedup: dict[str, dict] = {}
     steps_info: dict[str, dict] = {}
@@ -326,87 +452,75 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
         log(f"mujoco {ground}: engine")
         eng = {}
         for nthread in (1, 2):
-            probe_t, probe_ev = [], []
-            for i in range(len(OMEGAS)):
-                t, ev = timed(lambda: evaluate(probes[i:i + 1], backend="mujoco", ground=ground,
-                                               nthread=nthread), plan)
-                probe_t.append(t)
-                probe_ev.append(ev)
-            t0 = time.perf_counter()
-            sev = evaluate(sample, backend="mujoco", ground=ground, nthread=nthread)
-            sample_t = time.perf_counter() - t0
-            eng[nthread] = (probe_t, Evaluation.concatenate(probe_ev), sample_t, sev)
-        probe_ev, sev = eng[1][1], eng[1][3]
-        steps_probe = engine_steps(probe_ev, sim)
-        steps_sample = engine_steps(sev, sim)
-        power = np.concatenate([probe_ev.power, sev.power[:plan.error_sample]])
-        speed = np.concatenate([probe_ev.speed, sev.speed[:plan.error_sample]])
-        status = np.unique(sev.status, return_counts=True)
+            def run(G, nthread=nthread):
+                return recorded_evaluate(G, ground=ground, nthread=nthread)
+            probe_t, probe_out = probe_runs(lambda i: run(probes[i:i + 1]))
+            sample_t, sample_out = sample_run(lambda: run(sample))
+            eng[nthread] = (probe_t, probe_out, sample_t, sample_out)
+        probe_ev = Evaluation.concatenate([ev for ev, _ in eng[1][1]])
+        probe_plans = [p for _, p in eng[1][1]]
+        sev, splan = eng[1][3]
+        steps_probe = np.concatenate([p.steps(ev) for ev, p in eng[1][1]])
+        steps_sample = splan.steps(sev)
+        values = (probe_ev.power, probe_ev.speed, sev.power, sev.speed)
         for nthread in (1, 2):
             probe_t, _, sample_t, _ = eng[nthread]
             add_row(f"engine {nthread} thread{'s' if nthread > 1 else ''}", ground, probe_t,
-                    sample_t / len(sample), len(sample), power, speed, ground,
-                    steps_probe.tolist(), float(steps_sample.mean()),
-                    status=[f"{s}: {c}" for s, c in zip(*status)])
-        speedup[ground] = {"sample": eng[1][2] / eng[2][2],
-                           "probes": [a / b for a, b in zip(eng[1][0], eng[2][0])]}
+                    sample_t, len(sample), values, ground, float(steps_sample.mean()), sev)
+        speedup[ground] = {"sample": float(eng[1][2][0] / eng[2][2][0]),
+                           "probes": (eng[1][0][:, 0] / eng[2][0][:, 0]).tolist()}
 
         log(f"mujoco {ground}: bare mj_step and python loop")
-        bare_probe = [timed(lambda: bare_steps(ground, probes[i:i + 1], steps_probe[i:i + 1],
-                                               sim, robot)[0], plan)[0] for i in range(len(OMEGAS))]
-        bare_sample = bare_steps(ground, sample, steps_sample, sim, robot)
-        bare_us = 1e6 * bare_sample.sum() / steps_sample.sum()
-        add_row("bare mj_step (floor)", ground, bare_probe, bare_sample.mean(), len(sample),
-                np.full(0, np.nan), np.full(0, np.nan), ground, steps_probe.tolist(),
+        bare_probe = np.array([repeat_inner(lambda: (bare_steps(
+            ground, probe_plans[i], steps_probe[i:i + 1], robot)[0], None), plan)[0]
+            for i in range(len(OMEGAS))])
+        bare_sample = bare_steps(ground, splan, steps_sample, robot)
+        bare_us = 1e6 * bare_sample[:, 1].sum() / steps_sample.sum()
+        add_row("bare mj_step (floor)", ground, bare_probe, bare_sample.mean(axis=0), len(sample),
+                None, ground, float(steps_sample.mean()))
+        loop = []
+        for i, p in enumerate(probe_plans):
+            end = int(p.settle[0] + round(2 * probe_ev.cycles[i]) * p.half[0])
+            loop.append(repeat_inner(lambda: python_loop(ground, p, int(steps_probe[i]), end,
+                                                         robot), plan))
+        loop_t = np.array([t for t, _ in loop])
+        loop_us = 1e6 * loop_t[:, 1] / steps_probe
+        # The loop runs single gaits only; its sample figure is its CPU cost per step
+        # times the engine's steps on the sample.
+        est = float(np.median(loop_us)) * 1e-6 * steps_sample.mean()
+        add_row("python loop (sample est.)", ground, loop_t, np.array([math.nan, est]), 0,
+                ([o[0] for _, o in loop], [o[1] for _, o in loop], [], []), ground,
                 float(steps_sample.mean()))
-        _, half, settle = mujoco_backend.step_plan(probes, sim)
-        loop_t, loop_p, loop_v = [], [], []
-        for i in range(len(OMEGAS)):
-            end = int(settle[i] + round(2 * probe_ev.cycles[i]) * half[i])
-            t, (sec, p, v) = timed(lambda: python_loop(ground, probes[i], int(steps_probe[i]), end,
-                                                       sim, robot), plan)
-            loop_t.append(sec)
-            loop_p.append(p)
-            loop_v.append(v)
-        loop_us = 1e6 * np.array(loop_t) / steps_probe
-        # The loop runs single gaits only; its sample figure is its cost per step times the
-        # engine's steps on the sample.
-        add_row("python loop (est. on sample)", ground, loop_t,
-                float(np.median(loop_us)) * 1e-6 * steps_sample.mean(), len(sample),
-                np.array(loop_p), np.array(loop_v), ground, steps_probe.tolist(),
-                float(steps_sample.mean()))
-        steps_info[ground] = {"bare_us_per_step": bare_us, "python_loop_us_per_step": loop_us.tolist()}
+        steps_info[ground] = {
+            "bare_us_per_step": bare_us, "python_loop_us_per_step": loop_us.tolist(),
+            "engine_steps_probe": steps_probe.tolist(),
+            "engine_dt_probe": [float(p.dt[0]) for p in probe_plans],
+            "engine_dt_sample": {"min": float(splan.dt.min()), "median": float(np.median(splan.dt)),
+                                 "max": float(splan.dt.max())},
+            "rollout_steps_sample": splan.rollout_steps,
+            "estimated_steps_sample": int(steps_sample.sum()),
+        }
         for r in rows:
-            if r["ground"] != ground:
-                continue
-            per_step = r["s_per_gait_sample"] * 1e6 / r["steps_per_gait_sample"]
-            r["us_per_step_sample"] = per_step
-            r["overhead_vs_bare"] = per_step / bare_us
+            if r["ground"] == ground:
+                per_step = r["cpu_s_per_gait_sample"] * 1e6 / r["steps_per_gait_sample"]
+                r["cpu_us_per_step_sample"] = per_step
+                r["overhead_vs_bare"] = per_step / bare_us
 
     log("analytic: solve_ivp")
     ivp_set = np.concatenate([probes, sample[:plan.ivp_sample]])
     ivp_t, ivp_p, ivp_v = run_ivp(ivp_set, robot, sim)
-    n_err = len(OMEGAS) + min(plan.ivp_sample, plan.error_sample)
-    add_row("solve_ivp DOP853 rtol 1e-6", "-", ivp_t[:len(OMEGAS)],
-            ivp_t[len(OMEGAS):].mean() if plan.ivp_sample else None, plan.ivp_sample,
-            ivp_p[:n_err], ivp_v[:n_err], "analytic")
+    k = len(OMEGAS)
+    add_row(f"solve_ivp DOP853 rtol {IVP_RTOL:g}", "-", ivp_t[:k],
+            ivp_t[k:].mean(axis=0) if plan.ivp_sample else None, plan.ivp_sample,
+            (ivp_p[:k], ivp_v[:k], ivp_p[k:], ivp_v[k:]), "analytic")
 
     for backend in ("analytic", "kinematic"):
         log(f"{backend} backend")
-        probe_t, probe_ev = [], []
-        for i in range(len(OMEGAS)):
-            t, ev = timed(lambda: evaluate(probes[i:i + 1], backend=backend), plan)
-            probe_t.append(t)
-            probe_ev.append(ev)
+        probe_t, probe_ev = probe_runs(lambda i: evaluate(probes[i:i + 1], backend=backend))
         probe_ev = Evaluation.concatenate(probe_ev)
-        t0 = time.perf_counter()
-        sev = evaluate(sample, backend=backend)
-        sample_t = time.perf_counter() - t0
-        status = np.unique(sev.status, return_counts=True)
-        add_row(f"{backend} backend", "-", probe_t, sample_t / len(sample), len(sample),
-                np.concatenate([probe_ev.power, sev.power[:plan.error_sample]]),
-                np.concatenate([probe_ev.speed, sev.speed[:plan.error_sample]]), "analytic",
-                status=[f"{s}: {c}" for s, c in zip(*status)])
+        sample_t, sev = sample_run(lambda: evaluate(sample, backend=backend))
+        add_row(f"{backend} backend", "-", probe_t, sample_t, len(sample),
+                (probe_ev.power, probe_ev.speed, sev.power, sev.speed), "analytic", status=sev)
 
     log("breakdown of evaluate on the sample")
     stages = {f"mujoco {g}": breakdown(sample, backend="mujoco", ground=g, nthread=1)
@@ -418,14 +532,20 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
         "machine": {
             "cpus": os.cpu_count(), "cpu": _cpu_name(), "python": platform.python_version(),
             "mujoco": mujoco.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "loadavg_start": list(load_start), "loadavg_end": list(os.getloadavg()),
         },
         "plan": dataclasses.asdict(plan), "seed": seed,
-        "probes_deg": [[PROBE_DEG[0], PROBE_DEG[1], w] for w in OMEGAS],
-        "sample_deg": np.column_stack([np.degrees(sample[:, :2]), sample[:, 2]]).round(6).tolist(),
-        "reference": ref_note, "reference_seconds": ref_seconds, "references": references,
+        "simulation": dataclasses.asdict(sim), "tight": dataclasses.asdict(TIGHT),
+        "probes_deg": _deg(probes), "sample_deg": _deg(sample),
+        "reference": ref_note, "reference_wall_s": ref_seconds, "references": references,
         "tight_cross_check": cross,
-        "rows": rows, "thread_speedup": speedup, "steps": steps_info, "breakdown_s": stages,
+        "rows": rows, "thread_speedup_wall": speedup, "steps": steps_info,
+        "breakdown_cpu_s": stages,
     }
+
+
+def _deg(gaits: np.ndarray) -> list:
+    return np.column_stack([np.degrees(gaits[:, :2]), gaits[:, 2]]).round(6).tolist()
 
 
 def _cpu_name() -> str:
@@ -446,48 +566,69 @@ def _fmt(x: float | None, spec: str = ".3g") -> str:
 
 
 def markdown(result: dict) -> str:
+    """The results as markdown: the main table, speed-ups, step costs and the breakdown."""
     m = result["machine"]
+    la0, la1 = m["loadavg_start"][0], m["loadavg_end"][0]
     lines = [
         f"Machine: {m['cpus']} cores, {m['cpu']}; Python {m['python']}, MuJoCo {m['mujoco']}, "
-        f"numpy {m['numpy']}, scipy {m['scipy']}.",
+        f"numpy {m['numpy']}, scipy {m['scipy']}. 1-min load average {la0:.1f} at start, "
+        f"{la1:.1f} at end (above {m['cpus']} means other processes shared the cores: CPU "
+        "times are much less affected than wall times and the 2-thread speed-up).",
         f"Probes: alpha {PROBE_DEG[0]:g} deg, beta {PROBE_DEG[1]:g} deg, omega "
-        f"{', '.join(f'{w:g}' for w in OMEGAS)} rad/s, each a batch of one. Sample: "
-        f"{result['plan']['sample']} grid gaits (seed {result['seed']}) as one batch; "
-        f"full grid = sample cost per gait x {GRID_POINTS} (extrapolated).",
-        f"Errors: max relative error over {len(OMEGAS)} probes + {result['plan']['error_sample']} "
-        f"sample gaits against TIGHT (MuJoCo rows: MuJoCo at TIGHT on the same ground; "
-        f"others: {result['reference']}).",
+        f"{', '.join(f'{w:g}' for w in OMEGAS)} rad/s, each a batch of one (CPU s, median of up "
+        f"to {result['plan']['repeats']} runs when a run takes < {result['plan']['cheap_s']:g} s). "
+        f"Sample: {result['plan']['sample']} grid gaits (seed {result['seed']}) as one batch; "
+        f"full grid = sample CPU s per gait x {GRID_POINTS} (extrapolated, core-hours).",
+        "Errors: max relative error against TIGHT over the probes at omega "
+        f"{', '.join(f'{OMEGAS[i]:g}' for i in result['plan']['error_probes'])} rad/s plus the "
+        f"first sample gaits: {result['plan']['error_sample']} for the MuJoCo rows (MuJoCo at "
+        f"TIGHT on the same ground), {result['plan']['analytic_error_sample']} for the others "
+        f"({result['reference']}; solve_ivp: at most {result['plan']['ivp_sample']}); n in the "
+        "last column.",
         "",
-        "| method | ground | s/gait w=0.5 | w=2 | w=5 | s/gait sample | full grid (h, est.) "
-        "| steps/gait | us/step | overhead vs bare | power err | speed err |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| method | ground | CPU s/gait w=0.5 | w=2 | w=5 | CPU s/gait sample | wall s/gait sample "
+        "| full grid (core-h, est.) | steps/gait | CPU us/step | overhead vs bare "
+        "| power rel err | speed err (m/s) | speed rel err (v > 0.1 m/s) | n |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["rows"]:
-        p = r["s_per_gait_probe"]
+        p = r["cpu_s_probe"]
         has_err = r["n_err"] > 0
         lines.append(
             f"| {r['method']} | {r['ground']} | {_fmt(p[0])} | {_fmt(p[1])} | {_fmt(p[2])} "
-            f"| {_fmt(r['s_per_gait_sample'])} | {_fmt(r['full_grid_h'])} "
-            f"| {_fmt(r['steps_per_gait_sample'], '.0f')} | {_fmt(r.get('us_per_step_sample'))} "
-            f"| {_fmt(r.get('overhead_vs_bare'))} "
+            f"| {_fmt(r['cpu_s_per_gait_sample'])} | {_fmt(r['wall_s_per_gait_sample'])} "
+            f"| {_fmt(r['full_grid_core_h'])} "
+            f"| {_fmt(r['steps_per_gait_sample'], '.0f')} "
+            f"| {_fmt(r.get('cpu_us_per_step_sample'))} | {_fmt(r.get('overhead_vs_bare'))} "
             f"| {_fmt(r['power_err_max'] if has_err else None, '.1e')} "
-            f"| {_fmt(r['speed_err_max'] if has_err else None, '.1e')} |"
+            f"| {_fmt(r['speed_err_max'] if has_err else None, '.1e')} "
+            f"| {_fmt(r.get('speed_rel_err_max_fast'), '.1e')} | {r['n_err']} |"
         )
     lines.append("")
-    for g, s in result["thread_speedup"].items():
-        lines.append(f"2-thread speed-up, mujoco {g}: {s['sample']:.2f}x on the sample "
+    for g, s in result["thread_speedup_wall"].items():
+        lines.append(f"2-thread speed-up (wall), mujoco {g}: {s['sample']:.2f}x on the sample "
                      f"(single-gait probes: {', '.join(f'{x:.2f}' for x in s['probes'])}).")
     for g, s in result["steps"].items():
-        lines.append(f"mujoco {g}: bare mj_step {s['bare_us_per_step']:.1f} us/step; python loop "
-                     f"{', '.join(f'{x:.1f}' for x in s['python_loop_us_per_step'])} us/step.")
+        lines.append(f"mujoco {g}: bare mj_step {s['bare_us_per_step']:.1f} CPU us/step; python "
+                     f"loop {', '.join(f'{x:.1f}' for x in s['python_loop_us_per_step'])} "
+                     f"CPU us/step (probes); engine steps on the probes "
+                     f"{', '.join(str(x) for x in s['engine_steps_probe'])} at dt "
+                     f"{', '.join(f'{x * 1e3:.3g}' for x in s['engine_dt_probe'])} ms; sample dt "
+                     f"{s['engine_dt_sample']['min'] * 1e3:.3g}-"
+                     f"{s['engine_dt_sample']['max'] * 1e3:.3g}"
+                     f" ms; sample steps {s['estimated_steps_sample']} (rollouts counted "
+                     f"{s['rollout_steps_sample']}).")
+    for r in result["rows"]:
+        if r["status"] and any(k != "ok" for k in r["status"]):
+            lines.append(f"{r['method']} {r['ground']} sample status: {r['status']}.")
     if result["tight_cross_check"]:
         c = result["tight_cross_check"]
         lines.append(f"Tight references: MuJoCo viscous vs analytic at TIGHT differ by at most "
-                     f"{c['power']:.1e} (power), {c['speed']:.1e} (speed).")
-    lines.append("Tight reference cost: " + ", ".join(
-        f"{k} {v:.0f} s" for k, v in result["reference_seconds"].items()))
-    lines += ["", "Where the time goes (one evaluate call on the sample, nthread=1, s):", ""]
-    stages = result["breakdown_s"]
+                     f"{c['power']:.1e} (power), {c['speed']:.1e} (speed) on {c['gaits']} gaits.")
+    lines.append("Tight reference cost (wall): " + ", ".join(
+        f"{k} {v:.0f} s" for k, v in result["reference_wall_s"].items()))
+    lines += ["", "Where the time goes (one evaluate call on the sample, nthread=1, CPU s):", ""]
+    stages = result["breakdown_cpu_s"]
     names = sorted({k for v in stages.values() for k in v}, key=_stage_order)
     lines.append("| stage | " + " | ".join(stages) + " |")
     lines.append("|---|" + "---|" * len(stages))

@@ -215,6 +215,8 @@ def _check_options(options: Mapping[str, Any]) -> None:
                 f"pass only {', '.join(_OPTIONS)}"
             )
         if name not in _OPTIONS:
-            raise ParameterError(f"unknown evaluate option {name!r}; allowed: {', '.join(_OPTIONS)}")
+            raise ParameterError(
+                f"unknown evaluate option {name!r}; allowed: {', '.join(_OPTIONS)}"
+            )
     check_backend(options.get("backend", "mujoco"))
     check_ground(options.get("ground", "contact"))
