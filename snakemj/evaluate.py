@@ -37,6 +37,9 @@ from snakemj.mjcf_model import check_ground
 from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
 
 BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
+# Bumped whenever evaluate() returns different numbers for the same settings
+# (stored results keyed on settings alone would otherwise be silently stale).
+RESULTS_REVISION = 2
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "cycles",

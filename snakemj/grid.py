@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snakemj.evaluate import FIELDS, check_backend, evaluate
+from snakemj.evaluate import FIELDS, RESULTS_REVISION, check_backend, evaluate
 from snakemj.mjcf_model import check_ground
 from snakemj.params import Controller, ParameterError, Robot, SearchSpace, Simulation
 from snakemj.pareto import front_indices
@@ -219,6 +219,7 @@ def settings_dict(
     """
     return {
         "model": "snakemj serpenoid snake (report eqs. 4-23)",
+        "revision": RESULTS_REVISION,
         "grid": dataclasses.asdict(spec),
         "backend": backend,
         "ground": ground if backend == "mujoco" else "viscous",

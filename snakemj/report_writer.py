@@ -204,6 +204,7 @@ def render_markdown(summary: Mapping[str, object]) -> str:
     lines += _study_md(cases)
     lines += _counts_md(cases)
     lines += _spread_md(cases)
+    lines += _drift_md(cases)
     lines += _compare_md(cases, cfg)
     lines += _timing_md(summary.get("wall_time_s", {}))
     outputs = summary.get("outputs", {})
@@ -361,6 +362,20 @@ def _spread_md(cases) -> list[str]:
                        f"{_fmt(m['mse']['std'])} | {_fmt(m['hv']['mean'])} +- "
                        f"{_fmt(m['hv']['std'])} | {_fmt(s['mean'])} +- {_fmt(s['std'])} |")
     out += ["", "The report shows one seed and states that other seeds 'do not vary much'.", ""]
+    return out
+
+
+def _drift_md(cases) -> list[str]:
+    out = ["## Lateral drift (beyond the report)", "",
+           "| friction | median lateral/forward speed over the grid | max along the front |",
+           "|---|---|---|"]
+    for f, c in cases.items():
+        d = c["drift"]
+        out.append(f"| {f} | {_fmt(d['grid_median_lateral_over_speed'])} | "
+                   f"{_fmt(d['front_max_lateral_over_speed'])} |")
+    out += ["", "Speed is |CoM displacement| per cycle along the mean heading; the lateral part "
+            "is the component normal to it. Gaits slower than 5 % of the top speed are left "
+            "out (the ratio is meaningless near v = 0).", ""]
     return out
 
 

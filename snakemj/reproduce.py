@@ -654,16 +654,25 @@ def summarise(config: ReproduceConfig, cases: Mapping[str, CaseResult]) -> dict:
 
 
 def _drift(grid: GridData) -> dict:
-    """Lateral drift (m/s) relative to speed along the known front and over the grid."""
+    """Lateral drift relative to forward speed, over the grid and along its front.
+
+    Only gaits faster than 5 % of the grid's top speed count: near v = 0 the ratio is
+    meaningless.
+    """
     lat = np.abs(grid.fields["lateral_speed"]).ravel()
     v = np.abs(grid.speed).ravel()
-    ok = np.isfinite(lat) & np.isfinite(v) & (v > 1e-6)
+    finite = np.isfinite(lat) & np.isfinite(v)
+    moving = finite & (v > 0.05 * np.max(v[finite], initial=0.0))
     idx = front_indices(grid.power.ravel(), grid.speed.ravel())
-    on_front = idx[ok[idx]]
-    ratio = lat[ok] / v[ok]
-    return {"grid_median_lateral_over_speed": float(np.median(ratio)) if ratio.size else None,
-            "front_max_lateral_over_speed":
-                float(np.max(lat[on_front] / v[on_front])) if on_front.size else None}
+    on_front = idx[moving[idx]]
+    ratio = lat[moving] / v[moving]
+    return {
+        "grid_median_lateral_over_speed": float(np.median(ratio)) if ratio.size else None,
+        "grid_max_lateral_over_speed": float(np.max(ratio)) if ratio.size else None,
+        "front_max_lateral_over_speed":
+            float(np.max(lat[on_front] / v[on_front])) if on_front.size else None,
+        "min_speed_counted": float(0.05 * np.max(v[finite], initial=0.0)),
+    }
 
 
 def _compare(backend: str | None, case: CaseResult, ref: np.ndarray) -> dict:
