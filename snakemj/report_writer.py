@@ -199,7 +199,7 @@ def render_markdown(summary: Mapping[str, object]) -> str:
         "",
     ]
     lines += _table1_md(cases)
-    lines += _slopes_md(cases)
+    lines += _slopes_md(cases, cfg["grid"]["space"]["omega"])
     lines += _ranges_md(cases)
     lines += _study_md(cases)
     lines += _counts_md(cases)
@@ -243,24 +243,36 @@ def _table1_md(cases) -> list[str]:
     return out
 
 
-def _slopes_md(cases) -> list[str]:
+def _slopes_md(cases, omega_bounds: Sequence[float]) -> list[str]:
+    lo, hi = omega_bounds
     out = ["## Slope of omega against v_x along the front (figs. 7, 13)", "",
            "| friction | grid front | PA (seed 0) | report PA | AS (seed 0) | report AS | "
-           "literature [8] |", "|---|---|---|---|---|---|---|"]
+           "literature [8] | interior: grid / PA / AS |", "|---|---|---|---|---|---|---|---|"]
     notes = []
     for f, c in cases.items():
         s = c["slopes"]
         pa, as_ = s["PA"][0], s["AS"][0]
         rp, ra = REPORT["slope"]["PA"].get(f), REPORT["slope"]["AS"].get(f)
+        i = s.get("interior", {})
+        interior = " / ".join(_fmt(v) for v in (i.get("grid"), (i.get("PA") or [None])[0],
+                                                (i.get("AS") or [None])[0]))
         out.append(f"| {f} | {_fmt(s['grid'])} | {_fmt(pa)} | {rp} | {_fmt(as_)} | {ra} | "
-                   f"{REPORT['slope']['literature'].get(f)} |")
+                   f"{REPORT['slope']['literature'].get(f)} | {interior} |")
         for name, ours, theirs in (("PA", pa, rp), ("AS", as_, ra)):
             r = _rel(ours, theirs) if theirs else None
             if r is not None and abs(r) > SLOPE_RTOL:
                 notes.append(f"{f} {name} {_fmt(ours)} vs {theirs} ({100 * r:+.1f} %)")
     out.append("")
     out.append("The slope is d(omega)/d(v_x), (rad/s)/(m/s), fitted by least squares with v_x "
-               "as the abscissa (NOTES.md).")
+               "as the abscissa (NOTES.md). 'Interior' leaves out the front points that sit on "
+               f"omega's bounds ({lo:g} or {hi:g} rad/s): beyond the speed reached at omega = "
+               f"{hi:g} rad/s the front goes on by raising alpha at the bound, and below that "
+               f"at {lo:g} rad/s by lowering it, which flattens a fit over the whole front. "
+               "Points on the "
+               "bounds (seed 0): " + "; ".join(
+                   f"{f} " + ", ".join(f"{k} {v}" for k, v in
+                                       c["slopes"].get("points_on_omega_bounds", {}).items())
+                   for f, c in cases.items()) + ".")
     if notes:
         out.append("Slopes differing by more than 5 %: " + "; ".join(notes) + ". The slope is "
                    "the inverse of the distance travelled per radian of gait phase at the "

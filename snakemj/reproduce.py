@@ -575,9 +575,19 @@ def design_ranges(X: np.ndarray) -> dict:
     return out
 
 
-def _slope(X: np.ndarray, speed: np.ndarray) -> float | None:
+_BOUND_TOL = 0.01  # rad/s: a front point this close to an omega bound counts as on it
+
+
+def _slope(X: np.ndarray, speed: np.ndarray, *, interior: SearchSpace | None = None
+           ) -> float | None:
+    """d(omega)/d(v_x) along a front; with ``interior``, only points off its omega bounds."""
+    X, speed = np.asarray(X).reshape(-1, 3), np.asarray(speed)
+    if interior is not None:
+        lo, hi = interior.omega
+        keep = (X[:, 2] > lo + _BOUND_TOL) & (X[:, 2] < hi - _BOUND_TOL)
+        X, speed = X[keep], speed[keep]
     try:
-        return front_slope(np.asarray(X)[:, 2], np.asarray(speed))
+        return front_slope(X[:, 2], speed)
     except ParameterError:
         return None
 
@@ -623,6 +633,19 @@ def summarise(config: ReproduceConfig, cases: Mapping[str, CaseResult]) -> dict:
             "AS": [_slope(r.X, r.speed) for r in case.as_runs],
         }
         c["slopes"]["spread"] = {m: _spread(c["slopes"][m]) for m in ("PA", "AS")}
+        # Fronts run along omega's bounds at both ends (speed then grows by alpha alone),
+        # which flattens the fit; the interior slope leaves those points out.
+        box = config.grid.extent
+        c["slopes"]["interior"] = {
+            "grid": _slope(case.known.X, case.known.speed, interior=box),
+            "PA": [_slope(r.X, r.speed, interior=box) for r in case.pa],
+            "AS": [_slope(r.X, r.speed, interior=box) for r in case.as_runs],
+        }
+        c["slopes"]["points_on_omega_bounds"] = {
+            m: int(np.sum((r.X[:, 2] <= box.omega[0] + _BOUND_TOL)
+                          | (r.X[:, 2] >= box.omega[1] - _BOUND_TOL))) if len(r.X) else 0
+            for m, r in (("grid", case.known), ("PA", case.pa[0]), ("AS", case.as_runs[0]))
+        }
         c["ranges"] = {"grid": design_ranges(case.known.X), "PA": design_ranges(case.pa[0].X),
                        "AS": design_ranges(case.as_runs[0].X)}
         last = case.study[-1]
