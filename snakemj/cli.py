@@ -15,7 +15,7 @@ from typing import Sequence
 
 from tqdm import tqdm
 
-from snakemj.commands import PLUGINS
+from snakemj.commands import PLUGINS, finite_number
 from snakemj.distributed import SCHEDULER_ENV, scheduler_address
 from snakemj.evaluate import BACKENDS, evaluate
 from snakemj.mjcf_model import GROUNDS
@@ -23,23 +23,13 @@ from snakemj.params import FRICTION_CASES, Gait, ParameterError, Robot, SearchSp
 from snakemj.tables import read_gait_table, result_rows, write_rows
 
 
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
-
-
 def _add_robot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--friction", choices=FRICTION_CASES, default="sliding")
     p.add_argument("--links", type=int, default=6, help="number of links n (>= 2)")
-    p.add_argument("--ct", type=_number, default=0.1, help="tangential friction c_t, N s/m")
-    p.add_argument("--cn", type=_number, default=10.0, help="normal friction c_n, N s/m")
-    p.add_argument("--mass", type=_number, default=1.0, help="link mass m, kg")
-    p.add_argument("--half-length", type=_number, default=1.0, help="link half-length l, m")
+    p.add_argument("--ct", type=finite_number, default=0.1, help="tangential friction c_t, N s/m")
+    p.add_argument("--cn", type=finite_number, default=10.0, help="normal friction c_n, N s/m")
+    p.add_argument("--mass", type=finite_number, default=1.0, help="link mass m, kg")
+    p.add_argument("--half-length", type=finite_number, default=1.0, help="link half-length l, m")
 
 
 def _robot(args: argparse.Namespace) -> Robot:
@@ -56,9 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     ev = sub.add_parser("evaluate", help="score gaits by mean input power and forward speed")
-    ev.add_argument("--alpha", type=_number, help="amplitude, deg (3-90)")
-    ev.add_argument("--beta", type=_number, help="phase lag, deg (6-180)")
-    ev.add_argument("--omega", type=_number, help="frequency, rad/s (0.5-5)")
+    ev.add_argument("--alpha", type=finite_number, help="amplitude, deg (3-90)")
+    ev.add_argument("--beta", type=finite_number, help="phase lag, deg (6-180)")
+    ev.add_argument("--omega", type=finite_number, help="frequency, rad/s (0.5-5)")
     ev.add_argument("--gaits", metavar="FILE.csv",
                     help="many gaits: a CSV with columns alpha,beta,omega (deg, deg, rad/s)")
     ev.add_argument("--out", metavar="RESULTS.csv", help="with --gaits: write here, not stdout")

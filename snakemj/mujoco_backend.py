@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import math
 
 import mujoco
 import numpy as np

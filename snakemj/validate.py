@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 
 from snakemj.evaluate import evaluate
 from snakemj.params import FRICTION_CASES, Gait, Robot, Simulation

@@ -9,6 +9,7 @@ warnings.filterwarnings("ignore", message=".*DISPLAY.*")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from snakemj.evaluate import evaluate  # noqa: E402
 from snakemj.params import Gait, Simulation  # noqa: E402
 
 # A cheap measurement: short settling, at most 3 cycles. Accurate enough for
@@ -23,3 +24,16 @@ def fast_sim() -> Simulation:
 
 def gait_array(*gaits_deg: tuple[float, float, float]) -> np.ndarray:
     return np.stack([Gait.from_degrees(*g).as_array() for g in gaits_deg])
+
+
+class CountingEvaluate:
+    """Wraps evaluate and counts the calls and the gaits passed to it."""
+
+    def __init__(self) -> None:
+        self.gaits = 0
+        self.calls = 0
+
+    def __call__(self, gaits, *args, **kwargs):
+        self.calls += 1
+        self.gaits += len(gaits)
+        return evaluate(gaits, *args, **kwargs)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import snakemj.grid as grid_module
+from conftest import CountingEvaluate
 from snakemj.evaluate import evaluate
 from snakemj.grid import GridSpec, compute_grid, known_front, load_grid
 from snakemj.params import ParameterError, Robot, SearchSpace, Simulation
@@ -18,17 +19,6 @@ TINY = GridSpec(alpha_step_deg=29.0, beta_step_deg=58.0, omega_step=0.25,
 SHORT = Simulation(settle_time=0.1, min_cycles=1, max_cycles=1)  # cheap MuJoCo measurement
 
 
-class CountingEvaluate:
-    """Wraps evaluate and counts the gaits passed to it."""
-
-    def __init__(self) -> None:
-        self.gaits = 0
-        self.calls = 0
-
-    def __call__(self, gaits, *args, **kwargs):
-        self.calls += 1
-        self.gaits += len(gaits)
-        return evaluate(gaits, *args, **kwargs)
 
 
 def test_report_grid_is_30_by_30_by_10() -> None:

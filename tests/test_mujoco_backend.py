@@ -11,7 +11,7 @@ from snakemj.evaluate import evaluate
 from snakemj.mjcf_model import (
     calibrate_friction_damping, compile_model, default_model_path, model_xml, scene,
 )
-from snakemj.params import Robot, Simulation
+from snakemj.params import Robot
 
 # Spread over the bounds of eq. 24: low/high amplitude, phase lag and frequency.
 SPREAD = gait_array((10, 30, 1.5), (30, 60, 2.0), (60, 120, 5.0), (90, 170, 4.0))

@@ -11,6 +11,7 @@ import pytest
 import snakemj.grid as grid_module
 import snakemj.reproduce as reproduce_module
 from snakemj.cli import build_parser
+from conftest import CountingEvaluate
 from snakemj.evaluate import evaluate
 from snakemj.grid import GridSpec
 from snakemj.params import ParameterError, Robot, SearchSpace, Simulation
@@ -26,15 +27,6 @@ WIRING = ReproduceConfig(
 )
 
 
-class CountingEvaluate:
-    def __init__(self) -> None:
-        self.gaits = 0
-        self.calls = 0
-
-    def __call__(self, gaits, *args, **kwargs):
-        self.calls += 1
-        self.gaits += len(gaits)
-        return evaluate(gaits, *args, **kwargs)
 
 
 def _forbid(*args, **kwargs):

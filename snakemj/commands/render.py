@@ -8,7 +8,6 @@ strip of body shapes over time (``--strip``). Exit status 2 for a bad argument,
 from __future__ import annotations
 
 import argparse
-import math
 import pathlib
 import sys
 import time
@@ -17,21 +16,12 @@ from tqdm import tqdm
 
 from snakemj import render
 from snakemj.evaluate import evaluate
+from snakemj.commands import finite_number
 from snakemj.gl import RenderBackendError
 from snakemj.mjcf_model import GROUNDS
 from snakemj.params import FRICTION_CASES, Gait, Robot, SearchSpace
 
 EXIT_NO_BACKEND = 3  # exit status when no OpenGL back-end works
-
-
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -52,14 +42,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "centre-of-mass trail and a caption with the gait, time, mean speed and "
                     "mean power (from snakemj evaluate). Needs EGL or OSMesa.",
     )
-    p.add_argument("--alpha", type=_number, required=True, help="amplitude, deg (3-90)")
-    p.add_argument("--beta", type=_number, required=True, help="phase lag, deg (6-180)")
-    p.add_argument("--omega", type=_number, required=True, help="frequency, rad/s (0.5-5)")
+    p.add_argument("--alpha", type=finite_number, required=True, help="amplitude, deg (3-90)")
+    p.add_argument("--beta", type=finite_number, required=True, help="phase lag, deg (6-180)")
+    p.add_argument("--omega", type=finite_number, required=True, help="frequency, rad/s (0.5-5)")
     p.add_argument("--friction", choices=FRICTION_CASES, default="sliding")
     p.add_argument("--ground", choices=GROUNDS, default="contact")
     p.add_argument("--links", type=int, default=6, help="number of links n (>= 2)")
-    p.add_argument("--seconds", type=_number, default=6.0, help="simulated time, s (default 6)")
-    p.add_argument("--fps", type=_number, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--seconds", type=finite_number, default=6.0, help="simulated time, s (default 6)")
+    p.add_argument("--fps", type=finite_number, default=30.0, help="frames per second (default 30)")
     p.add_argument("--size", type=_size, default=(640, 360), metavar="WxH",
                    help="frame size, px (default 640x360)")
     p.add_argument("--view", choices=render.VIEWS, default="oblique",
