@@ -50,6 +50,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--as-from-study", action="store_true",
                    help="size NSGA-II on the simulation by the study's result, not 48 x 80")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--no-videos", action="store_true",
+                   help="skip the GIFs of low/middle/high-speed optimal gaits and sliding vs rolling")
     p.set_defaults(func=run)
 
 
@@ -77,6 +79,24 @@ class _Bars:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
+
+
+def _videos(result, out: Path) -> None:
+    """GIFs of the grid fronts' optimal gaits (low, middle, high speed) and sliding vs rolling."""
+    from snakemj.front_videos import render_front, side_by_side
+    from snakemj.gl import RenderBackendError
+
+    fronts = {friction: case.known for friction, case in result.cases.items()}
+    ground = result.config.ground
+    try:
+        infos = render_front(fronts, out / "videos", ground=ground)
+        if {"sliding", "rolling"} <= set(fronts):
+            infos.append(side_by_side(fronts, out / "videos" / "sliding_vs_rolling.gif",
+                                      ground=ground))
+    except RenderBackendError as exc:
+        print(f"snakemj: videos skipped: {exc}", file=sys.stderr)
+        return
+    print(f"rendered {len(infos)} videos into {out / 'videos'}", file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -107,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bars.close()
     written = write_report(result, args.out)
+    if not args.no_videos:
+        _videos(result, args.out)
     total = result.timings["total"].seconds
     print(f"wrote {len(written)} files to {args.out} in {total:.1f} s "
           f"(report: {written['report']}, summary: {written['summary']})")

@@ -1,0 +1,114 @@
+"""Videos of optimal gaits: low, middle and high speed along a front, and sliding beside rolling.
+
+Built on :mod:`snakemj.render` (simulation from the periodic orbit, off-screen
+frames, captions); used by ``snakemj reproduce`` after the report is written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from typing import Mapping
+
+import numpy as np
+
+from snakemj.grid import GridFront
+from snakemj.params import Gait, ParameterError, Robot
+from snakemj.render import (
+    FrameRenderer, RenderInfo, _caption, _heading, _scores, _write_gif, annotate, check_video,
+    frame_count, render_gait, simulate_frames,
+)
+
+SPEED_FRACTIONS: tuple[tuple[str, float], ...] = (("low", 0.2), ("middle", 0.5), ("high", 0.85))
+
+
+def pick_along_front(speed: np.ndarray, *, fractions=SPEED_FRACTIONS) -> dict[str, int]:
+    """Indices of the front points nearest to the given fractions of its top speed.
+
+    Args:
+        speed: (M,) speeds along the front, m/s.
+
+    Returns:
+        label -> index into the front.
+
+    Raises:
+        ParameterError: for an empty front.
+    """
+    speed = np.asarray(speed, dtype=float)
+    if speed.size == 0:
+        raise ParameterError("the front is empty: no gait to render")
+    top = np.nanmax(speed)
+    return {label: int(np.nanargmin(np.abs(speed - f * top))) for label, f in fractions}
+
+
+def render_front(
+    fronts: Mapping[str, GridFront],
+    out_dir: pathlib.Path,
+    *,
+    robot: Robot = Robot(),
+    ground: str = "contact",
+    seconds: float = 3.0,
+    fps: float = 12.0,
+    size: tuple[int, int] = (240, 136),
+) -> list[RenderInfo]:
+    """GIFs of the low-, middle- and high-speed gaits of each friction case's front.
+
+    Args:
+        fronts: friction case -> its front (``X`` rad, rad, rad/s; ``speed`` m/s).
+        out_dir: folder for ``<friction>_<label>.gif``.
+
+    Returns:
+        One :class:`RenderInfo` per video.
+    """
+    infos = []
+    for friction, front in fronts.items():
+        r = dataclasses.replace(robot, friction=friction)
+        for label, i in pick_along_front(front.speed).items():
+            gait = Gait(*front.X[i])
+            infos.append(render_gait(gait, r, ground=ground, seconds=seconds, fps=fps, size=size,
+                                     out=out_dir / f"{friction}_{label}.gif"))
+    return infos
+
+
+def side_by_side(
+    fronts: Mapping[str, GridFront],
+    out: pathlib.Path,
+    *,
+    robot: Robot = Robot(),
+    ground: str = "contact",
+    seconds: float = 3.0,
+    fps: float = 12.0,
+    size: tuple[int, int] = (320, 180),
+) -> RenderInfo:
+    """Sliding beside rolling: each front's gait nearest to a speed both fronts reach.
+
+    The common speed is half the lower of the two top speeds.
+
+    Raises:
+        ParameterError: unless ``fronts`` holds 'sliding' and 'rolling'.
+    """
+    if set(fronts) < {"sliding", "rolling"}:
+        raise ParameterError("side_by_side needs the fronts of both 'sliding' and 'rolling'")
+    out, (width, height), fps, seconds = check_video(out, size=size, fps=fps, seconds=seconds)
+    target = 0.5 * min(np.nanmax(fronts[f].speed) for f in ("sliding", "rolling"))
+    frames = frame_count(seconds, fps)
+    columns = []
+    for friction in ("sliding", "rolling"):
+        front = fronts[friction]
+        gait = Gait(*front.X[int(np.nanargmin(np.abs(front.speed - target)))])
+        r = dataclasses.replace(robot, friction=friction)
+        power, speed = _scores(gait, r, ground, None)
+        traj = simulate_frames(gait, r, ground=ground, interval=1.0 / fps, count=frames)
+        with FrameRenderer(r, ground=ground, size=(width, height), heading=_heading(traj)) as fr:
+            columns.append([
+                annotate(fr.render(traj.state[k], trail=traj.com[: k + 1]),
+                         top_left=[friction] + _caption(gait, traj.time[k], speed, power,
+                                                        traj.power[k]))
+                for k in range(frames)
+            ])
+            backend = fr.backend
+    images = [np.concatenate(pair, axis=1) for pair in zip(*columns)]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _write_gif(out, images, fps)
+    return RenderInfo(path=out, frames=frames, size=(2 * width, height), fps=fps,
+                      gl_backend=backend, speed=float("nan"), power=float("nan"))
