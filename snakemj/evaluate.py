@@ -187,7 +187,9 @@ def evaluate(
     check_ground(ground)
     if batch_size < 1:
         raise ParameterError(f"batch_size must be >= 1, got {batch_size}")
-    nthread = os.cpu_count() or 1 if nthread is None else int(nthread)
+    nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
+    if nthread < 1:
+        raise ParameterError(f"nthread must be >= 1, got {nthread}")
     # Similar periods run together so that no gait in a batch waits for a slower one.
     order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
     parts: list[tuple[np.ndarray, dict]] = []
