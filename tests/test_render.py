@@ -7,11 +7,13 @@ back-end works (the choice logic itself is tested with fake probes).
 
 from __future__ import annotations
 
+import os
 import pathlib
 
 import imageio.v2 as imageio_v2
 import imageio.v3 as iio
 import numpy as np
+
 import pytest
 
 from snakemj import gl, render
@@ -34,6 +36,8 @@ def backend() -> str:
         with render.FrameRenderer(size=(16, 16)) as renderer:
             return renderer.backend
     except gl.RenderBackendError as exc:
+        if os.environ.get("CI"):  # CI installs an EGL stack (.ci/run): never skip there
+            pytest.fail(f"no OpenGL back-end on CI: {exc}")
         pytest.skip(f"no OpenGL back-end: {exc}")
 
 
