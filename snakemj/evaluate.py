@@ -39,26 +39,43 @@ from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
 BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 # Bumped whenever evaluate() returns different numbers for the same settings
 # (stored results keyed on settings alone would otherwise be silently stale).
-RESULTS_REVISION = 2
+RESULTS_REVISION = 3
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "cycles",
 )
 Progress = Callable[[int], None]
+DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
+KINEMATIC_BATCH = 4096  # measured: 4.9 ms per gait at 256, 2.1 ms at 3000
 
 # The step-sampled input power of the stiff closed loop (RK4) is off by about
-# C (P_peak / P) (dt / 1 ms)^4, relative: u = kp e + kd e' inherits the error of
-# the fast PD mode, and a gait whose power is mostly reactive (peak >> mean)
-# magnifies it. C bounds 40 gaits drawn from the report's grid, both friction
-# cases, against 0.25 ms (measured C up to 2.6e-4; median 1.5e-6).
-POWER_ERROR_COEFF = 3.0e-4
+# C(omega) (P_peak / P) (dt / 1 ms)^4, relative: u = kp e + kd e' inherits the
+# error of the fast PD mode, whose forcing grows with the gait frequency, and a
+# gait whose power is mostly reactive (peak >> mean) magnifies it. C(omega) =
+# C_max min(1, (omega / omega_c)^2) is the envelope of 240 gaits drawn from the
+# report's grid (viscous ground, both friction cases) against 0.25 ms at steps
+# of 1-1.75 ms; measured per-omega worst C, from omega = 0.5 to 5 rad/s:
+# sliding 1.8e-7 .. 5.6e-5, rolling 2.4e-5 (a 9 deg, 174 deg gait) .. 2.9e-4.
+# At 2 ms the dt^4 law fails (up to 7 % on rolling gaits), so
+# ``Simulation.timestep`` stops at 1.75 ms.
+POWER_ERROR_MODEL = {"sliding": (1.0e-4, 2.5), "rolling": (3.5e-4, 1.5)}  # (C_max, omega_c rad/s)
 
 
-def timestep_for(sim: Simulation, reactive_ratio: np.ndarray) -> np.ndarray:
+def power_error_coeff(omega: np.ndarray, friction: str) -> np.ndarray:
+    """C(omega) of the step error model above, per gait."""
+    c_max, omega_c = POWER_ERROR_MODEL[friction]
+    return c_max * np.minimum(1.0, (np.asarray(omega, dtype=float) / omega_c) ** 2)
+
+
+def timestep_for(
+    sim: Simulation, reactive_ratio: np.ndarray, omega: np.ndarray, friction: str
+) -> np.ndarray:
     """Largest step per gait, s, that meets ``sim.power_rtol`` by the error model above.
 
     Args:
         reactive_ratio: (B,) peak |power| / mean power on the perfect-tracking orbit.
+        omega: (B,) gait frequency, rad/s.
+        friction: ``sliding`` or ``rolling`` (each has its own coefficient).
 
     Returns:
         (B,) steps clipped to [sim.min_timestep, sim.timestep].
@@ -66,7 +83,8 @@ def timestep_for(sim: Simulation, reactive_ratio: np.ndarray) -> np.ndarray:
     ratio = np.where(np.isfinite(reactive_ratio), np.maximum(reactive_ratio, 1.0), 1e12)
     if sim.power_rtol <= 0:
         return np.full(ratio.shape, sim.timestep)
-    dt = 1e-3 * (sim.power_rtol / (POWER_ERROR_COEFF * ratio)) ** 0.25
+    coeff = power_error_coeff(omega, friction)
+    dt = 1e-3 * (sim.power_rtol / (coeff * ratio)) ** 0.25
     return np.clip(dt, sim.min_timestep, sim.timestep)
 
 
@@ -158,7 +176,7 @@ def evaluate(
     controller: Controller = Controller(),
     sim: Simulation = Simulation(),
     nthread: int | None = None,
-    batch_size: int = 256,
+    batch_size: int | None = None,
     progress: Progress | None = None,
 ) -> Evaluation:
     """Score a batch of gaits by mean input power and forward speed.
@@ -173,7 +191,8 @@ def evaluate(
         controller: joint PD gains (ignored by ``kinematic``).
         sim: time step, settling, steady-state test.
         nthread: MuJoCo rollout threads (default: all cores).
-        batch_size: gaits simulated together (bounds memory).
+        batch_size: gaits simulated together (bounds memory; default 256, and
+            4096 for ``kinematic``, whose per-step cost is mostly Python overhead).
         progress: called with the number of gaits finished after each batch.
 
     Returns:
@@ -185,6 +204,8 @@ def evaluate(
     G = as_gait_array(gaits)
     check_backend(backend)
     check_ground(ground)
+    if batch_size is None:
+        batch_size = KINEMATIC_BATCH if backend == "kinematic" else DEFAULT_BATCH
     if batch_size < 1:
         raise ParameterError(f"batch_size must be >= 1, got {batch_size}")
     nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
@@ -224,7 +245,7 @@ def _evaluate_batch(G, robot, backend, ground, controller, sim, nthread) -> dict
         return out
     if sim.warm_start:
         y0, ratio = integrate.warm_start(G, robot)
-        max_dt = timestep_for(sim, ratio)
+        max_dt = timestep_for(sim, ratio, G[:, 2], robot.friction)
     else:  # no orbit to learn the reactive ratio from: the plain step bound
         y0, max_dt = integrate.cold_start(G, robot), np.full(len(G), sim.timestep)
     if backend == "analytic":

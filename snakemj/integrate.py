@@ -5,9 +5,9 @@
   measures them with the same :class:`~snakemj.measure.CycleMeter` as MuJoCo.
 * :func:`simulate_ivp` is the tight-tolerance reference: scipy ``solve_ivp``
   (DOP853) one gait at a time, with power and dissipation integrated as extra states.
-* :func:`periodic_orbit` finds the perfect-tracking periodic orbit by Newton
-  shooting on the three rigid-body velocities; it is the kinematic backend and
-  the warm start of the others.
+* :func:`periodic_orbit` finds the perfect-tracking periodic orbit (by
+  :mod:`snakemj.orbit`); it is the kinematic backend and the warm start of the
+  others. :func:`integrate_kinematic` integrates that model directly.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from snakemj import orbit
 from snakemj.analytic import (
     apply,
     chain_matrices,
@@ -30,10 +31,6 @@ from snakemj.gait import joint_reference
 from snakemj.measure import CycleMeter
 from snakemj.params import Controller, Robot, Simulation
 
-KINEMATIC_HALF_STEPS = 24  # RK4 steps per half cycle of the perfect-tracking model, at least
-KINEMATIC_MAX_DT = 0.02  # s; the friction rate c_n / m is 10 /s (measured: 3e-6 in speed)
-WARM_START_HALF_STEPS = 16  # a start only: the closed loop settles from it
-WARM_START_MAX_DT = 0.06  # s (measured on 32 grid gaits: results within 5e-5 of a 24/0.04 start, 25 % less CPU)
 
 
 def cold_start(gaits: np.ndarray, robot: Robot) -> np.ndarray:
@@ -52,29 +49,19 @@ def cold_start(gaits: np.ndarray, robot: Robot) -> np.ndarray:
     return np.concatenate([theta, zeros, theta_dot, zeros], axis=1)
 
 
-def _rotate(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
+def integrate_kinematic(gaits, z, robot, dt, steps, meter=None):
+    """Integrate the eq. 4 perfect-tracking model directly: ``steps`` (B,) RK4 steps of dt (B,) from t = 0.
 
+    The independent check of :mod:`snakemj.orbit` (which integrates the reduced
+    3-state form); optionally feeds every step's samples to a CycleMeter.
 
-def _kinematic_dt(
-    gaits: np.ndarray, max_dt: float, min_half: int = KINEMATIC_HALF_STEPS
-) -> tuple[np.ndarray, np.ndarray]:
-    # Step counts come in powers of two times KINEMATIC_HALF_STEPS so that a
-    # batch falls into a few large groups that vectorise well.
-    period = 2 * np.pi / gaits[:, 2]
-    need = np.maximum(period / (2 * max_dt * min_half), 1.0)
-    half = (min_half * 2 ** np.ceil(np.log2(need))).astype(int)
-    return period / (2 * half), half
-
-
-def _kinematic_cycle(gaits, z, robot, dt, steps, meter=None):
-    """Integrate the perfect-tracking model over `steps` steps (per-gait dt) from t = 0."""
+    Returns:
+        the (B, 6) reduced state (theta_0, w, theta_0', w') after each gait's steps.
+    """
     t = np.zeros(len(gaits))
-    n_max = int(steps.max())
     ch = chain_matrices(robot)
     avg = ch.T.mean(axis=0)
-    for k in range(n_max):
+    for k in range(int(steps.max())):
         live = k < steps
         z_new, samples = rk4_step(lambda tt, zz: kinematic_rhs(tt, zz, gaits, robot), t, z, dt)
         if meter is not None:
@@ -87,94 +74,30 @@ def _kinematic_cycle(gaits, z, robot, dt, steps, meter=None):
     return z
 
 
-def periodic_orbit(
-    gaits: np.ndarray,
-    robot: Robot,
-    *,
-    max_dt: float = KINEMATIC_MAX_DT,
-    min_half: int = KINEMATIC_HALF_STEPS,
-    iterations: int = 5,
-    tol: float = 1e-9,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Perfect-tracking periodic orbit by Newton shooting (batched).
-
-    The unknowns are the body-frame CoM velocity and theta_0' at phase 0; the
-    orientation and position are free (the dynamics are invariant under planar
-    rotations and translations). The Jacobian is built once by forward
-    differences and reused (chord Newton): the map is nearly linear in the
-    velocities, so the residual still falls by orders of magnitude per cycle.
-    Gaits are grouped by step count so that no gait waits for a slower one.
-
-    Args:
-        max_dt: largest RK4 step, s. min_half: fewest steps per half cycle.
+def periodic_orbit(gaits: np.ndarray, robot: Robot, **options) -> tuple[np.ndarray, np.ndarray]:
+    """Perfect-tracking periodic orbit (batched; see :func:`snakemj.orbit.periodic_orbit`).
 
     Returns:
         z0: (B, 6) reduced state (theta_0, w, theta_0', w') at t = 0 on the orbit,
         with w = 0 and zero mean link angle.
-        residual: (B,) final max |P(v) - v| in body-frame velocities (m/s, rad/s).
+        residual: (B,) final max |xi(T) - xi(0)| in body-frame velocities (m/s, rad/s).
     """
-    dt, half = _kinematic_dt(gaits, max_dt, min_half)
-    z0 = np.empty((len(gaits), 6))
-    residual = np.empty(len(gaits))
-    for steps in np.unique(half):
-        idx = np.flatnonzero(half == steps)
-        z0[idx], residual[idx] = _shoot_group(gaits[idx], robot, dt[idx], 2 * steps, iterations, tol)
-    return z0, residual
-
-
-def _shoot_group(gaits, robot, dt, steps, iterations, tol):
-    B = len(gaits)
-    ch = chain_matrices(robot)
-    phi0, _, _ = joint_reference(gaits, 0.0, robot.n_links)
-    theta0 = -apply(ch.T, phi0).mean(axis=1)
-    x = np.zeros((B, 3))  # body-frame CoM velocity (vx, vy) and theta_0'
-    eps = 1e-6
-
-    def shoot(x_b: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """Residual P(x) - x for rows x_b belonging to gaits idx."""
-        th0 = theta0[idx]
-        z = np.column_stack([th0, np.zeros((len(x_b), 2)), x_b[:, 2], _rotate(x_b[:, :2], th0)])
-        zT = _kinematic_cycle(gaits[idx], z, robot, dt[idx], np.full(len(x_b), steps))
-        return np.column_stack([_rotate(zT[:, 4:6], -zT[:, 0]), zT[:, 3]]) - x_b
-
-    probes = [x] + [x + eps * np.eye(3)[i] for i in range(3)]
-    r_all = shoot(np.concatenate(probes), np.tile(np.arange(B), 4))
-    r0 = r_all[:B]
-    J = np.stack([(r_all[(i + 1) * B:(i + 2) * B] - r0) / eps for i in range(3)], axis=2)
-    residual = np.abs(r0).max(axis=1)
-    # Converged gaits are frozen, so a gait's orbit does not depend on its batch.
-    for _ in range(iterations):
-        live = residual >= tol
-        if not live.any():
-            break
-        x[live] = x[live] - np.linalg.solve(J[live], r0[live][..., None])[..., 0]
-        r_live = shoot(x[live], np.flatnonzero(live))
-        r0[live] = r_live
-        residual[live] = np.abs(r_live).max(axis=1)
-    z0 = np.column_stack([theta0, np.zeros((B, 2)), x[:, 2], _rotate(x[:, :2], theta0)])
-    return z0, residual
+    out = orbit.periodic_orbit(gaits, robot, **options)
+    return out["z0"], out["residual"]
 
 
 def kinematic_cycle_results(
-    gaits: np.ndarray,
-    robot: Robot,
-    *,
-    max_dt: float = KINEMATIC_MAX_DT,
-    min_half: int = KINEMATIC_HALF_STEPS,
-    tol: float = 1e-9,
+    gaits: np.ndarray, robot: Robot, **options
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Periodic orbit of the perfect-tracking model and one measured cycle on it.
 
     Returns:
         z0 (B, 6) orbit state at t = 0, and the :meth:`CycleMeter.results` dict
-        plus ``orbit_residual`` (B,).
+        plus ``orbit_residual`` (B,); ``steady`` means the orbit closed within 1e-6.
     """
-    z0, residual = periodic_orbit(gaits, robot, max_dt=max_dt, min_half=min_half, tol=tol)
-    dt, half = _kinematic_dt(gaits, max_dt, min_half)
-    meter = CycleMeter(np.zeros(len(gaits), int), half, dt, min_cycles=1, max_cycles=1, rtol=1.0)
-    _kinematic_cycle(gaits, z0, robot, dt, 2 * half + 1, meter)
-    out = meter.results()
-    out["steady"] = residual < 1e-6
+    out = orbit.periodic_orbit(gaits, robot, **options)
+    z0, residual = out.pop("z0"), out.pop("residual")
+    out["steady"] = out["steady"] & (residual < 1e-6)
     out["orbit_residual"] = residual
     return z0, out
 
@@ -184,11 +107,11 @@ def warm_start(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray]
 
     Returns:
         y0: (B, 2n+4) full state at t = 0.
-        reactive_ratio: (B,) peak |input power| / mean input power on that orbit,
-        which sets how finely the stiff closed loop must be stepped.
+        reactive_ratio: (B,) peak |input power| / mean input power on that orbit
+        (peak over the orbit's samples), which sets how finely the stiff closed
+        loop must be stepped.
     """
-    z0, out = kinematic_cycle_results(gaits, robot, max_dt=WARM_START_MAX_DT,
-                                      min_half=WARM_START_HALF_STEPS, tol=1e-7)
+    z0, out = kinematic_cycle_results(gaits, robot)
     ratio = out["peak_power"] / np.maximum(np.abs(out["power"]), 1e-300)
     return full_state_from_kinematic(0.0, z0, gaits, robot), ratio
 

@@ -206,7 +206,7 @@ class Simulation:
     :func:`snakemj.evaluate.timestep_for`).
     """
 
-    timestep: float = 1.0e-3  # s, largest step (measured: 2 ms biased P by 0.2-0.4 % on low-power gaits)
+    timestep: float = 1.75e-3  # s, largest step (RK4 is stable to ~2.7 ms; above 1.75 ms the error outgrows dt^4)
     integrator: str = "RK4"  # MuJoCo integrator
     settle_time: float = 0.5  # s, simulated before the first measured cycle
     min_cycles: int = 1  # measured cycles before the steady-state test may pass
