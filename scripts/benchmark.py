@@ -45,7 +45,7 @@ import mujoco
 import numpy as np
 import scipy
 
-from snakemj import integrate, measure, mujoco_backend
+from snakemj import integrate, measure, mujoco_backend, orbit
 from snakemj.evaluate import Evaluation, evaluate
 from snakemj.gait import joint_reference
 from snakemj.params import TIGHT, Controller, Robot, Simulation
@@ -292,7 +292,7 @@ def instrumented(sw: Stopwatch) -> Iterator[None]:
     real_pool = mujoco_backend._pool
     patches = [
         (integrate, "warm_start", sw.wrap("warm start (periodic orbit)", integrate.warm_start)),
-        (integrate, "periodic_orbit", sw.wrap("periodic orbit", integrate.periodic_orbit)),
+        (orbit, "periodic_orbit", sw.wrap("periodic orbit", orbit.periodic_orbit)),
         (integrate, "simulate_kinematic", sw.wrap("backend total", integrate.simulate_kinematic)),
         (integrate, "simulate_closed_loop",
          sw.wrap("backend total", integrate.simulate_closed_loop)),
@@ -522,6 +522,13 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
         add_row(f"{backend} backend", "-", probe_t, sample_t, len(sample),
                 (probe_ev.power, probe_ev.speed, sev.power, sev.speed), "analytic", status=sev)
 
+    log(f"kinematic backend on the whole {len(grid)}-gait grid (measured, not extrapolated)")
+    clock = Clock()
+    kin_grid = evaluate(grid, backend="kinematic")
+    wall, cpu = clock.read()
+    full_grid = {"kinematic": {"gaits": len(grid), "wall_s": wall, "cpu_s": cpu,
+                               "ok": int((kin_grid.status == "ok").sum())}}
+
     log("breakdown of evaluate on the sample")
     stages = {f"mujoco {g}": breakdown(sample, backend="mujoco", ground=g, nthread=1)
               for g in GROUNDS}
@@ -540,7 +547,7 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
         "reference": ref_note, "reference_wall_s": ref_seconds, "references": references,
         "tight_cross_check": cross,
         "rows": rows, "thread_speedup_wall": speedup, "steps": steps_info,
-        "breakdown_cpu_s": stages,
+        "breakdown_cpu_s": stages, "full_grid_measured": full_grid,
     }
 
 
@@ -618,6 +625,9 @@ def markdown(result: dict) -> str:
                      f"{s['engine_dt_sample']['max'] * 1e3:.3g}"
                      f" ms; sample steps {s['estimated_steps_sample']} (rollouts counted "
                      f"{s['rollout_steps_sample']}).")
+    for name, g in result.get("full_grid_measured", {}).items():
+        lines.append(f"{name} backend on the whole {g['gaits']}-gait grid in one call: "
+                     f"{g['wall_s']:.1f} s wall, {g['cpu_s']:.1f} CPU s ({g['ok']} gaits ok).")
     for r in result["rows"]:
         if r["status"] and any(k != "ok" for k in r["status"]):
             lines.append(f"{r['method']} {r['ground']} sample status: {r['status']}.")
