@@ -46,7 +46,7 @@ FIELDS: tuple[str, ...] = (
 )
 Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
-KINEMATIC_BATCH = 4096  # measured: 4.9 ms per gait at 256, 2.1 ms at 3000
+KINEMATIC_BATCH = 4096  # measured: 4.9 ms per gait in batches of 256, 2.5 ms at 2000
 
 # The step-sampled input power of the stiff closed loop (RK4) is off by about
 # C(omega) (P_peak / P) (dt / 1 ms)^4, relative: u = kp e + kd e' inherits the
