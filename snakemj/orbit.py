@@ -223,7 +223,9 @@ def periodic_orbit(
     used = np.zeros(B, dtype=np.int64)
     results: dict[str, np.ndarray] = {}
     pending, M = np.arange(B), samples
-    ch = chain_matrices(robot)
+    # Rotated so that the mean link angle is zero at t = 0, as the other backends start.
+    phi0, _, _ = joint_reference(gaits, 0.0, n)
+    start = -apply(chain_matrices(robot).T, phi0).mean(axis=1)
     while pending.size:
         t_s = period[pending, None] * np.arange(M)[None, :] / M
         A_all, b_all = coefficients(gaits[pending], robot, t_s)
@@ -262,15 +264,11 @@ def periodic_orbit(
             theta_s[sel], w_s[sel] = _pose(xis, period[idx], every)
             xi_s[sel] = xis[:, ::every]
             xi0[idx], residual[idx] = x, res
-        # Rotate so that the mean link angle is zero at t = 0, as the other backends start.
-        phi0, _, _ = joint_reference(gaits[group], 0.0, n)
-        start = -apply(ch.T, phi0).mean(axis=1)
-        measured = _measure(gaits[group], robot, period[group], theta_s + start[:, None],
-                            _rotate(w_s, start[:, None]), xi_s, M_group)
+        s0 = start[group]
+        measured = _measure(gaits[group], robot, period[group], theta_s + s0[:, None],
+                            _rotate(w_s, s0[:, None]), xi_s, M_group)
         for key, value in measured.items():
             results.setdefault(key, np.zeros(B, dtype=value.dtype))[group] = value
-    phi0, _, _ = joint_reference(gaits, 0.0, n)
-    start = -apply(ch.T, phi0).mean(axis=1)
     z0 = _reduced_state(start, np.zeros((B, 2)), xi0)
     return {"z0": z0, "residual": residual, "samples": used, **results}
 
