@@ -122,6 +122,8 @@
     <jointvel name="phi_dot3" joint="joint3"/>
     <jointvel name="phi_dot4" joint="joint4"/>
     <subtreecom name="com" body="link0"/>
+    <subtreelinvel name="com_vel" body="link0"/>
     <jointpos name="yaw" joint="root_yaw"/>
+    <jointvel name="yaw_rate" joint="root_yaw"/>
   </sensor>
 </mujoco>

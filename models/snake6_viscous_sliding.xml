@@ -3,7 +3,7 @@
 <mujoco model="snake6_viscous_sliding">
   <compiler autolimits="true" angle="radian"/>
   <option timestep="0.002" gravity="0 0 0" integrator="RK4" cone="elliptic" jacobian="dense">
-    <flag energy="disable"/>
+    <flag constraint="disable" energy="disable"/>
   </option>
   <size memory="4M"/>
   <visual>
@@ -126,7 +126,9 @@
     <jointvel name="phi_dot3" joint="joint3"/>
     <jointvel name="phi_dot4" joint="joint4"/>
     <subtreecom name="com" body="link0"/>
+    <subtreelinvel name="com_vel" body="link0"/>
     <jointpos name="yaw" joint="root_yaw"/>
+    <jointvel name="yaw_rate" joint="root_yaw"/>
     <actuatorfrc name="friction0_t_frc" actuator="friction0_t"/>
     <actuatorvel name="friction0_t_vel" actuator="friction0_t"/>
     <actuatorfrc name="friction0_n_frc" actuator="friction0_n"/>

@@ -251,7 +251,7 @@ def run_ivp(gaits: np.ndarray, robot: Robot, sim: Simulation) -> tuple[np.ndarra
     sec, power, speed = np.empty((len(gaits), 2)), np.empty(len(gaits)), np.empty(len(gaits))
     for b, g in enumerate(gaits):
         clock = Clock()
-        start = integrate.warm_start(g[None, :], robot)
+        start = integrate.warm_start(g[None, :], robot, Controller())
         y0 = (start[0] if isinstance(start, tuple) else start)[0]  # (y0, ratio) or y0
         out = integrate.simulate_ivp(g, y0, robot, controller=Controller(),
                                      t_measure=sim.settle_time, cycles=1,

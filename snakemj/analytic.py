@@ -176,7 +176,11 @@ def closed_loop_rhs(
 
 
 def kinematic_rhs(
-    t: float | np.ndarray, z: np.ndarray, gaits: np.ndarray, robot: Robot
+    t: float | np.ndarray,
+    z: np.ndarray,
+    gaits: np.ndarray,
+    robot: Robot,
+    shape: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Perfect-tracking limit: joint angles prescribed by eq. 20, three rigid-body DOF integrated.
 
@@ -186,13 +190,17 @@ def kinematic_rhs(
 
     Args:
         z: (B, 6) reduced state (theta_0, w_x, w_y, theta_0', w_x', w_y').
+        shape: prescribed (phi, phi', phi''), each (B, n-1), instead of the
+            serpenoid reference at t (used for the lagging closed-loop shape).
 
     Returns:
         z_dot (B, 6) and samples ``power`` (B,) W, ``dissipated`` (B,) W,
         ``torque`` (B, n-1) N m.
     """
     ch = chain_matrices(robot)
-    phi, phi_dot, phi_ddot = joint_reference(gaits, t, robot.n_links)
+    if shape is None:
+        shape = joint_reference(gaits, t, robot.n_links)
+    phi, phi_dot, phi_ddot = shape
     theta = z[:, :1] + apply(ch.T, phi)
     theta_dot = z[:, 3:4] + apply(ch.T, phi_dot)
     inertia, bias, com_acc, dissipated = dynamics_terms(theta, theta_dot, z[:, 4:6], robot)
@@ -206,11 +214,17 @@ def kinematic_rhs(
 
 
 def full_state_from_kinematic(
-    t: float, z: np.ndarray, gaits: np.ndarray, robot: Robot
+    t: float, z: np.ndarray, gaits: np.ndarray, robot: Robot,
+    lag: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """Expand a (B, 6) perfect-tracking state at time t into the (B, 2n+4) full state."""
+    """Expand a (B, 6) perfect-tracking state at time t into the (B, 2n+4) full state.
+
+    ``lag``: (e, e'), each (B, n-1), subtracted from the reference joint angles and rates.
+    """
     ch = chain_matrices(robot)
     phi, phi_dot, _ = joint_reference(gaits, t, robot.n_links)
+    if lag is not None:
+        phi, phi_dot = phi - lag[0], phi_dot - lag[1]
     theta = z[:, :1] + apply(ch.T, phi)
     theta_dot = z[:, 3:4] + apply(ch.T, phi_dot)
     return np.concatenate([theta, z[:, 1:3], theta_dot, z[:, 4:6]], axis=1)

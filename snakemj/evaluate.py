@@ -17,6 +17,10 @@ Definitions (all backends):
   direction of travel minus mean heading.
 * ``max_tracking_error`` (rad): max |phi - phi_r| over the measured window
   (zero for the perfect-tracking backend).
+* ``mirror_error``: with the ``half`` window, max |mirrored xi(end) - xi(start)|
+  of the measured half over its speed (see :mod:`snakemj.measure`); NaN otherwise.
+  In that window ``lateral_speed``, ``heading_rate`` and ``drift_angle`` are NaN:
+  they vanish on the mirror-symmetric orbit and are not measured.
 * ``steady``: consecutive half-cycle averages agreed within ``Simulation.steady_rtol``
   (see :mod:`snakemj.measure`).
 * ``status``: ``ok``, ``not_steady`` (numbers kept, steady state not reached
@@ -25,6 +29,7 @@ Definitions (all backends):
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import os
 from typing import Callable, Sequence
@@ -39,10 +44,10 @@ from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
 BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 # Bumped whenever evaluate() returns different numbers for the same settings
 # (stored results keyed on settings alone would otherwise be silently stale).
-RESULTS_REVISION = 3
+RESULTS_REVISION = 4
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
-    "dissipated", "max_tracking_error", "cycles",
+    "dissipated", "max_tracking_error", "mirror_error", "cycles",
 )
 Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
@@ -106,6 +111,7 @@ class Evaluation:
     drift_angle: np.ndarray  # rad
     dissipated: np.ndarray  # W
     max_tracking_error: np.ndarray  # rad
+    mirror_error: np.ndarray  # mirror mismatch / speed of the measured half (NaN: cycle window)
     cycles: np.ndarray  # measured whole cycles
     steady: np.ndarray  # bool
     status: np.ndarray  # str: ok | not_steady | unstable
@@ -213,13 +219,20 @@ def evaluate(
         raise ParameterError(f"nthread must be >= 1, got {nthread}")
     # Similar periods run together so that no gait in a batch waits for a slower one.
     order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
+    batches = [order[s:s + batch_size] for s in range(0, len(G), batch_size)]
     parts: list[tuple[np.ndarray, dict]] = []
-    for start in range(0, len(G), batch_size):
-        idx = order[start:start + batch_size]
-        parts.append((idx, _evaluate_batch(G[idx], robot, backend, ground, controller, sim,
-                                           nthread)))
-        if progress is not None:
-            progress(len(idx))
+    # The next batch's warm start (numpy, one core) is computed while this batch's
+    # rollout (threads without the GIL) runs, so that it does not leave cores idle.
+    with concurrent.futures.ThreadPoolExecutor(max_workers=1) as ahead:
+        start = ahead.submit(_start, G[batches[0]], robot, backend, controller, sim)
+        for i, idx in enumerate(batches):
+            y0, max_dt = start.result()
+            if i + 1 < len(batches):
+                start = ahead.submit(_start, G[batches[i + 1]], robot, backend, controller, sim)
+            parts.append((idx, _evaluate_batch(G[idx], y0, max_dt, robot, backend, ground,
+                                               controller, sim, nthread)))
+            if progress is not None:
+                progress(len(idx))
     B = len(G)
     merged: dict[str, np.ndarray] = {}
     for key in FIELDS + ("steady", "unstable"):
@@ -238,16 +251,22 @@ def evaluate(
     )
 
 
-def _evaluate_batch(G, robot, backend, ground, controller, sim, nthread) -> dict:
+def _start(G, robot, backend, controller, sim):
+    """Initial states (B, 2n+4) and largest steps (B,) of a batch (None, None for kinematic)."""
+    if backend == "kinematic":
+        return None, None
+    if sim.warm_start:
+        y0, ratio = integrate.warm_start(G, robot, controller)
+        return y0, timestep_for(sim, ratio, G[:, 2], robot.friction)
+    # No orbit to learn the reactive ratio from: the plain step bound.
+    return integrate.cold_start(G, robot), np.full(len(G), sim.timestep)
+
+
+def _evaluate_batch(G, y0, max_dt, robot, backend, ground, controller, sim, nthread) -> dict:
     if backend == "kinematic":
         out = integrate.simulate_kinematic(G, robot)
         out["unstable"] = out["failed"]
         return out
-    if sim.warm_start:
-        y0, ratio = integrate.warm_start(G, robot)
-        max_dt = timestep_for(sim, ratio, G[:, 2], robot.friction)
-    else:  # no orbit to learn the reactive ratio from: the plain step bound
-        y0, max_dt = integrate.cold_start(G, robot), np.full(len(G), sim.timestep)
     if backend == "analytic":
         out = integrate.simulate_closed_loop(G, y0, robot, controller=controller, sim=sim,
                                              max_dt=max_dt)

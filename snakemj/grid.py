@@ -411,7 +411,8 @@ def _store(path, spec, settings, fields, status, done, computed_s) -> GridData:
         "compute_seconds": float(computed_s),
         "fields": {"power": "W", "speed": "m/s", "vx": "m/s", "vy": "m/s",
                    "lateral_speed": "m/s", "heading_rate": "rad/s", "drift_angle": "rad",
-                   "dissipated": "W", "max_tracking_error": "rad", "cycles": "cycles",
+                   "dissipated": "W", "max_tracking_error": "rad", "mirror_error": "1",
+                   "cycles": "cycles",
                    "alpha": "rad", "beta": "rad", "omega": "rad/s"},
     }
     atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1, sort_keys=True))

@@ -93,7 +93,8 @@ def kinematic_cycle_results(
 
     Returns:
         z0 (B, 6) orbit state at t = 0, and the :meth:`CycleMeter.results` dict
-        plus ``orbit_residual`` (B,); ``steady`` means the orbit closed within 1e-6.
+        plus ``orbit_residual`` (B,), ``lag`` and ``lag_rate`` (B, n-1);
+        ``steady`` means the orbit closed within 1e-6.
     """
     out = orbit.periodic_orbit(gaits, robot, **options)
     z0, residual = out.pop("z0"), out.pop("residual")
@@ -102,8 +103,16 @@ def kinematic_cycle_results(
     return z0, out
 
 
-def warm_start(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    """Start on the perfect-tracking periodic orbit.
+def warm_start(
+    gaits: np.ndarray, robot: Robot, controller: Controller | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Start on the periodic orbit of the PD loop (of perfect tracking without a controller).
+
+    With a controller the joints start on the reference minus the loop's periodic
+    lag (:func:`snakemj.orbit.joint_lag`) and the body on the orbit of that
+    lagging shape, which matches the closed loop's steady state to ~1e-5 in speed
+    instead of ~1e-3; its slow relaxation (c_t / m = 0.1 /s) would otherwise take
+    many cycles to fade.
 
     Returns:
         y0: (B, 2n+4) full state at t = 0.
@@ -111,9 +120,10 @@ def warm_start(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray]
         (peak over the orbit's samples), which sets how finely the stiff closed
         loop must be stepped.
     """
-    z0, out = kinematic_cycle_results(gaits, robot)
+    z0, out = kinematic_cycle_results(gaits, robot, controller=controller)
     ratio = out["peak_power"] / np.maximum(np.abs(out["power"]), 1e-300)
-    return full_state_from_kinematic(0.0, z0, gaits, robot), ratio
+    y0 = full_state_from_kinematic(0.0, z0, gaits, robot, lag=(out["lag"], out["lag_rate"]))
+    return y0, ratio
 
 
 def simulate_kinematic(gaits: np.ndarray, robot: Robot) -> dict[str, np.ndarray]:
@@ -161,7 +171,7 @@ def simulate_closed_loop(
     n = robot.n_links
     dt, half, settle = step_plan(gaits, sim, max_dt)
     meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
-                       rtol=sim.steady_rtol)
+                       rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
     y = y0.copy()
     t = np.zeros(len(gaits))
     k = 0
@@ -170,10 +180,14 @@ def simulate_closed_loop(
         g = gaits[active]
         y_new, s = rk4_step(lambda tt, yy: closed_loop_rhs(tt, yy, g, robot, controller),
                             t[active], y[active], dt[active])
-        theta, w, _, _ = split_state(y[active], n)
+        theta, w, theta_dot, w_dot = split_state(y[active], n)
         heading = theta.mean(axis=1)
+        c0, s0 = np.cos(theta[:, 0]), np.sin(theta[:, 0])
+        body = np.stack([c0 * w_dot[:, 0] + s0 * w_dot[:, 1], c0 * w_dot[:, 1] - s0 * w_dot[:, 0],
+                         theta_dot[:, 0]], axis=1)
         meter.add(k, s["power"][:, None], w[:, None, :], heading[:, None],
-                  np.abs(s["phi_error"]).max(1)[:, None], s["dissipated"][:, None], rows=active)
+                  np.abs(s["phi_error"]).max(1)[:, None], s["dissipated"][:, None], rows=active,
+                  body=body[:, None])
         y[active] = y_new
         t[active] += dt[active]
         k += 1

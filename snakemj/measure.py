@@ -8,11 +8,23 @@ steady state.
 
 Why half cycles: the serpenoid gait satisfies phi(t + T/2) = -phi(t), the mirror
 image, and viscous friction is mirror-symmetric, so on the periodic orbit the
-second half of every cycle is the mirror image of the first. Equal half-cycle
-averages of power and of |CoM displacement| are therefore a steady-state test
-that costs one cycle instead of two. The reported values are averages over the
-last whole cycle (two halves), using the rectangle rule, which is spectrally
-accurate for periodic samples on an exact period grid (dt = T / (2 N_half)).
+second half of every cycle is the mirror image of the first. Two windows use it:
+
+* ``half`` (the default): one half cycle is the whole measurement. Its steady
+  test is the mirror test on the state at the half's two ends: the body velocity
+  xi = (u_x, u_y, theta_0') (centre-of-mass velocity in the frame of link 0, and
+  that link's rate) must come back mirrored, xi(t + T/2) = (u_x, -u_y, -theta_0')(t).
+  On the orbit the half-cycle mean power is the cycle's; the cycle's displacement
+  is twice the half's component along the mirror axis, the mean of the mean
+  link angle at the two ends (which mirror about it); its sign is taken against
+  the cycle's circular mean heading, as in the ``cycle`` window. Lateral speed and heading
+  drift vanish on a mirror-symmetric orbit by construction, so this window
+  reports them (and the drift angle) as NaN: not measured.
+* ``cycle``: equal consecutive half-cycle averages of power and of |CoM
+  displacement|, values averaged over the last whole cycle (two halves).
+
+Averages use the rectangle rule, which is spectrally accurate for periodic
+samples on an exact period grid (dt = T / (2 N_half)).
 """
 
 from __future__ import annotations
@@ -20,6 +32,8 @@ from __future__ import annotations
 import numpy as np
 
 SPEED_ATOL = 1.0e-6  # m/s, absolute slack of the steady-state test for gaits that barely move
+WINDOWS: tuple[str, ...] = ("half", "cycle")
+MIRROR = np.array([1.0, -1.0, -1.0])  # xi = (u_x, u_y, theta_0') half a cycle later, on the orbit
 
 
 class CycleMeter:
@@ -29,9 +43,13 @@ class CycleMeter:
         settle_steps: (B,) steps before the first measured half cycle.
         half_steps: (B,) steps per half cycle.
         dt: (B,) time step of each gait, s.
-        min_cycles: whole cycles measured before the steady test may pass.
-        max_cycles: whole cycles measured at most.
-        rtol: relative tolerance between consecutive half-cycle averages.
+        min_cycles: cycles measured before the steady test may pass (a multiple of 1/2).
+        max_cycles: cycles measured at most.
+        rtol: relative tolerance of the steady test: between consecutive
+            half-cycle averages (``cycle``), or of the mirror mismatch of xi
+            against the half-cycle speed (``half``; theta_0' counts times ``lever``).
+        window: ``half`` or ``cycle`` (see the module docstring).
+        lever: m, turns the rate mismatch into a velocity (the link half-length).
     """
 
     def __init__(
@@ -43,12 +61,18 @@ class CycleMeter:
         min_cycles: int,
         max_cycles: int,
         rtol: float,
+        window: str = "cycle",
+        lever: float = 1.0,
     ) -> None:
+        if window not in WINDOWS:
+            raise ValueError(f"window must be one of {', '.join(WINDOWS)}, got {window!r}")
+        self.window = window
+        self.lever = float(lever)
         self.settle = np.asarray(settle_steps, dtype=np.int64)
         self.half = np.asarray(half_steps, dtype=np.int64)
         self.dt = np.asarray(dt, dtype=float)
-        self.min_halves = 2 * int(min_cycles)
-        self.max_halves = 2 * int(max_cycles)
+        self.min_halves = max(int(round(2 * min_cycles)), 1 if window == "half" else 2)
+        self.max_halves = max(int(round(2 * max_cycles)), self.min_halves)
         self.rtol = float(rtol)
         B, H = self.settle.shape[0], self.max_halves
         self.power = np.zeros((B, H))
@@ -57,6 +81,8 @@ class CycleMeter:
         self.heading_sin = np.zeros((B, H))
         self.com = np.full((B, H + 1, 2), np.nan)
         self.heading = np.full((B, H + 1), np.nan)
+        self.body = np.full((B, H + 1, 3), np.nan)  # xi at the half boundaries
+        self.mirror_error = np.full(B, np.nan)
         self.max_error = np.zeros(B)
         self.peak_power = np.zeros(B)
         self.halves_done = np.zeros(B, dtype=np.int64)  # complete halves with end boundary
@@ -81,6 +107,7 @@ class CycleMeter:
         error: np.ndarray,
         dissipated: np.ndarray | None = None,
         rows: np.ndarray | None = None,
+        body: np.ndarray | None = None,
     ) -> None:
         """Add samples k0 .. k0+K-1.
 
@@ -90,6 +117,7 @@ class CycleMeter:
             error: (b, K) max |phi - phi_r| over joints, rad.
             dissipated: (b, K) W, or None.
             rows: (b,) which of the B gaits these are (default: all, in order).
+            body: (b, K, 3) xi = (u_x, u_y m/s, theta_0' rad/s); needed by ``half``.
         """
         rows = np.arange(self.settle.shape[0]) if rows is None else np.asarray(rows)
         K = power.shape[1]
@@ -113,6 +141,8 @@ class CycleMeter:
         bi, bk = np.nonzero(boundary)
         self.com[rows[bi], h[bi, bk]] = com[bi, bk]
         self.heading[rows[bi], h[bi, bk]] = heading[bi, bk]
+        if body is not None:
+            self.body[rows[bi], h[bi, bk]] = body[bi, bk]
         last = k0 + K - 1
         self.halves_done[rows] = np.clip(
             np.floor_divide(last - self.settle[rows], self.half[rows]), 0, self.max_halves
@@ -126,17 +156,38 @@ class CycleMeter:
 
     def _test(self, rows: np.ndarray) -> None:
         hd = self.halves_done[rows]
-        ok = (hd >= max(self.min_halves, 2)) & ~self.steady[rows] & ~self.failed[rows]
+        ok = (hd >= self.min_halves) & ~self.steady[rows] & ~self.failed[rows]
         if not ok.any():
             return
         r = rows[ok]
         h = hd[ok] - 1
         P1, d1 = self._half_values(r, h)
-        P0, d0 = self._half_values(r, h - 1)
         T_half = self.half[r] * self.dt[r]
+        if self.window == "half":
+            speed = np.abs(self._along(r, h)) / T_half
+            mismatch = self._mirror_mismatch(r, h)
+            self.mirror_error[r] = mismatch / np.maximum(speed, SPEED_ATOL)
+            self.steady[r] = mismatch <= self.rtol * speed + SPEED_ATOL
+            return
+        P0, d0 = self._half_values(r, h - 1)
         power_ok = np.abs(P1 - P0) <= self.rtol * np.abs(0.5 * (P1 + P0))
         speed_ok = np.abs(d1 - d0) / T_half <= self.rtol * 0.5 * (d1 + d0) / T_half + SPEED_ATOL
         self.steady[r] = power_ok & speed_ok
+
+    def _mirror_mismatch(self, rows: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """max |mirrored xi(end) - xi(start)| of half h, the rate times ``lever``, m/s."""
+        diff = self.body[rows, h + 1] * MIRROR - self.body[rows, h]
+        diff[:, 2] *= self.lever
+        return np.abs(diff).max(axis=1)
+
+    def _axis(self, rows: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """Unit mirror axis of half h: the mean of the mean link angle at its two ends."""
+        a = 0.5 * (self.heading[rows, h] + self.heading[rows, h + 1])
+        return np.stack([np.cos(a), np.sin(a)], axis=1)
+
+    def _along(self, rows: np.ndarray, h: np.ndarray) -> np.ndarray:
+        d = self.com[rows, h + 1] - self.com[rows, h]
+        return (d * self._axis(rows, h)).sum(1)
 
     def results(self) -> dict[str, np.ndarray]:
         """Averages over the last measured whole cycle of each gait.
@@ -147,40 +198,63 @@ class CycleMeter:
             heading, the circular mean over the cycle of the mean link angle), ``vx``, ``vy`` m/s (world frame), ``lateral_speed`` m/s
             (travel normal to the mean heading), ``heading_rate`` rad/s,
             ``drift_angle`` rad (travel direction minus mean heading),
+            ``mirror_error`` (``half``: mirror mismatch / half-cycle speed at
+            the last test, else NaN),
             ``max_tracking_error`` rad, ``peak_power`` W (max |sample|),
             ``steady`` bool, ``cycles`` (measured
             whole cycles, float), ``failed`` bool.
         """
         B = self.settle.shape[0]
         rows = np.arange(B)
-        h1 = np.maximum(self.halves_done - 1, 1)
-        h0 = h1 - 1
         n_half = self.half
         T = 2 * n_half * self.dt
-        power = (self.power[rows, h0] + self.power[rows, h1]) / (2 * n_half)
-        dissipated = (self.dissipated[rows, h0] + self.dissipated[rows, h1]) / (2 * n_half)
-        disp = self.com[rows, h1 + 1] - self.com[rows, h0]
-        # Mean body heading: circular mean of the mean link angle over the cycle. On a
-        # mirror-symmetric orbit it lies along the mirror axis, the axis of travel; the
-        # heading at one instant can be far off it (a curled body at small beta).
-        hx = self.heading_cos[rows, h0] + self.heading_cos[rows, h1]
-        hy = self.heading_sin[rows, h0] + self.heading_sin[rows, h1]
-        norm = np.maximum(np.hypot(hx, hy), 1e-300)
-        axis = np.stack([hx / norm, hy / norm], axis=1)
-        along = (disp * axis).sum(1)
-        across = axis[:, 0] * disp[:, 1] - axis[:, 1] * disp[:, 0]
-        dist = np.hypot(disp[:, 0], disp[:, 1])
-        speed = np.where(along >= 0, dist, -dist) / T
-        failed = self.failed | (self.halves_done < 2)
+        nan = np.full(B, np.nan)
+        if self.window == "half":
+            h1 = np.maximum(self.halves_done - 1, 0)
+            power = self.power[rows, h1] / n_half
+            dissipated = self.dissipated[rows, h1] / n_half
+            axis = self._axis(rows, h1)
+            along = self._along(rows, h1)
+            disp = 2.0 * along[:, None] * axis  # the cycle's, by the mirror symmetry
+            # The cycle's circular mean heading is the axis, or its opposite where the
+            # heading swings more than 90 deg off it (sum of cos(psi - a) < 0).
+            facing = (axis[:, 0] * self.heading_cos[rows, h1]
+                      + axis[:, 1] * self.heading_sin[rows, h1])
+            speed = np.where(facing >= 0, 2.0, -2.0) * along / T
+            lateral = heading_rate = drift = nan
+            enough = 1
+        else:
+            h1 = np.maximum(self.halves_done - 1, 1)
+            h0 = h1 - 1
+            power = (self.power[rows, h0] + self.power[rows, h1]) / (2 * n_half)
+            dissipated = (self.dissipated[rows, h0] + self.dissipated[rows, h1]) / (2 * n_half)
+            disp = self.com[rows, h1 + 1] - self.com[rows, h0]
+            # Mean body heading: circular mean of the mean link angle over the cycle. On a
+            # mirror-symmetric orbit it lies along the mirror axis, the axis of travel; the
+            # heading at one instant can be far off it (a curled body at small beta).
+            hx = self.heading_cos[rows, h0] + self.heading_cos[rows, h1]
+            hy = self.heading_sin[rows, h0] + self.heading_sin[rows, h1]
+            norm = np.maximum(np.hypot(hx, hy), 1e-300)
+            axis = np.stack([hx / norm, hy / norm], axis=1)
+            along = (disp * axis).sum(1)
+            across = axis[:, 0] * disp[:, 1] - axis[:, 1] * disp[:, 0]
+            dist = np.hypot(disp[:, 0], disp[:, 1])
+            speed = np.where(along >= 0, dist, -dist) / T
+            lateral = across / T
+            heading_rate = (self.heading[rows, h1 + 1] - self.heading[rows, h0]) / T
+            drift = np.arctan2(across, along)
+            enough = 2
+        failed = self.failed | (self.halves_done < enough)
         out = {
             "power": power,
             "dissipated": dissipated,
             "speed": speed,
             "vx": disp[:, 0] / T,
             "vy": disp[:, 1] / T,
-            "lateral_speed": across / T,
-            "heading_rate": (self.heading[rows, h1 + 1] - self.heading[rows, h0]) / T,
-            "drift_angle": np.arctan2(across, along),
+            "lateral_speed": lateral,
+            "heading_rate": heading_rate,
+            "drift_angle": drift,
+            "mirror_error": self.mirror_error.copy(),
             "max_tracking_error": self.max_error,
             "peak_power": self.peak_power,
             "steady": self.steady & ~failed,

@@ -55,7 +55,9 @@ class Layout:
         self.phi = np.array([sensor(f"phi{j}") for j in range(n - 1)])
         self.phi_dot = np.array([sensor(f"phi_dot{j}") for j in range(n - 1)])
         self.com = sensor("com") + np.arange(2)
+        self.com_vel = sensor("com_vel") + np.arange(2)
         self.yaw = sensor("yaw")
+        self.yaw_rate = sensor("yaw_rate")
         names = [model.actuator(i).name for i in range(model.nu)]
         self.kp_ctrl = np.array([i for i, a in enumerate(names) if a.startswith("kp")])
         self.kd_ctrl = np.array([i for i, a in enumerate(names) if a.startswith("kd")])
@@ -132,7 +134,7 @@ def simulate(
     lay = Layout(base, n)
     dt, half, settle = step_plan(gaits, sim, max_dt)
     meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
-                       rtol=sim.steady_rtol)
+                       rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
     models = []
     for b in range(len(gaits)):
         m = copy.copy(base)
@@ -175,8 +177,13 @@ def simulate(
         heading = sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
         error = np.abs(phi - phi_r[:, 1:-1]).max(-1)
         com = sd[:, :, lay.com]
+        yaw = sd[:, :, lay.yaw]
+        v = sd[:, :, lay.com_vel]  # world frame; xi takes it into link 0's frame
+        body = np.stack([np.cos(yaw) * v[..., 0] + np.sin(yaw) * v[..., 1],
+                         np.cos(yaw) * v[..., 1] - np.sin(yaw) * v[..., 0],
+                         sd[:, :, lay.yaw_rate]], axis=-1)
         power[bad] = np.nan
-        meter.add(k0, power, com, heading, error, dissipated, rows=active)
+        meter.add(k0, power, com, heading, error, dissipated, rows=active, body=body)
         meter.failed[active[bad]] = True
         state[active] = st[:, -1]
         k0 += K

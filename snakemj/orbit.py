@@ -31,7 +31,7 @@ import numpy as np
 from snakemj.analytic import apply, chain_matrices, kinematic_rhs
 from snakemj.gait import joint_reference
 from snakemj.measure import CycleMeter
-from snakemj.params import Robot
+from snakemj.params import Controller, Robot
 
 # Defaults measured on 2000 grid gaits against 256 samples / 2048 steps / 5 ms: power
 # within 5e-6, speed within 4e-6 (relative; n = 3, 6 and 10, both friction cases), 2.5 ms
@@ -43,6 +43,8 @@ ORBIT_SPECTRAL_TOL = 1e-6  # relative size of the top quarter of the harmonics w
 ORBIT_MAX_DT = 0.04  # s, RK4 step of the 3-state ODE; the friction rate c_n / m is 10 /s
 ORBIT_MIN_STEPS = 256  # RK4 steps per cycle at least: the shape has harmonics up to ~8 omega at large alpha
 ORBIT_ITERATIONS = 8  # Newton iterations at most (quadratic: 2-4 are typical)
+ORBIT_LAG_PASSES = 2  # corrections of the PD loop's lag (see periodic_orbit)
+LAG_PASS_TOL = 1e-6  # Newton tolerance of the passes before the last, m/s and rad/s
 _PROBES = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 
 
@@ -56,11 +58,14 @@ def _reduced_state(theta0: np.ndarray, w: np.ndarray, xi: np.ndarray) -> np.ndar
     return np.concatenate([theta0[..., None], w, xi[..., 2:3], _rotate(xi[..., :2], theta0)], -1)
 
 
-def coefficients(gaits: np.ndarray, robot: Robot, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def coefficients(
+    gaits: np.ndarray, robot: Robot, t: np.ndarray, shape: tuple | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """A (B, K, 3, 3) and b (B, K, 3) of xi' = A xi + b + q(xi) at times t (B, K).
 
     At theta_0 = 0 the body frame is the world frame, so the model's (w'', theta_0'')
-    at velocity xi is A xi + b exactly (affine), read off four probes.
+    at velocity xi is A xi + b exactly (affine), read off four probes. ``shape``:
+    prescribed (phi, phi', phi'') at t, each (B, K, n-1) (default: the serpenoid reference).
     """
     B, K = t.shape
     P = len(_PROBES)
@@ -69,7 +74,11 @@ def coefficients(gaits: np.ndarray, robot: Robot, t: np.ndarray) -> tuple[np.nda
     xi = np.broadcast_to(_PROBES, (B, K, P, 3)).reshape(-1, 3)
     zeros = np.zeros(len(xi))
     z = _reduced_state(zeros, np.zeros((len(xi), 2)), xi)
-    z_dot, _ = kinematic_rhs(rows_t, z, rows_g, robot)
+    rows_shape = None
+    if shape is not None:
+        rows_shape = tuple(np.broadcast_to(a[:, :, None], (B, K, P, a.shape[-1])).reshape(len(xi), -1)
+                           for a in shape)
+    z_dot, _ = kinematic_rhs(rows_t, z, rows_g, robot, shape=rows_shape)
     f = np.concatenate([z_dot[:, 4:6], z_dot[:, 3:4]], axis=1).reshape(B, K, P, 3)
     b = f[:, :, 0]
     A = np.swapaxes(f[:, :, 1:] - b[:, :, None], 2, 3)  # A[..., i, j] = d f_i / d xi_j
@@ -187,10 +196,73 @@ def _resolved(A_s: np.ndarray, b_s: np.ndarray, tol: float) -> np.ndarray:
     return (top / scale).max(axis=1) < tol
 
 
+def _solve(gaits, period, A_s, b_s, x0, M, max_dt, min_steps, tol, iterations):
+    """Periodic orbits of one sample group from its sampled A, b (B, M, ...), Newton from x0.
+
+    Returns:
+        xi(0) (B, 3), residual (B,), and theta_0, w, xi at the M+1 sample times.
+    """
+    B = len(gaits)
+    steps = steps_per_cycle(gaits, max_dt, M, min_steps)
+    xi0, residual = x0.copy(), np.full(B, np.inf)
+    theta_s = np.zeros((B, M + 1))
+    w_s = np.zeros((B, M + 1, 2))
+    xi_s = np.zeros((B, M + 1, 3))
+    for S in np.unique(steps):
+        sel = np.flatnonzero(steps == S)
+        A = _upsample(A_s[sel], 2 * S)
+        b = _upsample(b_s[sel], 2 * S)
+        A = np.concatenate([A, A[:, :1]], axis=1)  # stage grid closes at t = T
+        b = np.concatenate([b, b[:, :1]], axis=1)
+        h = period[sel] / S
+        x = xi0[sel]
+        xT, Phi, xis = _cycle(A, b, x, h)
+        r = xT - x
+        res = np.abs(r).max(axis=1)
+        for _ in range(iterations):  # Newton; converged gaits are frozen
+            live = res >= tol
+            if not live.any():
+                break
+            x[live] = x[live] - np.linalg.solve(Phi[live] - np.eye(3), r[live][..., None])[..., 0]
+            xT_l, Phi[live], xis[live] = _cycle(A[live], b[live], x[live], h[live])
+            r[live] = xT_l - x[live]
+            res[live] = np.abs(r[live]).max(axis=1)
+        # The last pass started from the final x: its steps measure the orbit.
+        every = S // M
+        theta_s[sel], w_s[sel] = _pose(xis, period[sel], every)
+        xi_s[sel] = xis[:, ::every]
+        xi0[sel], residual[sel] = x, res
+    return xi0, residual, theta_s, w_s, xi_s
+
+
+def joint_lag(torque: np.ndarray, omega: np.ndarray, controller: Controller) -> tuple:
+    """Periodic tracking error e = phi_r - phi of the PD loop that delivers ``torque``.
+
+    On the orbit u = kp e + kd e' (:func:`snakemj.analytic.pd_torque`), so each
+    harmonic k of the torque gives E_k = U_k / (kp + i k omega kd).
+
+    Args:
+        torque: (B, M, n-1) joint torques at t_m = m T / M, N m. omega: (B,) rad/s.
+
+    Returns:
+        e, e', e'' at the same times, each (B, M, n-1): rad, rad/s, rad/s^2.
+    """
+    M = torque.shape[1]
+    U = np.fft.rfft(torque, axis=1)
+    kw = np.arange(U.shape[1])[None, :] * omega[:, None]  # (B, K) rad/s
+    E = U / (controller.kp + 1j * controller.kd * kw)[..., None]
+    deriv = (1j * kw)[..., None]
+    if M % 2 == 0:
+        deriv[:, -1] = 0.0  # the Nyquist harmonic has no defined derivative; it is below tolerance
+    return tuple(np.fft.irfft(E * deriv**p, n=M, axis=1) for p in range(3))
+
+
 def periodic_orbit(
     gaits: np.ndarray,
     robot: Robot,
     *,
+    controller: Controller | None = None,
+    lag_passes: int = ORBIT_LAG_PASSES,
     samples: int = ORBIT_SAMPLES,
     max_samples: int = ORBIT_MAX_SAMPLES,
     spectral_tol: float = ORBIT_SPECTRAL_TOL,
@@ -202,6 +274,11 @@ def periodic_orbit(
     """Perfect-tracking periodic orbits of B gaits, measured over one cycle.
 
     Args:
+        controller: if given, the orbit of the joint PD loop instead: the joints
+            follow phi_r - e, with e the periodic lag of :func:`joint_lag` for
+            the torque the shape needs, refined ``lag_passes`` times (each pass
+            solves the orbit again for the corrected shape). The lag is first
+            order in u / kp; each pass shrinks its error by about |du/dphi| / kp.
         samples: first number of coefficient and measurement samples per cycle
             (even); doubled per gait, up to ``max_samples``, until the top quarter
             of the harmonics of A and b is below ``spectral_tol`` of the largest.
@@ -210,9 +287,10 @@ def periodic_orbit(
 
     Returns:
         ``z0`` (B, 6) state (theta_0, w, theta_0', w') at t = 0 with zero mean
-        link angle and w = 0; ``residual`` (B,) final max |xi(T) - xi(0)|;
-        ``samples`` (B,) samples used; and the :meth:`CycleMeter.results`
-        entries measured on the orbit.
+        link angle and w = 0; ``lag`` and ``lag_rate`` (B, n-1), e and e' at
+        t = 0 (zero without a controller); ``residual`` (B,) final
+        max |xi(T) - xi(0)|; ``samples`` (B,) samples used; and the
+        :meth:`CycleMeter.results` entries measured on the orbit.
     """
     if samples < 4 or samples % 4:
         raise ValueError(f"samples must be a multiple of 4 and >= 4, got {samples}")
@@ -221,11 +299,15 @@ def periodic_orbit(
     xi0 = np.zeros((B, 3))
     residual = np.full(B, np.inf)
     used = np.zeros(B, dtype=np.int64)
+    lag = np.zeros((B, n - 1))
+    lag_rate = np.zeros((B, n - 1))
     results: dict[str, np.ndarray] = {}
     pending, M = np.arange(B), samples
+    ch = chain_matrices(robot)
     # Rotated so that the mean link angle is zero at t = 0, as the other backends start.
     phi0, _, _ = joint_reference(gaits, 0.0, n)
-    start = -apply(chain_matrices(robot).T, phi0).mean(axis=1)
+    start = -apply(ch.T, phi0).mean(axis=1)
+    passes = lag_passes if controller is not None else 0
     while pending.size:
         t_s = period[pending, None] * np.arange(M)[None, :] / M
         A_all, b_all = coefficients(gaits[pending], robot, t_s)
@@ -235,58 +317,56 @@ def periodic_orbit(
         if not group.size:
             continue
         used[group] = M_group
-        steps = steps_per_cycle(gaits[group], max_dt, M_group, min_steps)
-        theta_s = np.zeros((len(group), M_group + 1))
-        w_s = np.zeros((len(group), M_group + 1, 2))
-        xi_s = np.zeros((len(group), M_group + 1, 3))
-        for S in np.unique(steps):
-            sel = np.flatnonzero(steps == S)
-            idx = group[sel]
-            A = _upsample(A_s[sel], 2 * S)
-            b = _upsample(b_s[sel], 2 * S)
-            A = np.concatenate([A, A[:, :1]], axis=1)  # stage grid closes at t = T
-            b = np.concatenate([b, b[:, :1]], axis=1)
-            h = period[idx] / S
-            x = xi0[idx]
-            xT, Phi, xis = _cycle(A, b, x, h)
-            r = xT - x
-            res = np.abs(r).max(axis=1)
-            for _ in range(iterations):  # Newton; converged gaits are frozen
-                live = res >= tol
-                if not live.any():
-                    break
-                x[live] = x[live] - np.linalg.solve(Phi[live] - np.eye(3), r[live][..., None])[..., 0]
-                xT_l, Phi[live], xis[live] = _cycle(A[live], b[live], x[live], h[live])
-                r[live] = xT_l - x[live]
-                res[live] = np.abs(r[live]).max(axis=1)
-            # The last pass started from the final x: its steps measure the orbit.
-            every = S // M_group
-            theta_s[sel], w_s[sel] = _pose(xis, period[idx], every)
-            xi_s[sel] = xis[:, ::every]
-            xi0[idx], residual[idx] = x, res
-        s0 = start[group]
-        measured = _measure(gaits[group], robot, period[group], theta_s + s0[:, None],
-                            _rotate(w_s, s0[:, None]), xi_s, M_group)
+        g, T = gaits[group], period[group]
+        shape = joint_reference(g, t_s[ok], n)
+        x, torque = xi0[group], None
+        for p in range(passes + 1):
+            if p:  # the shape the PD loop actually follows, for the torque the last one needed
+                e = joint_lag(torque, g[:, 2], controller)
+                ref = joint_reference(g, t_s[ok], n)
+                shape = tuple(r - d for r, d in zip(ref, e))
+                A_s, b_s = coefficients(g, robot, t_s[ok], shape)
+                s0 = -apply(ch.T, shape[0][:, 0]).mean(axis=1)
+                lag[group], lag_rate[group] = e[0][:, 0], e[1][:, 0]
+            else:
+                s0 = start[group]
+            # A pass that only feeds the next one its torques needs no tight closure.
+            x, res, theta_s, w_s, xi_s = _solve(g, T, A_s, b_s, x, M_group, max_dt, min_steps,
+                                                tol if p == passes else max(tol, LAG_PASS_TOL),
+                                                iterations)
+            measured, torque = _measure(g, robot, T, theta_s + s0[:, None],
+                                        _rotate(w_s, s0[:, None]), xi_s, M_group, shape)
+        xi0[group], residual[group] = x, res
+        start[group] = s0
         for key, value in measured.items():
             results.setdefault(key, np.zeros(B, dtype=value.dtype))[group] = value
     z0 = _reduced_state(start, np.zeros((B, 2)), xi0)
-    return {"z0": z0, "residual": residual, "samples": used, **results}
+    return {"z0": z0, "lag": lag, "lag_rate": lag_rate, "residual": residual, "samples": used,
+            **results}
 
 
-def _measure(gaits, robot, period, theta, w, xi, samples):
-    """Power, dissipation and motion on the orbit from its samples at t_m = m T / M."""
+def _measure(gaits, robot, period, theta, w, xi, samples, shape):
+    """Power, dissipation and motion on the orbit from its samples at t_m = m T / M.
+
+    ``shape``: (phi, phi', phi'') at the M sample times, each (B, M, n-1).
+
+    Returns:
+        the :meth:`CycleMeter.results` dict and the joint torques (B, M, n-1), N m.
+    """
     B, n = len(gaits), robot.n_links
     t = period[:, None] * np.arange(samples + 1)[None, :] / samples
     z = _reduced_state(theta, w, xi).reshape(-1, 6)
     rows_g = np.repeat(gaits, samples + 1, axis=0)
-    _, out = kinematic_rhs(t.reshape(-1), z, rows_g, robot)
+    closed = tuple(np.concatenate([a, a[:, :1]], axis=1).reshape(-1, n - 1) for a in shape)
+    _, out = kinematic_rhs(t.reshape(-1), z, rows_g, robot, shape=closed)
     power = out["power"].reshape(B, -1)
     dissipated = out["dissipated"].reshape(B, -1)
     ch = chain_matrices(robot)
-    phi, _, _ = joint_reference(rows_g, t.reshape(-1), n)
-    heading = theta + np.einsum("bkj,j->bk", phi.reshape(B, samples + 1, n - 1), ch.T.mean(axis=0))
+    phi = closed[0].reshape(B, samples + 1, n - 1)
+    heading = theta + np.einsum("bkj,j->bk", phi, ch.T.mean(axis=0))
     dt = period / samples
     meter = CycleMeter(np.zeros(B, int), np.full(B, samples // 2), dt, min_cycles=1,
                        max_cycles=1, rtol=1.0)
     meter.add(0, power, w, heading, np.zeros((B, samples + 1)), dissipated)
-    return meter.results()
+    torque = out["torque"].reshape(B, samples + 1, n - 1)[:, :samples]
+    return meter.results(), torque

@@ -196,25 +196,29 @@ class Controller:
 class Simulation:
     """How a gait is simulated and measured.
 
-    A run starts on (or near) the periodic orbit (the perfect-tracking orbit when
-    ``warm_start``), settles for ``settle_time`` and then measures whole gait
-    cycles until two consecutive half-cycle averages of power and |CoM
-    displacement| agree within ``steady_rtol`` (or ``max_cycles`` is reached,
-    which is reported as not steady). Each gait's step is the largest
-    ``dt <= timestep`` that divides its half period exactly; with ``power_rtol``
-    > 0, ``timestep`` is first lowered per gait to meet that accuracy (see
+    A run starts on (or near) the periodic orbit (with ``warm_start``, the orbit of
+    the PD loop's lagging shape, see :func:`snakemj.integrate.warm_start`),
+    settles for ``settle_time`` and then measures ``window``s (see
+    :mod:`snakemj.measure`): ``half`` cycles until the body velocity at the two
+    ends of one half mirrors within ``steady_rtol`` of the half's speed, or
+    ``cycle``s until two consecutive half-cycle averages of power and |CoM
+    displacement| agree within ``steady_rtol``; at most ``max_cycles`` (then
+    reported as not steady). Each gait's step is the largest ``dt <= timestep``
+    that divides its half period exactly; with ``power_rtol`` > 0, ``timestep``
+    is first lowered per gait to meet that accuracy (see
     :func:`snakemj.evaluate.timestep_for`).
     """
 
     timestep: float = 1.75e-3  # s, largest step (RK4 is stable to ~2.7 ms; above 1.75 ms the error outgrows dt^4)
     integrator: str = "RK4"  # MuJoCo integrator
-    settle_time: float = 0.5  # s, simulated before the first measured cycle
-    min_cycles: int = 1  # measured cycles before the steady-state test may pass
-    max_cycles: int = 6  # measured cycles at most
-    steady_rtol: float = 1.0e-4  # relative change between consecutive half-cycle averages
+    settle_time: float = 0.1  # s, simulated before the first measured half cycle
+    min_cycles: float = 0.5  # measured cycles before the steady-state test may pass (multiple of 1/2)
+    max_cycles: float = 6.0  # measured cycles at most
+    steady_rtol: float = 1.0e-4  # steady test tolerance (see the class docstring)
     power_rtol: float = 5.0e-4  # accuracy target of the power; sets each gait's step (0: off)
     min_timestep: float = 1.25e-4  # s, the smallest step the accuracy target may ask for
-    warm_start: bool = True  # start from the perfect-tracking periodic orbit
+    warm_start: bool = True  # start from the periodic orbit of the PD loop (perfect tracking + lag)
+    window: str = "half"  # measurement window: half (mirror test) or cycle
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "timestep", _require_positive("timestep", self.timestep))
@@ -228,12 +232,21 @@ class Simulation:
             raise ParameterError(
                 f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
             )
-        if int(self.min_cycles) < 1 or int(self.max_cycles) < int(self.min_cycles):
+        if self.window not in ("half", "cycle"):
+            raise ParameterError(f"window must be half or cycle, got {self.window!r}")
+        least = 0.5 if self.window == "half" else 1.0
+        for name in ("min_cycles", "max_cycles"):
+            value = _require_positive(name, getattr(self, name))
+            if value != round(2 * value) / 2:
+                raise ParameterError(f"{name} must be a multiple of 1/2, got {value!r}")
+            object.__setattr__(self, name, value)
+        if not least <= self.min_cycles <= self.max_cycles:
             raise ParameterError(
-                f"need 1 <= min_cycles <= max_cycles, got {self.min_cycles}, {self.max_cycles}"
+                f"need {least:g} <= min_cycles <= max_cycles for the {self.window} window, "
+                f"got {self.min_cycles:g}, {self.max_cycles:g}"
             )
 
 
 TIGHT = Simulation(timestep=1.25e-4, settle_time=4.0, min_cycles=2, max_cycles=40,
-                   steady_rtol=1e-8, power_rtol=0.0)
-"""Settings of the tight reference: 0.125 ms everywhere, long settling, 1e-8 steady test."""
+                   steady_rtol=1e-8, power_rtol=0.0, window="cycle")
+"""Settings of the tight reference: 0.125 ms everywhere, long settling, whole cycles, 1e-8 steady test."""

@@ -193,7 +193,7 @@ def simulate_frames(
     dt = interval / per_sample
     model = copy.copy(base)  # the cached model is shared: never change its time step
     model.opt.timestep = dt
-    y0, _ = integrate.warm_start(G, robot)
+    y0, _ = integrate.warm_start(G, robot, Controller())
     state0 = mujoco_backend.initial_mujoco_state(base, y0, G, robot)[0]
     lay = mujoco_backend.Layout(model, n)
     total = (count - 1) * per_sample

@@ -108,7 +108,8 @@ def test_fixed_step_rk4_agrees_with_tight_solve_ivp():
     robot = Robot()
     G = gait_array((30, 60, 3.0))
     y0, _ = integrate.warm_start(G, robot)
-    sim = Simulation(timestep=1e-3, settle_time=0.3, min_cycles=1, max_cycles=1, steady_rtol=1.0)
+    sim = Simulation(timestep=1e-3, settle_time=0.3, min_cycles=1, max_cycles=1, steady_rtol=1.0,
+                     window="cycle")
     fixed = integrate.simulate_closed_loop(G, y0, robot, controller=Controller(), sim=sim)
     dt = (2 * np.pi / 3.0) / (2 * np.ceil(np.pi / 3.0 / 1e-3))
     t_measure = np.ceil(0.3 / dt) * dt  # the fixed-step run's first measured step

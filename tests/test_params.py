@@ -66,3 +66,9 @@ def test_controller_and_simulation_validation():
         Simulation(integrator="Verlet")
     with pytest.raises(ParameterError, match="min_cycles"):
         Simulation(min_cycles=3, max_cycles=2)
+    with pytest.raises(ParameterError, match="window"):
+        Simulation(window="quarter")
+    with pytest.raises(ParameterError, match="multiple of 1/2"):
+        Simulation(max_cycles=2.3)
+    with pytest.raises(ParameterError, match="cycle window"):
+        Simulation(window="cycle", min_cycles=0.5)
