@@ -213,6 +213,62 @@ def kinematic_rhs(
     return z_dot, {"power": (u * phi_dot).sum(axis=1), "dissipated": dissipated, "torque": u}
 
 
+def kinematic_affine(
+    t: float | np.ndarray,
+    gaits: np.ndarray,
+    robot: Robot,
+    shape: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The perfect-tracking accelerations at theta_0 = 0 as affine functions of the body velocity.
+
+    With xi = (w_x', w_y', theta_0'), :func:`kinematic_rhs` at theta_0 = 0, w = 0
+    gives (w_x'', w_y'', theta_0'') = b + A xi exactly: friction is linear in the
+    velocities, and in the summed rotation equation the Coriolis term
+    sum_ij H_ij sin(theta_i - theta_j) theta_j'^2 keeps no theta_0'^2 part (H is
+    symmetric, the sine odd). The shape terms (the n x n inertia and Coriolis
+    matrices) are computed once, not once per probe velocity.
+
+    Args:
+        shape: prescribed (phi, phi', phi''), each (B, n-1) (default: the reference at t).
+
+    Returns:
+        b (B, 3) and A (B, 3, 3), A[:, i, j] = d f_i / d xi_j.
+    """
+    n = robot.n_links
+    ch = chain_matrices(robot)
+    if shape is None:
+        shape = joint_reference(gaits, t, n)
+    phi, phi_dot, phi_ddot = shape
+    theta = apply(ch.T, phi)
+    s_dot = apply(ch.T, phi_dot)
+    diff = theta[:, :, None] - theta[:, None, :]
+    inertia = robot.inertia * np.eye(n) + ch.H * np.cos(diff)
+    total_inertia = inertia.sum(axis=(1, 2))
+    known = np.einsum("bij,bj->b", inertia, apply(ch.T, phi_ddot))
+    c = np.einsum("ij,bij->bj", ch.H, np.sin(diff))  # sum_i H_ij sin(theta_i - theta_j)
+    R = len(theta)
+    zeros, ones = np.zeros((R, n)), np.ones((R, n))
+    unit = np.zeros((R, 2))
+    # The shape's own motion, then unit w_x', w_y' and theta_0' (each alone, no shape rate).
+    cases = [(s_dot, unit), (zeros, unit + [1.0, 0.0]), (zeros, unit + [0.0, 1.0]), (ones, unit)]
+    rot, com = [], []
+    for theta_dot, w_dot in cases:
+        x_dot, y_dot = link_velocities(theta, theta_dot, w_dot, ch.N)
+        f_x, f_y = viscous_friction(theta, x_dot, y_dot, robot.c_t, robot.c_n)
+        sn, cs = np.sin(theta), np.cos(theta)
+        generalised = sn * apply(ch.N.T, f_x) - cs * apply(ch.N.T, f_y)
+        rot.append((robot.c_rot * theta_dot - generalised).sum(axis=1))
+        com.append(np.stack([f_x.sum(axis=1), f_y.sum(axis=1)], axis=1) / robot.total_mass)
+    coriolis = (c * s_dot**2).sum(axis=1)
+    coriolis_r = 2.0 * (c * s_dot).sum(axis=1)  # the part linear in theta_0'
+    b = np.concatenate([com[0], (-(known + coriolis + rot[0]) / total_inertia)[:, None]], axis=1)
+    A = np.zeros((R, 3, 3))
+    for j in range(3):
+        A[:, :2, j] = com[j + 1]
+        A[:, 2, j] = -(rot[j + 1] + (coriolis_r if j == 2 else 0.0)) / total_inertia
+    return b, A
+
+
 def full_state_from_kinematic(
     t: float, z: np.ndarray, gaits: np.ndarray, robot: Robot,
     lag: tuple[np.ndarray, np.ndarray] | None = None,

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from snakemj.analytic import apply, chain_matrices, kinematic_rhs
+from snakemj.analytic import apply, chain_matrices, kinematic_affine, kinematic_rhs
 from snakemj.gait import joint_reference
 from snakemj.measure import CycleMeter
 from snakemj.params import Controller, Robot
@@ -45,7 +45,6 @@ ORBIT_MIN_STEPS = 256  # RK4 steps per cycle at least: the shape has harmonics u
 ORBIT_ITERATIONS = 8  # Newton iterations at most (quadratic: 2-4 are typical)
 ORBIT_LAG_PASSES = 2  # corrections of the PD loop's lag (see periodic_orbit)
 LAG_PASS_TOL = 1e-6  # Newton tolerance of the passes before the last, m/s and rad/s
-_PROBES = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _rotate(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -64,25 +63,15 @@ def coefficients(
     """A (B, K, 3, 3) and b (B, K, 3) of xi' = A xi + b + q(xi) at times t (B, K).
 
     At theta_0 = 0 the body frame is the world frame, so the model's (w'', theta_0'')
-    at velocity xi is A xi + b exactly (affine), read off four probes. ``shape``:
+    at velocity xi is A xi + b exactly (:func:`snakemj.analytic.kinematic_affine`). ``shape``:
     prescribed (phi, phi', phi'') at t, each (B, K, n-1) (default: the serpenoid reference).
     """
     B, K = t.shape
-    P = len(_PROBES)
-    rows_t = np.broadcast_to(t[:, :, None], (B, K, P)).reshape(-1)
-    rows_g = np.broadcast_to(gaits[:, None, None, :], (B, K, P, 3)).reshape(-1, 3)
-    xi = np.broadcast_to(_PROBES, (B, K, P, 3)).reshape(-1, 3)
-    zeros = np.zeros(len(xi))
-    z = _reduced_state(zeros, np.zeros((len(xi), 2)), xi)
-    rows_shape = None
-    if shape is not None:
-        rows_shape = tuple(np.broadcast_to(a[:, :, None], (B, K, P, a.shape[-1])).reshape(len(xi), -1)
-                           for a in shape)
-    z_dot, _ = kinematic_rhs(rows_t, z, rows_g, robot, shape=rows_shape)
-    f = np.concatenate([z_dot[:, 4:6], z_dot[:, 3:4]], axis=1).reshape(B, K, P, 3)
-    b = f[:, :, 0]
-    A = np.swapaxes(f[:, :, 1:] - b[:, :, None], 2, 3)  # A[..., i, j] = d f_i / d xi_j
-    return A, b
+    rows_t = t.reshape(-1)
+    rows_g = np.broadcast_to(gaits[:, None, :], (B, K, 3)).reshape(-1, 3)
+    rows_shape = None if shape is None else tuple(a.reshape(B * K, -1) for a in shape)
+    b, A = kinematic_affine(rows_t, rows_g, robot, rows_shape)
+    return A.reshape(B, K, 3, 3), b.reshape(B, K, 3)
 
 
 def _upsample(c: np.ndarray, n_out: int) -> np.ndarray:
