@@ -75,7 +75,7 @@ class Plan:
 
 # The analytic model at TIGHT costs ~1 ms per RK4 step in numpy whatever the batch, and a
 # batch runs as long as its slowest gait, so FULL compares it on fewer gaits than MuJoCo.
-FULL = Plan(sample=64, error_probes=(0, 1, 2), error_sample=8, analytic_error_sample=4,
+FULL = Plan(sample=512, error_probes=(0, 1, 2), error_sample=8, analytic_error_sample=4,
             ivp_sample=4, repeats=5, cheap_s=2.0, analytic_tight=True)
 # QUICK (< 3 min): references only at omega 2 and 5 (omega 0.5 at TIGHT alone takes ~45 s).
 QUICK = Plan(sample=8, error_probes=(1, 2), error_sample=0, analytic_error_sample=0,
@@ -204,13 +204,15 @@ def bare_steps(ground: str, plan: EnginePlan, steps: np.ndarray, robot: Robot) -
     return out
 
 
-def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int,
+def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int, halves: int,
                 robot: Robot) -> tuple[np.ndarray, tuple[float, float]]:
     """One gait (plan of one) stepped from Python: set ctrl, mj_step, read sensors, every step.
 
     Returns:
         (2,) wall and CPU seconds of the loop; mean power (W, rectangle rule) and
-        |CoM displacement| / T (m/s) over the whole cycle ending at step ``measured_end``.
+        speed (m/s) over the engine's window of ``halves`` half cycles ending at step
+        ``measured_end``: |CoM displacement| / time over whole cycles, or over one
+        half twice its component along the mirror axis (the mean heading at its ends).
     """
     n = robot.n_links
     models, states = _models(ground, plan, robot)
@@ -219,8 +221,9 @@ def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int,
     data = mujoco.MjData(model)
     mujoco.mj_setState(model, data, states[0], mujoco_backend.STATE_SPEC)
     lay = mujoco_backend.Layout(model, n)
-    k_start = measured_end - 2 * half
-    power, com0, com1 = 0.0, None, None
+    avg = np.tril(np.ones((n, n - 1)), k=-1).mean(axis=0)
+    k_start = measured_end - halves * half
+    power, ends = 0.0, {}
     clock = Clock()
     for k in range(steps):
         phi_r, phi_r_dot, _ = joint_reference(g, np.array([[k * dt, (k + 1) * dt]]), n)
@@ -230,13 +233,19 @@ def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int,
         s = data.sensordata  # consistent with the start of the step (time k dt)
         if k_start <= k < measured_end:
             power += float((s[lay.kp_torque] + s[lay.kd_torque]) @ s[lay.phi_dot])
-        if k == k_start:
-            com0 = s[lay.com].copy()
-        if k == measured_end:
-            com1 = s[lay.com].copy()
+        if k in (k_start, measured_end):
+            ends[k] = (s[lay.com].copy(), float(s[lay.yaw] + avg @ s[lay.phi]))
     seconds = np.array(clock.read())
-    speed = float(np.hypot(*(com1 - com0))) / (2 * half * dt) if com1 is not None else math.nan
-    return seconds, (power / (2 * half), speed)
+    span = halves * half * dt
+    speed = math.nan
+    if len(ends) == 2:
+        (c0, h0), (c1, h1) = ends[k_start], ends[measured_end]
+        if halves == 1:
+            a = 0.5 * (h0 + h1)
+            speed = abs(float((c1 - c0) @ [math.cos(a), math.sin(a)])) / span
+        else:
+            speed = float(np.hypot(*(c1 - c0))) / span
+    return seconds, (power / (halves * half), speed)
 
 
 def take_plan(plan: EnginePlan, i: int) -> EnginePlan:
@@ -480,9 +489,11 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
                 None, ground, float(steps_sample.mean()))
         loop = []
         for i, p in enumerate(probe_plans):
-            end = int(p.settle[0] + round(2 * probe_ev.cycles[i]) * p.half[0])
+            halves = int(round(2 * probe_ev.cycles[i]))
+            end = int(p.settle[0] + halves * p.half[0])
+            window = 1 if sim.window == "half" else 2
             loop.append(repeat_inner(lambda: python_loop(ground, p, int(steps_probe[i]), end,
-                                                         robot), plan))
+                                                         window, robot), plan))
         loop_t = np.array([t for t, _ in loop])
         loop_us = 1e6 * loop_t[:, 1] / steps_probe
         # The loop runs single gaits only; its sample figure is its CPU cost per step

@@ -119,7 +119,10 @@ class ReproduceConfig:
     ground: str = "contact"  # MuJoCo ground model
     controller: Controller = Controller()
     sim: Simulation = Simulation()
-    compare_backend: str | None = "analytic"  # second model on the same grid; None skips it
+    # Second model on the same grid (None skips it): eq. 4 in numpy with the joints
+    # prescribed, 20 s per grid; "analytic" (eq. 4 under the PD loop) is closer to
+    # MuJoCo's closed loop but steps in numpy, one core: tens of minutes per grid.
+    compare_backend: str | None = "kinematic"
     surrogate_method: str = "convolution"  # MATLAB interp3 'cubic'
     pa_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     pa_pop: int = 100

@@ -46,7 +46,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="MuJoCo rollout threads (default: all cores)")
     p.add_argument("--compare-backend", choices=BACKENDS + ("none",), default=None,
-                   help="second model on the same grid (default analytic, quick kinematic)")
+                   help="second model on the same grid (default kinematic: eq. 4 with the joints "
+                        "prescribed; analytic: eq. 4 under the PD loop, much slower)")
     p.add_argument("--as-from-study", action="store_true",
                    help="size NSGA-II on the simulation by the study's result, not 48 x 80")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
