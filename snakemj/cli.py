@@ -131,9 +131,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             return 1
         print(f"power       {rec['power']:.6g} W")
         print(f"speed       {rec['speed']:.6g} m/s")
-        print(f"lateral     {rec['lateral_speed']:.3g} m/s, heading drift "
-              f"{rec['heading_rate']:.3g} rad/s, travel {math.degrees(rec['drift_angle']):.2f} deg "
-              "off the mean heading")
+        if rec["lateral_speed"] is not None:
+            print(f"lateral     {rec['lateral_speed']:.3g} m/s, heading drift "
+                  f"{rec['heading_rate']:.3g} rad/s, travel "
+                  f"{math.degrees(rec['drift_angle']):.2f} deg off the mean heading")
+        if rec["mirror_error"] is not None:
+            print(f"mirror      {rec['mirror_error']:.3g} of the speed (half-cycle window; lateral "
+                  "speed and heading drift vanish on its mirror-symmetric orbit)")
         print(f"tracking    max |phi - phi_r| {math.degrees(rec['max_tracking_error']):.3g} deg")
         print(f"status      {rec['status']} after {rec['cycles']:g} measured cycles")
     return 0 if rec["status"] != "unstable" else 1

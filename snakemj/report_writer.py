@@ -379,15 +379,22 @@ def _spread_md(cases) -> list[str]:
 
 def _drift_md(cases) -> list[str]:
     out = ["## Lateral drift (beyond the report)", "",
-           "| friction | median lateral/forward speed over the grid | max along the front |",
-           "|---|---|---|"]
+           "| friction | median lateral/forward speed over the grid | max along the front | "
+           "mirror mismatch/speed, median over the grid | max |",
+           "|---|---|---|---|---|"]
     for f, c in cases.items():
         d = c["drift"]
         out.append(f"| {f} | {_fmt(d['grid_median_lateral_over_speed'])} | "
-                   f"{_fmt(d['front_max_lateral_over_speed'])} |")
+                   f"{_fmt(d['front_max_lateral_over_speed'])} | "
+                   f"{_fmt(d.get('grid_median_mirror_error'))} | "
+                   f"{_fmt(d.get('grid_max_mirror_error'))} |")
     out += ["", "Speed is |CoM displacement| per cycle along the mean heading; the lateral part "
-            "is the component normal to it. Gaits slower than 5 % of the top speed are left "
-            "out (the ratio is meaningless near v = 0).", ""]
+            "is the component normal to it, measured by the whole-cycle window. The default "
+            "half-cycle window does not measure it (it vanishes on the mirror-symmetric orbit; "
+            "'n/a'); its steady test's mismatch between the body velocity at the half's start and "
+            "the mirror image of its end, over the speed, measures the departure from that "
+            "symmetry. Gaits slower than 5 % of the top speed are left out (the ratios are "
+            "meaningless near v = 0).", ""]
     return out
 
 

@@ -692,11 +692,20 @@ def _drift(grid: GridData) -> dict:
     idx = front_indices(grid.power.ravel(), grid.speed.ravel())
     on_front = idx[moving[idx]]
     ratio = lat[moving] / v[moving]
+    # The half-cycle window does not measure the lateral speed (it vanishes on the
+    # mirror-symmetric orbit); its steady test's mirror mismatch over the speed is the
+    # measured departure from that symmetry instead.
+    mirror = grid.fields["mirror_error"].ravel()
+    measured = np.isfinite(mirror) & np.isfinite(v) & (v > 0.05 * np.max(v[np.isfinite(v)],
+                                                                         initial=0.0))
     return {
         "grid_median_lateral_over_speed": float(np.median(ratio)) if ratio.size else None,
         "grid_max_lateral_over_speed": float(np.max(ratio)) if ratio.size else None,
         "front_max_lateral_over_speed":
             float(np.max(lat[on_front] / v[on_front])) if on_front.size else None,
+        "grid_median_mirror_error":
+            float(np.median(mirror[measured])) if measured.any() else None,
+        "grid_max_mirror_error": float(np.max(mirror[measured])) if measured.any() else None,
         "min_speed_counted": float(0.05 * np.max(v[finite], initial=0.0)),
     }
 

@@ -22,6 +22,16 @@ def test_evaluate_human_readable(capsys):
                  "--backend", "kinematic"]) == 0
     out = capsys.readouterr().out
     assert "power" in out and " W" in out and "m/s" in out
+    assert "heading drift" in out  # the whole-cycle window measures it
+
+
+def test_evaluate_human_readable_mujoco_half_window(capsys):
+    """The MuJoCo default measures half a cycle: no lateral line, the mirror test instead."""
+    assert main(["evaluate", "--alpha", "30", "--beta", "60", "--omega", "2",
+                 "--ground", "viscous"]) == 0
+    out = capsys.readouterr().out
+    assert "mirror" in out and "lateral     " not in out
+    assert "status      ok after 0.5 measured cycles" in out
 
 
 @pytest.mark.parametrize(
