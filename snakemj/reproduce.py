@@ -688,7 +688,8 @@ def _drift(grid: GridData) -> dict:
     lat = np.abs(grid.fields["lateral_speed"]).ravel()
     v = np.abs(grid.speed).ravel()
     finite = np.isfinite(lat) & np.isfinite(v)
-    moving = finite & (v > 0.05 * np.max(v[finite], initial=0.0))
+    v_min = 0.05 * np.max(v[np.isfinite(v)], initial=0.0)
+    moving = finite & (v > v_min)
     idx = front_indices(grid.power.ravel(), grid.speed.ravel())
     on_front = idx[moving[idx]]
     ratio = lat[moving] / v[moving]
@@ -696,8 +697,7 @@ def _drift(grid: GridData) -> dict:
     # mirror-symmetric orbit); its steady test's mirror mismatch over the speed is the
     # measured departure from that symmetry instead.
     mirror = grid.fields["mirror_error"].ravel()
-    measured = np.isfinite(mirror) & np.isfinite(v) & (v > 0.05 * np.max(v[np.isfinite(v)],
-                                                                         initial=0.0))
+    measured = np.isfinite(mirror) & np.isfinite(v) & (v > v_min)
     return {
         "grid_median_lateral_over_speed": float(np.median(ratio)) if ratio.size else None,
         "grid_max_lateral_over_speed": float(np.max(ratio)) if ratio.size else None,
@@ -706,7 +706,7 @@ def _drift(grid: GridData) -> dict:
         "grid_median_mirror_error":
             float(np.median(mirror[measured])) if measured.any() else None,
         "grid_max_mirror_error": float(np.max(mirror[measured])) if measured.any() else None,
-        "min_speed_counted": float(0.05 * np.max(v[finite], initial=0.0)),
+        "min_speed_counted": float(v_min),
     }
 
 
