@@ -5,9 +5,11 @@ calls :func:`evaluate` with a batch of gaits; a single gait is a batch of one.
 
 Definitions (all backends):
 
-* ``power`` (W): mean over whole gait cycles at periodic steady state of the
-  input power sum_j u_j phi_j' (eq. 22, u doing positive work on phi).
-* ``speed`` (m/s): |CoM displacement over the measured whole cycle| / T, with the
+* ``power`` (W): mean over a gait cycle at periodic steady state of the input
+  power sum_j u_j phi_j' (eq. 22, u doing positive work on phi); with the half
+  window, over a half cycle, which on the mirror-symmetric orbit is the same.
+* ``speed`` (m/s): |CoM displacement over a cycle| / T (with the half window,
+  twice the half's displacement along the mirror axis), with the
   sign of its projection on the mean body heading (mean link angle). This is
   the forward speed of eq. 23 measured along the snake's own direction of
   travel, so that a heading offset left by the start does not bias it.
@@ -21,8 +23,9 @@ Definitions (all backends):
   of the measured half over its speed (see :mod:`snakemj.measure`); NaN otherwise.
   In that window ``lateral_speed``, ``heading_rate`` and ``drift_angle`` are NaN:
   they vanish on the mirror-symmetric orbit and are not measured.
-* ``steady``: consecutive half-cycle averages agreed within ``Simulation.steady_rtol``
-  (see :mod:`snakemj.measure`).
+* ``steady``: the steady-state test passed within ``Simulation.steady_rtol``: the
+  mirror test on the body velocity (half window) or consecutive half-cycle averages
+  (cycle window); see :mod:`snakemj.measure`.
 * ``status``: ``ok``, ``not_steady`` (numbers kept, steady state not reached
   within ``max_cycles``) or ``unstable`` (NaN or MuJoCo reset; numbers are NaN).
 """
@@ -112,7 +115,7 @@ class Evaluation:
     dissipated: np.ndarray  # W
     max_tracking_error: np.ndarray  # rad
     mirror_error: np.ndarray  # mirror mismatch / speed of the measured half (NaN: cycle window)
-    cycles: np.ndarray  # measured whole cycles
+    cycles: np.ndarray  # measured cycles (0.5 per half)
     steady: np.ndarray  # bool
     status: np.ndarray  # str: ok | not_steady | unstable
     backend: str

@@ -20,6 +20,12 @@ with the monodromy matrix, costing a few 3 x 3 products per step
 instead of an n x n model evaluation. The orbit is measured on the same M
 sample times (the periodic trapezoid rule, also spectrally accurate).
 
+With a controller, the same machinery gives the orbit of the PD loop: its joints
+lag the reference by the periodic e that makes u = kp e + kd e' the torque the
+shape needs (:func:`joint_lag`), so the orbit is solved again for the shape
+phi_r - e, twice. That is the warm start of the closed-loop backends: it puts
+them on their steady state to ~1e-5 instead of the ~1e-3 of perfect tracking.
+
 :func:`snakemj.integrate.integrate_kinematic` integrates the full eq. 4
 perfect-tracking model directly; the tests check the two against each other.
 """

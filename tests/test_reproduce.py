@@ -69,7 +69,8 @@ def test_pipeline_end_to_end_writes_every_output(wiring_run) -> None:
     assert any(k.startswith("grid sliding") for k in summary["wall_time_s"])
     # The second model is the same kinematic grid: its front and nodes agree exactly.
     assert case["compare"]["node_power_rel_diff"]["max"] == 0.0
-    assert case["metrics"]["grid"]["mse"] == 0.0
+    # A front against itself: zero up to the rounding of its interpolation (eq. 27).
+    assert case["metrics"]["grid"]["mse"] == pytest.approx(0.0, abs=1e-12)
     md = (out / "report.md").read_text()
     for text in ("Table 1", "2.8592", "0.8505", "0.8418", "48", "3840", "9000", "Wall time"):
         assert text in md
