@@ -28,7 +28,7 @@ from snakemj.analytic import (
     split_state,
 )
 from snakemj.gait import joint_reference
-from snakemj.measure import CycleMeter
+from snakemj.measure import CycleMeter, body_velocity
 from snakemj.params import Controller, Robot, Simulation
 
 
@@ -182,9 +182,7 @@ def simulate_closed_loop(
                             t[active], y[active], dt[active])
         theta, w, theta_dot, w_dot = split_state(y[active], n)
         heading = theta.mean(axis=1)
-        c0, s0 = np.cos(theta[:, 0]), np.sin(theta[:, 0])
-        body = np.stack([c0 * w_dot[:, 0] + s0 * w_dot[:, 1], c0 * w_dot[:, 1] - s0 * w_dot[:, 0],
-                         theta_dot[:, 0]], axis=1)
+        body = body_velocity(w_dot, theta[:, 0], theta_dot[:, 0])
         meter.add(k, s["power"][:, None], w[:, None, :], heading[:, None],
                   np.abs(s["phi_error"]).max(1)[:, None], s["dissipated"][:, None], rows=active,
                   body=body[:, None])

@@ -36,6 +36,21 @@ WINDOWS: tuple[str, ...] = ("half", "cycle")
 MIRROR = np.array([1.0, -1.0, -1.0])  # xi = (u_x, u_y, theta_0') half a cycle later, on the orbit
 
 
+def body_velocity(w_dot: np.ndarray, theta0: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """xi = (u_x, u_y, theta_0'): the CoM velocity w' (.., 2) in the frame of link 0 and its rate.
+
+    Args:
+        w_dot: (..., 2) world-frame CoM velocity, m/s. theta0, rate: (...) link 0's angle
+            (rad) and rate (rad/s).
+
+    Returns:
+        (..., 3) array, m/s, m/s, rad/s (what the ``half`` window's mirror test compares).
+    """
+    c, s = np.cos(theta0), np.sin(theta0)
+    return np.stack([c * w_dot[..., 0] + s * w_dot[..., 1], c * w_dot[..., 1] - s * w_dot[..., 0],
+                     rate], axis=-1)
+
+
 class CycleMeter:
     """Accumulates per-step samples of B gaits into half-cycle averages.
 

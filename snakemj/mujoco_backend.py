@@ -23,7 +23,7 @@ from mujoco import rollout
 from snakemj.analytic import chain_matrices, split_state
 from snakemj.gait import joint_reference
 from snakemj.integrate import step_plan
-from snakemj.measure import CycleMeter
+from snakemj.measure import CycleMeter, body_velocity
 from snakemj.mjcf_model import compile_model, scene
 from snakemj.params import Controller, Robot, Simulation
 
@@ -177,11 +177,7 @@ def simulate(
         heading = sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
         error = np.abs(phi - phi_r[:, 1:-1]).max(-1)
         com = sd[:, :, lay.com]
-        yaw = sd[:, :, lay.yaw]
-        v = sd[:, :, lay.com_vel]  # world frame; xi takes it into link 0's frame
-        body = np.stack([np.cos(yaw) * v[..., 0] + np.sin(yaw) * v[..., 1],
-                         np.cos(yaw) * v[..., 1] - np.sin(yaw) * v[..., 0],
-                         sd[:, :, lay.yaw_rate]], axis=-1)
+        body = body_velocity(sd[:, :, lay.com_vel], sd[:, :, lay.yaw], sd[:, :, lay.yaw_rate])
         power[bad] = np.nan
         meter.add(k0, power, com, heading, error, dissipated, rows=active, body=body)
         meter.failed[active[bad]] = True

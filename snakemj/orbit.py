@@ -313,12 +313,11 @@ def periodic_orbit(
             continue
         used[group] = M_group
         g, T = gaits[group], period[group]
-        shape = joint_reference(g, t_s[ok], n)
+        ref = shape = joint_reference(g, t_s[ok], n)
         x, torque = xi0[group], None
         for p in range(passes + 1):
             if p:  # the shape the PD loop actually follows, for the torque the last one needed
                 e = joint_lag(torque, g[:, 2], controller)
-                ref = joint_reference(g, t_s[ok], n)
                 shape = tuple(r - d for r, d in zip(ref, e))
                 A_s, b_s = coefficients(g, robot, t_s[ok], shape)
                 s0 = -apply(ch.T, shape[0][:, 0]).mean(axis=1)
