@@ -40,37 +40,37 @@
       <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
       <geom name="link0_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
       <site name="link0_centre" pos="0 0 0"/>
-      <geom name="link0_contact" class="contact" size="0.050000000000000003" fromto="-0.57735026918962584 0 0 0.57735026918962584 0 0"/>
+      <geom name="link0_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
       <body name="link1" childclass="snake" pos="2 0 0">
         <joint name="joint0" pos="-1 0 0"/>
         <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
         <geom name="link1_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
         <site name="link1_centre" pos="0 0 0"/>
-        <geom name="link1_contact" class="contact" size="0.050000000000000003" fromto="-0.57735026918962584 0 0 0.57735026918962584 0 0"/>
+        <geom name="link1_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
         <body name="link2" childclass="snake" pos="2 0 0">
           <joint name="joint1" pos="-1 0 0"/>
           <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
           <geom name="link2_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
           <site name="link2_centre" pos="0 0 0"/>
-          <geom name="link2_contact" class="contact" size="0.050000000000000003" fromto="-0.57735026918962584 0 0 0.57735026918962584 0 0"/>
+          <geom name="link2_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
           <body name="link3" childclass="snake" pos="2 0 0">
             <joint name="joint2" pos="-1 0 0"/>
             <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
             <geom name="link3_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
             <site name="link3_centre" pos="0 0 0"/>
-            <geom name="link3_contact" class="contact" size="0.050000000000000003" fromto="-0.57735026918962584 0 0 0.57735026918962584 0 0"/>
+            <geom name="link3_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
             <body name="link4" childclass="snake" pos="2 0 0">
               <joint name="joint3" pos="-1 0 0"/>
               <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
               <geom name="link4_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
               <site name="link4_centre" pos="0 0 0"/>
-              <geom name="link4_contact" class="contact" size="0.050000000000000003" fromto="-0.57735026918962584 0 0 0.57735026918962584 0 0"/>
+              <geom name="link4_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
               <body name="link5" childclass="snake" pos="2 0 0">
                 <joint name="joint4" pos="-1 0 0"/>
                 <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
                 <geom name="link5_visual" size="0.050000000000000003" material="head" fromto="-1 0 0 1 0 0"/>
                 <site name="link5_centre" pos="0 0 0"/>
-                <geom name="link5_contact" class="contact" size="0.050000000000000003" fromto="-0.57735026918962584 0 0 0.57735026918962584 0 0"/>
+                <geom name="link5_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
               </body>
             </body>
           </body>
@@ -81,12 +81,12 @@
     <camera name="top" class="/" pos="0 0 24" mode="trackcom"/>
   </worldbody>
   <contact>
-    <pair name="ground0" class="/" geom1="floor" geom2="link0_contact" condim="3" friction="10000 100000 0 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -17.209817307692248" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
-    <pair name="ground1" class="/" geom1="floor" geom2="link1_contact" condim="3" friction="10000 100000 0 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -13.620432692307583" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
-    <pair name="ground2" class="/" geom1="floor" geom2="link2_contact" condim="3" friction="10000 100000 0 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -13.364048076923028" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
-    <pair name="ground3" class="/" geom1="floor" geom2="link3_contact" condim="3" friction="10000 100000 0 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -13.364048076923069" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
-    <pair name="ground4" class="/" geom1="floor" geom2="link4_contact" condim="3" friction="10000 100000 0 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -13.620432692307695" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
-    <pair name="ground5" class="/" geom1="floor" geom2="link5_contact" condim="3" friction="10000 100000 0 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -17.209817307692308" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
+    <pair name="ground0" class="/" geom1="floor" geom2="link0_contact" condim="4" friction="10000 100000 57735.026918962576 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -34.419634615384496" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
+    <pair name="ground1" class="/" geom1="floor" geom2="link1_contact" condim="4" friction="10000 100000 57735.026918962576 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -27.240865384615166" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
+    <pair name="ground2" class="/" geom1="floor" geom2="link2_contact" condim="4" friction="10000 100000 57735.026918962576 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -26.728096153846057" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
+    <pair name="ground3" class="/" geom1="floor" geom2="link3_contact" condim="4" friction="10000 100000 57735.026918962576 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -26.728096153846138" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
+    <pair name="ground4" class="/" geom1="floor" geom2="link4_contact" condim="4" friction="10000 100000 57735.026918962576 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -27.24086538461539" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
+    <pair name="ground5" class="/" geom1="floor" geom2="link5_contact" condim="4" friction="10000 100000 57735.026918962576 0 0" solref="0.02 1" solreffriction="-1.0000000000000001e-09 -34.419634615384616" solimp="0.0001 0.0001 1 0.5 2" margin="0"/>
   </contact>
   <actuator>
     <general name="kp0" class="snake" joint="joint0" dyntype="integrator" biastype="affine" gainprm="100000" biasprm="0 -100000 0"/>

@@ -12,6 +12,12 @@ Rows (per gait, n = 6 snake, default Robot and Controller):
 * ``analytic``: ``evaluate(backend="analytic")`` (batched fixed-step RK4 in numpy).
 * ``kinematic``: ``evaluate(backend="kinematic")`` (perfect tracking).
 
+The machine's own ceiling for 2 threads is measured too: the bare step loop in one
+process, then in two processes at once (no shared state, no GIL); on a virtual machine
+whose two vCPUs do not get two cores' worth when both are busy (CPU "steal"), that
+ratio, not 2, bounds any 2-thread speed-up. The steal share of the run is read from
+``/proc/stat``.
+
 Cost is wall time per gait for single gaits at alpha 30 deg, beta 60 deg and omega
 0.5, 2 and 5 rad/s (each a batch of one; median over repeats where a run is cheap),
 and over a seeded random sample of the report's 9000-point grid evaluated as one
@@ -37,6 +43,7 @@ import math
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from typing import Any, Callable, Iterator
@@ -48,6 +55,7 @@ import scipy
 from snakemj import integrate, measure, mujoco_backend, orbit
 from snakemj.evaluate import Evaluation, evaluate
 from snakemj.gait import joint_reference
+from snakemj.mjcf_model import MODELS_DIR
 from snakemj.params import TIGHT, Controller, Robot, Simulation
 
 GROUNDS = ("viscous", "contact")
@@ -71,6 +79,7 @@ class Plan:
     repeats: int  # repeats of a cheap single-gait run (median)
     cheap_s: float  # a run shorter than this is repeated, s
     analytic_tight: bool  # analytic model at TIGHT as reference (else MuJoCo viscous TIGHT)
+    ceiling_steps: int = 60000  # bare steps per process in the 2-process ceiling
 
 
 # The analytic model at TIGHT costs ~1 ms per RK4 step in numpy whatever the batch, and a
@@ -79,7 +88,7 @@ FULL = Plan(sample=512, error_probes=(0, 1, 2), error_sample=8, analytic_error_s
             ivp_sample=4, repeats=5, cheap_s=2.0, analytic_tight=True)
 # QUICK (< 3 min): references only at omega 2 and 5 (omega 0.5 at TIGHT alone takes ~45 s).
 QUICK = Plan(sample=8, error_probes=(1, 2), error_sample=0, analytic_error_sample=0,
-             ivp_sample=0, repeats=1, cheap_s=0.0, analytic_tight=False)
+             ivp_sample=0, repeats=1, cheap_s=0.0, analytic_tight=False, ceiling_steps=10000)
 
 
 def report_grid() -> np.ndarray:
@@ -346,6 +355,52 @@ def breakdown(gaits: np.ndarray, **options: Any) -> dict[str, float]:
 
 # --- the measurement ----------------------------------------------------------------
 
+_BARE_LOOP = """
+import sys, time, mujoco
+model = mujoco.MjModel.from_xml_path(sys.argv[1]); data = mujoco.MjData(model)
+data.ctrl[:] = 0.01
+mujoco.mj_step(model, data, nstep=1000)
+t0 = time.perf_counter(); mujoco.mj_step(model, data, nstep=int(sys.argv[2]))
+print(time.perf_counter() - t0)
+"""
+
+
+def _cpu_ticks() -> tuple[int, int]:
+    """(all, steal) jiffies of /proc/stat's cpu line; (0, 0) where it cannot be read."""
+    try:
+        with open("/proc/stat") as f:
+            values = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(values[:8]), values[7] if len(values) > 7 else 0
+
+
+def machine_ceiling(nstep: int, repeats: int = 3) -> dict:
+    """Throughput of two bare-step processes at once over one process (median of repeats).
+
+    Each process runs ``nstep`` mj_step calls on the committed viscous model; the ratio
+    2 t_1 / t_2 is what the machine gives two independent workers, the ceiling of a
+    2-thread speed-up. Also returns the share of CPU time stolen by the hypervisor
+    while the pairs ran.
+    """
+    path = str(MODELS_DIR / "snake6_viscous_sliding.xml")
+    cmd = [sys.executable, "-c", _BARE_LOOP, path, str(nstep)]
+
+    def run(k: int) -> float:
+        procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True) for _ in range(k)]
+        return max(float(p.communicate()[0]) for p in procs)
+
+    singles, pairs = [], []
+    all0, steal0 = _cpu_ticks()
+    for _ in range(repeats):
+        singles.append(run(1))
+        pairs.append(run(2))
+    all1, steal1 = _cpu_ticks()
+    return {"nstep": nstep, "one_s": statistics.median(singles), "two_s": statistics.median(pairs),
+            "speedup": 2 * statistics.median(singles) / statistics.median(pairs),
+            "steal_share": (steal1 - steal0) / max(all1 - all0, 1)}
+
+
 def rel_err(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.abs(np.asarray(x, float) - ref) / np.abs(ref)
 
@@ -368,6 +423,8 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
     err_sets = {"mujoco": np.concatenate([probes[ep], sample[:plan.error_sample]]),
                 "analytic": np.concatenate([probes[ep], sample[:plan.analytic_error_sample]])}
     load_start = os.getloadavg()
+    log("machine ceiling: the bare step loop in one and in two processes")
+    ceiling = [machine_ceiling(plan.ceiling_steps)]
 
     log("warm-up (compile and calibrate each model)")
     cheap = Simulation(settle_time=0.0, max_cycles=1)
@@ -545,6 +602,8 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
               for g in GROUNDS}
     stages["analytic"] = breakdown(sample, backend="analytic")
     stages["kinematic"] = breakdown(sample, backend="kinematic")
+    log("machine ceiling again")
+    ceiling.append(machine_ceiling(plan.ceiling_steps))
 
     return {
         "machine": {
@@ -557,7 +616,8 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
         "probes_deg": _deg(probes), "sample_deg": _deg(sample),
         "reference": ref_note, "reference_wall_s": ref_seconds, "references": references,
         "tight_cross_check": cross,
-        "rows": rows, "thread_speedup_wall": speedup, "steps": steps_info,
+        "rows": rows, "thread_speedup_wall": speedup, "machine_ceiling": ceiling,
+        "steps": steps_info,
         "breakdown_cpu_s": stages, "full_grid_measured": full_grid,
     }
 
@@ -623,6 +683,11 @@ def markdown(result: dict) -> str:
             f"| {_fmt(r.get('speed_rel_err_max_fast'), '.1e')} | {r['n_err']} |"
         )
     lines.append("")
+    ceiling = result.get("machine_ceiling", [])
+    if ceiling:
+        lines.append("Machine ceiling for 2 threads: two bare-step processes at once ran " + " and ".join(
+            f"{c['speedup']:.2f}x one ({100 * c['steal_share']:.0f} % of CPU time stolen)"
+            for c in ceiling) + " (at the start and at the end of the run).")
     for g, s in result["thread_speedup_wall"].items():
         lines.append(f"2-thread speed-up (wall), mujoco {g}: {s['sample']:.2f}x on the sample "
                      f"(single-gait probes: {', '.join(f'{x:.2f}' for x in s['probes'])}).")

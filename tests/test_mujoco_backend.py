@@ -87,7 +87,8 @@ def test_an_unstable_gait_fails_alone_inside_a_batch():
 
 @pytest.mark.parametrize("friction", ["sliding", "rolling"])
 def test_contact_friction_acts_as_the_viscous_law(friction):
-    """Each contact's friction force over its slip velocity is -c/2 along and across the link."""
+    """One contact per link, below its centre, in the link frame: friction / slip = -c_t, -c_n
+    (and -c_rot about the normal when sliding), the cone never binding."""
     robot = Robot(friction=friction)
     model = compile_model(scene(robot, ground="contact"))
     data = mujoco.MjData(model)
@@ -96,11 +97,20 @@ def test_contact_friction_acts_as_the_viscous_law(friction):
     model.actuator_gainprm[:] = 0.0
     model.actuator_biasprm[:] = 0.0
     mujoco.mj_forward(model, data)
-    assert data.ncon == 2 * robot.n_links
-    f = data.efc_force.reshape(-1, 3)
-    v = data.efc_vel.reshape(-1, 3)
-    np.testing.assert_allclose(-f[:, 1] / v[:, 1], robot.c_t / 2, rtol=1e-3)
-    np.testing.assert_allclose(-f[:, 2] / v[:, 2], robot.c_n / 2, rtol=1e-3)
+    assert data.ncon == robot.n_links
+    dim = 4 if friction == "sliding" else 3
+    assert all(c.dim == dim for c in data.contact[: data.ncon])
+    links = np.array([model.geom_bodyid[c.geom2] for c in data.contact[: data.ncon]])
+    np.testing.assert_allclose(data.contact.pos[:, :2], data.xpos[links, :2], atol=1e-12)
+    axes = data.xmat[links].reshape(-1, 3, 3)[:, :, 0]  # link axis in the world
+    np.testing.assert_allclose(np.abs((data.contact.frame[:, 3:6] * axes).sum(1)), 1.0, atol=1e-12)
+    f = data.efc_force.reshape(-1, dim)
+    v = data.efc_vel.reshape(-1, dim)
+    np.testing.assert_allclose(-f[:, 1] / v[:, 1], robot.c_t, rtol=1e-3)
+    np.testing.assert_allclose(-f[:, 2] / v[:, 2], robot.c_n, rtol=1e-3)
+    if friction == "sliding":  # eq. 5: c_n J / m about the link centre
+        np.testing.assert_allclose(-f[:, 3] / v[:, 3], robot.c_n * robot.inertia / robot.mass,
+                                   rtol=1e-3)
     # the friction cone never binds: friction is far inside mu * normal force
     assert np.all(np.abs(f[:, 1:]).max(1) < 1e-3 * model.pair_friction[0, 0] * f[:, 0])
 
