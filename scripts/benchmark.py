@@ -55,6 +55,7 @@ import scipy
 from snakemj import integrate, measure, mujoco_backend, orbit
 from snakemj.evaluate import Evaluation, evaluate
 from snakemj.gait import joint_reference
+from snakemj.machine import MachineMeter
 from snakemj.mjcf_model import MODELS_DIR
 from snakemj.params import TIGHT, Controller, Robot, Simulation
 
@@ -365,16 +366,6 @@ print(time.perf_counter() - t0)
 """
 
 
-def _cpu_ticks() -> tuple[int, int]:
-    """(all, steal) jiffies of /proc/stat's cpu line; (0, 0) where it cannot be read."""
-    try:
-        with open("/proc/stat") as f:
-            values = [int(x) for x in f.readline().split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return sum(values[:8]), values[7] if len(values) > 7 else 0
-
-
 def machine_ceiling(nstep: int, repeats: int = 3) -> dict:
     """Throughput of two bare-step processes at once over one process (median of repeats).
 
@@ -391,14 +382,13 @@ def machine_ceiling(nstep: int, repeats: int = 3) -> dict:
         return max(float(p.communicate()[0]) for p in procs)
 
     singles, pairs = [], []
-    all0, steal0 = _cpu_ticks()
+    meter = MachineMeter()
     for _ in range(repeats):
         singles.append(run(1))
         pairs.append(run(2))
-    all1, steal1 = _cpu_ticks()
     return {"nstep": nstep, "one_s": statistics.median(singles), "two_s": statistics.median(pairs),
             "speedup": 2 * statistics.median(singles) / statistics.median(pairs),
-            "steal_share": (steal1 - steal0) / max(all1 - all0, 1)}
+            "steal_share": meter.read()["steal_share"] or 0.0}
 
 
 def rel_err(x: np.ndarray, ref: np.ndarray) -> np.ndarray:

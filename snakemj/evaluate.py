@@ -35,7 +35,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import os
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -210,6 +210,40 @@ def evaluate(
     Raises:
         ParameterError: for malformed gaits or an unknown backend or ground.
     """
+    indices, parts = [], []
+    for idx, part in evaluate_batches(gaits, robot, backend=backend, ground=ground,
+                                      controller=controller, sim=sim, nthread=nthread,
+                                      batch_size=batch_size):
+        indices.append(idx)
+        parts.append(part)
+        if progress is not None:
+            progress(len(idx))
+    if not parts:  # no gaits: an empty Evaluation
+        empty = {key: np.zeros(0) for key in FIELDS + ("steady", "unstable")}
+        return _as_evaluation(np.zeros((0, 3)), empty, backend, ground)
+    return Evaluation.concatenate(parts).take(np.argsort(np.concatenate(indices)))
+
+
+def evaluate_batches(
+    gaits: Gait | Sequence[Gait] | np.ndarray,
+    robot: Robot = Robot(),
+    *,
+    backend: str = "mujoco",
+    ground: str = "contact",
+    controller: Controller = Controller(),
+    sim: Simulation = Simulation(),
+    nthread: int | None = None,
+    batch_size: int | None = None,
+) -> Iterator[tuple[np.ndarray, Evaluation]]:
+    """:func:`evaluate` batch by batch: yields (indices into ``gaits``, their Evaluation).
+
+    Batches hold gaits of similar period (longest first), so that no gait waits for a
+    slower one; the next batch's warm start (numpy, one core) is computed while the
+    current batch's rollout (threads without the GIL) runs. A consumer that stores
+    each batch as it comes (:func:`snakemj.grid.compute_grid`) loses at most one batch
+    on interruption and still has every warm start after the first overlap a
+    rollout. Arguments as :func:`evaluate`; the numbers do not depend on the batches.
+    """
     G = as_gait_array(gaits)
     check_backend(backend)
     check_ground(ground)
@@ -220,36 +254,33 @@ def evaluate(
     nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
     if nthread < 1:
         raise ParameterError(f"nthread must be >= 1, got {nthread}")
-    # Similar periods run together so that no gait in a batch waits for a slower one.
+    if not len(G):
+        return
     order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
     batches = [order[s:s + batch_size] for s in range(0, len(G), batch_size)]
-    parts: list[tuple[np.ndarray, dict]] = []
-    # The next batch's warm start (numpy, one core) is computed while this batch's
-    # rollout (threads without the GIL) runs, so that it does not leave cores idle.
     with concurrent.futures.ThreadPoolExecutor(max_workers=1) as ahead:
         start = ahead.submit(_start, G[batches[0]], robot, backend, controller, sim)
         for i, idx in enumerate(batches):
             y0, max_dt = start.result()
             if i + 1 < len(batches):
                 start = ahead.submit(_start, G[batches[i + 1]], robot, backend, controller, sim)
-            parts.append((idx, _evaluate_batch(G[idx], y0, max_dt, robot, backend, ground,
-                                               controller, sim, nthread)))
-            if progress is not None:
-                progress(len(idx))
-    B = len(G)
-    merged: dict[str, np.ndarray] = {}
-    for key in FIELDS + ("steady", "unstable"):
-        dtype = bool if key in ("steady", "unstable") else float
-        merged[key] = np.zeros(B, dtype=dtype)
-        for idx, out in parts:
-            merged[key][idx] = out[key]
-    status = np.where(merged["steady"], "ok", "not_steady").astype(object)
-    status[merged["unstable"]] = "unstable"
+            out = _evaluate_batch(G[idx], y0, max_dt, robot, backend, ground, controller, sim,
+                                  nthread)
+            yield idx, _as_evaluation(G[idx], out, backend, ground)
+
+
+def _as_evaluation(G: np.ndarray, out: dict, backend: str, ground: str) -> Evaluation:
+    """A backend's raw batch results as an Evaluation (status set, unstable gaits NaN)."""
+    unstable = np.asarray(out["unstable"], dtype=bool)
+    steady = np.asarray(out["steady"], dtype=bool)
+    status = np.where(steady, "ok", "not_steady").astype(object)
+    status[unstable] = "unstable"
+    fields = {}
     for key in FIELDS:
-        merged[key][merged["unstable"]] = np.nan
+        fields[key] = np.array(out[key], dtype=float)
+        fields[key][unstable] = np.nan
     return Evaluation(
-        gaits=G, **{k: merged[k] for k in FIELDS}, steady=merged["steady"],
-        status=status.astype(str), backend=backend,
+        gaits=G, **fields, steady=steady, status=status.astype(str), backend=backend,
         ground=ground if backend == "mujoco" else "viscous",
     )
 

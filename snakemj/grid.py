@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snakemj.evaluate import FIELDS, RESULTS_REVISION, check_backend, evaluate
+from snakemj.evaluate import FIELDS, RESULTS_REVISION, check_backend, evaluate_batches
 from snakemj.mjcf_model import check_ground
 from snakemj.params import Controller, ParameterError, Robot, SearchSpace, Simulation
 from snakemj.pareto import front_indices
@@ -43,7 +43,7 @@ Progress = Callable[[int], None]
 STATUS_PENDING = "pending"  # status of a grid node not evaluated yet
 _MIN_NODES = 4  # per axis: the cubic surrogate needs four
 _STEP_SLACK = 1e-9  # relative slack when counting the nodes that fit in a range
-DEFAULT_CHUNK = 96  # gaits per chunk: one evaluate call and one stored update
+DEFAULT_CHUNK = 96  # gaits per chunk: one batch and one stored update
 
 
 @dataclasses.dataclass(frozen=True)
@@ -271,8 +271,8 @@ def compute_grid(
 ) -> GridData:
     """Evaluate every node of a grid, reusing and resuming the stored dataset.
 
-    Nodes are evaluated in chunks of ``chunk_size`` gaits of similar omega, one
-    :func:`evaluate` call per chunk; after each chunk the dataset is rewritten
+    Nodes are evaluated in chunks of ``chunk_size`` gaits of similar omega, the
+    batches of one :func:`~snakemj.evaluate.evaluate_batches` call; after each chunk the dataset is rewritten
     atomically and ``progress`` is called with the chunk's size. Nodes already stored
     under equal settings are never recomputed. An exception raised by ``progress``
     (e.g. KeyboardInterrupt) propagates after the chunk has been stored.
@@ -281,12 +281,12 @@ def compute_grid(
         spec: The grid.
         robot: Robot parameters, including the friction case.
         cache_dir: Folder of the datasets (created if missing).
-        backend: ``mujoco``, ``analytic`` or ``kinematic`` (see :func:`evaluate`).
+        backend: ``mujoco``, ``analytic`` or ``kinematic`` (see :func:`~snakemj.evaluate.evaluate`).
         ground: ``contact`` or ``viscous`` (``mujoco`` only).
         controller: Joint PD gains.
         sim: Simulation and measurement settings.
         nthread: MuJoCo rollout threads (default: all cores); does not change results.
-        chunk_size: Gaits per :func:`evaluate` call and per stored update (>= 1).
+        chunk_size: Gaits per batch and per stored update (>= 1).
         progress: Called with the number of gaits finished after each chunk, and once
             with the number already stored when a run resumes.
 
@@ -317,15 +317,17 @@ def compute_grid(
     status = data.status.reshape(-1).copy()
     done = data.done.reshape(-1).copy()
     computed_s = float(data.metadata.get("compute_seconds", 0.0))
-    # Omega-major order: a chunk holds gaits of one or two periods, so no gait waits long.
+    # One evaluate_batches call for everything left, so that each chunk's warm start
+    # overlaps the previous chunk's rollout; every chunk is stored as it comes.
     todo = np.flatnonzero(~done)
-    todo = todo[np.argsort(G[todo, 2], kind="stable")]
-    for start in range(0, todo.size, int(chunk_size)):
-        idx = todo[start:start + int(chunk_size)]
-        t0 = time.perf_counter()
-        result = evaluate(G[idx], robot, backend=backend, ground=ground, controller=controller,
-                          sim=sim, nthread=nthread, batch_size=max(int(chunk_size), 1))
+    batches = evaluate_batches(G[todo], robot, backend=backend, ground=ground,
+                               controller=controller, sim=sim, nthread=nthread,
+                               batch_size=int(chunk_size))
+    t0 = time.perf_counter()
+    for local, result in batches:
+        idx = todo[local]
         computed_s += time.perf_counter() - t0
+        t0 = time.perf_counter()
         for name in FIELDS:
             fields[name][idx] = getattr(result, name)
         status[idx] = result.status

@@ -52,6 +52,7 @@ from snakemj.grid import (
     settings_key,
     versions,
 )
+from snakemj.machine import MachineMeter
 from snakemj.metrics import FrontMetrics, default_ref_point, front_metrics
 from snakemj.mjcf_model import check_ground
 from snakemj.optimize import (
@@ -93,6 +94,7 @@ REPORT = {
 QUICK_GRID = GridSpec(alpha_step_deg=21.75, beta_step_deg=43.5, omega_step=1.0,
                       space=SearchSpace(omega=(2.0, 5.0)))
 """5 x 5 x 4 gaits; omega from 2 rad/s, since a gait at 0.5 rad/s costs 12.6 s of simulated time."""
+KINEMATIC_CHUNK = 1024  # grid gaits per batch of the perfect-tracking backend (a few seconds each)
 
 
 def _seeds(name: str, seeds: object) -> tuple[int, ...]:
@@ -363,6 +365,7 @@ def reproduce(
     report = progress or (lambda label, advance, total: None)
     space = config.grid.extent  # NSGA-II searches the box the surrogate covers
     t_start = time.perf_counter()
+    machine = MachineMeter()
 
     grids: dict[str, GridData] = {}
     knowns: dict[str, GridFront] = {}
@@ -467,6 +470,7 @@ def reproduce(
                                    all(t.cached for t in timings.values()))
     summary = dict(summary)
     summary["wall_time_s"] = {k: dataclasses.asdict(v) for k, v in timings.items()}
+    summary["machine"] = machine.read()  # this run: CPU used, host's steal share
     return ReproduceResult(config=config, cases=cases, timings=timings, summary=summary,
                            cache_dir=cache)
 
@@ -486,6 +490,8 @@ def _grid_stage(config: ReproduceConfig, friction: str, backend: str, cache: Pat
     total = config.grid.size
     t0 = time.perf_counter()
     report(label, 0, total)
+    if backend == "kinematic":  # vectorised: cheaper per gait in big batches (seconds each)
+        chunk_size = max(chunk_size, KINEMATIC_CHUNK)
     data = compute_grid(config.grid, config.robot_for(friction), cache_dir=cache, backend=backend,
                         ground=config.ground, controller=config.controller, sim=config.sim,
                         nthread=nthread, chunk_size=chunk_size,

@@ -9,7 +9,7 @@ warnings.filterwarnings("ignore", message=".*DISPLAY.*")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from snakemj.evaluate import evaluate  # noqa: E402
+from snakemj.evaluate import evaluate, evaluate_batches  # noqa: E402
 from snakemj.params import Gait, Simulation  # noqa: E402
 
 # A cheap measurement: short settling, at most 3 cycles. Accurate enough for
@@ -37,3 +37,17 @@ class CountingEvaluate:
         self.calls += 1
         self.gaits += len(gaits)
         return evaluate(gaits, *args, **kwargs)
+
+
+class CountingBatches:
+    """Wraps evaluate_batches and counts the batches and the gaits it yields."""
+
+    def __init__(self) -> None:
+        self.gaits = 0
+        self.batches = 0
+
+    def __call__(self, *args, **kwargs):
+        for idx, part in evaluate_batches(*args, **kwargs):
+            self.batches += 1
+            self.gaits += len(idx)
+            yield idx, part

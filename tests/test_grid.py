@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import snakemj.grid as grid_module
-from conftest import CountingEvaluate
+from conftest import CountingBatches
 from snakemj.evaluate import evaluate
 from snakemj.grid import GridSpec, compute_grid, known_front, load_grid
 from snakemj.params import ParameterError, Robot, SearchSpace, Simulation
@@ -70,10 +70,10 @@ def test_dataset_matches_direct_evaluation_and_metadata(tmp_path) -> None:
 
 def test_stored_grid_is_reused_without_evaluating(tmp_path, monkeypatch) -> None:
     first = compute_grid(TINY, Robot(), cache_dir=tmp_path, backend="kinematic")
-    counter = CountingEvaluate()
-    monkeypatch.setattr(grid_module, "evaluate", counter)
+    counter = CountingBatches()
+    monkeypatch.setattr(grid_module, "evaluate_batches", counter)
     again = compute_grid(TINY, Robot(), cache_dir=tmp_path, backend="kinematic")
-    assert counter.calls == 0
+    assert counter.batches == 0
     np.testing.assert_array_equal(again.power, first.power)
 
 
@@ -89,12 +89,12 @@ def test_interrupted_grid_resumes_without_recomputing(tmp_path, monkeypatch) -> 
     assert np.all(np.isnan(partial.power[~partial.done]))
     assert not list(tmp_path.glob(".*.tmp"))  # no temporary file left behind
 
-    counter = CountingEvaluate()
-    monkeypatch.setattr(grid_module, "evaluate", counter)
+    counter = CountingBatches()
+    monkeypatch.setattr(grid_module, "evaluate_batches", counter)
     seen: list[int] = []
     data = compute_grid(TINY, Robot(), cache_dir=tmp_path, backend="kinematic", chunk_size=16,
                         progress=seen.append)
-    assert counter.gaits == 64 - 16 and counter.calls == 3
+    assert counter.gaits == 64 - 16 and counter.batches == 3
     assert seen[0] == 16 and sum(seen) == 64  # the stored part is reported first
     direct = evaluate(TINY.gaits(), Robot(), backend="kinematic")
     np.testing.assert_allclose(data.power.ravel(), direct.power, rtol=1e-12)
@@ -108,8 +108,8 @@ def test_interrupted_grid_resumes_without_recomputing(tmp_path, monkeypatch) -> 
 ])
 def test_changed_settings_are_recomputed(tmp_path, monkeypatch, robot, spec) -> None:
     compute_grid(TINY, Robot(), cache_dir=tmp_path, backend="kinematic")
-    counter = CountingEvaluate()
-    monkeypatch.setattr(grid_module, "evaluate", counter)
+    counter = CountingBatches()
+    monkeypatch.setattr(grid_module, "evaluate_batches", counter)
     compute_grid(spec, robot, cache_dir=tmp_path, backend="kinematic")
     assert counter.gaits == spec.size
 

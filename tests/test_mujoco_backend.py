@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import FAST, gait_array
-from snakemj.evaluate import evaluate
+from snakemj.evaluate import evaluate, evaluate_batches
 from snakemj.mjcf_model import (
     calibrate_friction_damping, compile_model, default_model_path, model_xml, scene,
 )
@@ -68,6 +68,22 @@ def test_batch_equals_single_value_for_value():
         one = evaluate(G[i:i + 1], ground="viscous", sim=FAST, nthread=1)
         assert one.power[0] == batch.power[i] and one.speed[0] == batch.speed[i]
         assert one.status[0] == batch.status[i]
+
+
+def test_batches_cover_every_gait_once_and_equal_one_call():
+    """evaluate_batches (what the grid stores batch by batch) gives evaluate's numbers."""
+    G = gait_array((30, 60, 3.0), (50, 90, 4.5), (20, 40, 3.5), (40, 70, 2.5), (25, 60, 4.0))
+    whole = evaluate(G, ground="viscous", sim=FAST, nthread=1)
+    seen = np.zeros(len(G), dtype=int)
+    for idx, part in evaluate_batches(G, ground="viscous", sim=FAST, nthread=1, batch_size=2):
+        assert len(idx) <= 2
+        seen[idx] += 1
+        np.testing.assert_array_equal(part.gaits, G[idx])
+        np.testing.assert_array_equal(part.power, whole.power[idx])
+        np.testing.assert_array_equal(part.speed, whole.speed[idx])
+        np.testing.assert_array_equal(part.status, whole.status[idx])
+    np.testing.assert_array_equal(seen, 1)
+    assert len(evaluate(np.zeros((0, 3)), ground="viscous")) == 0
 
 
 def test_an_unstable_gait_fails_alone_inside_a_batch():

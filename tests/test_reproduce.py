@@ -84,7 +84,7 @@ def test_pipeline_end_to_end_writes_every_output(wiring_run) -> None:
 
 def test_second_run_reuses_every_stage(wiring_run, monkeypatch) -> None:
     out, first = wiring_run
-    monkeypatch.setattr(grid_module, "evaluate", _forbid)
+    monkeypatch.setattr(grid_module, "evaluate_batches", _forbid)
     monkeypatch.setattr(reproduce_module, "evaluate", _forbid)
     monkeypatch.setattr(reproduce_module, "run_nsga2", _forbid)
     monkeypatch.setattr(reproduce_module, "parametrization_study", _forbid)
@@ -114,7 +114,7 @@ def test_changed_setting_recomputes_only_its_stages(wiring_run, tmp_path, monkey
     reproduce(config, tmp_path)
     counter = CountingEvaluate()
     monkeypatch.setattr(reproduce_module, "evaluate", counter)
-    monkeypatch.setattr(grid_module, "evaluate", _forbid)
+    monkeypatch.setattr(grid_module, "evaluate_batches", _forbid)
     changed = reproduce(dataclasses.replace(config, pa_gen=7, as_gen=5), tmp_path)
     t = changed.timings
     assert t["grid sliding (kinematic)"].cached and t["study sliding"].cached
@@ -140,7 +140,7 @@ def test_interrupted_simulation_optimisation_resumes(tmp_path, monkeypatch) -> N
     assert not list(tmp_path.glob("cache/as-*.json"))  # the stage did not finish
     counter = CountingEvaluate()
     monkeypatch.setattr(reproduce_module, "evaluate", counter)
-    monkeypatch.setattr(grid_module, "evaluate", _forbid)
+    monkeypatch.setattr(grid_module, "evaluate_batches", _forbid)
     resumed = reproduce(config, tmp_path)
     assert counter.calls == 3 and counter.gaits <= 3 * 6  # generations 3-5 only
     monkeypatch.undo()
