@@ -306,8 +306,10 @@ def _evaluate_batch(G, y0, max_dt, robot, backend, ground, controller, sim, nthr
                                              max_dt=max_dt)
         out["unstable"] = out["failed"]
         return out
+    # More rollout threads than gaits only add pool overhead (measured: a lone viscous gait
+    # took 1.2-1.35x as long on 2 threads as on 1).
     out = mujoco_backend.simulate(G, y0, robot, ground=ground, controller=controller, sim=sim,
-                                  nthread=nthread, max_dt=max_dt)
+                                  nthread=min(nthread, len(G)), max_dt=max_dt)
     out["unstable"] = out["unstable"] | out["failed"]
     if ground == "contact":
         out["dissipated"] = np.full(len(G), np.nan)
