@@ -272,16 +272,18 @@ def compute_grid(
     """Evaluate every node of a grid, reusing and resuming the stored dataset.
 
     Nodes are evaluated in chunks of ``chunk_size`` gaits of similar omega, the
-    batches of one :func:`~snakemj.evaluate.evaluate_batches` call; after each chunk the dataset is rewritten
-    atomically and ``progress`` is called with the chunk's size. Nodes already stored
-    under equal settings are never recomputed. An exception raised by ``progress``
-    (e.g. KeyboardInterrupt) propagates after the chunk has been stored.
+    batches of one :func:`~snakemj.evaluate.evaluate_batches` call; after each chunk
+    the dataset is rewritten atomically and ``progress`` is called with the chunk's
+    size. Nodes already stored under equal settings are never recomputed. An exception
+    raised by ``progress`` (e.g. KeyboardInterrupt) propagates after the chunk has been
+    stored.
 
     Args:
         spec: The grid.
         robot: Robot parameters, including the friction case.
         cache_dir: Folder of the datasets (created if missing).
-        backend: ``mujoco``, ``analytic`` or ``kinematic`` (see :func:`~snakemj.evaluate.evaluate`).
+        backend: ``mujoco``, ``analytic`` or ``kinematic`` (see
+            :func:`~snakemj.evaluate.evaluate`).
         ground: ``contact`` or ``viscous`` (``mujoco`` only).
         controller: Joint PD gains.
         sim: Simulation and measurement settings.

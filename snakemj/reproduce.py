@@ -349,7 +349,8 @@ def reproduce(
         config: All settings.
         out_dir: Output folder; the caches go to ``<out_dir>/cache``.
         nthread: MuJoCo rollout threads (default: all cores); does not change results.
-        chunk_size: Grid gaits per :func:`evaluate` call and per stored update.
+        chunk_size: Grid gaits per batch and per stored update (at least
+            ``KINEMATIC_CHUNK`` for the perfect-tracking grid).
         progress: ``progress(label, advance, total)`` after each unit of work (grid gaits,
             generations, study cycles, simulated populations).
 
