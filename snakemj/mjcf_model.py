@@ -91,7 +91,7 @@ def contact_geom(robot: Robot) -> list[float]:
     therefore acts at the centre in the link frame; the sliding case's
     rotational term comes from the contact's torsional friction (condim 4).
     One contact per link instead of two (the ends of a flat capsule) makes a
-    contact step 20 % cheaper (measured, n = 6: 83 -> 67 us).
+    contact step about 20 % cheaper (benchmark, n = 6, RK4: 77 -> 59 us per bare step).
     """
     r = robot.radius
     return [0.0, 0.0, 0.0, r, 0.0, r]
