@@ -40,7 +40,6 @@ import numpy as np
 
 from snakemj.evaluate import BACKENDS, evaluate
 from snakemj.grid import (
-    DEFAULT_CHUNK,
     GridData,
     GridFront,
     GridSpec,
@@ -94,7 +93,6 @@ REPORT = {
 QUICK_GRID = GridSpec(alpha_step_deg=21.75, beta_step_deg=43.5, omega_step=1.0,
                       space=SearchSpace(omega=(2.0, 5.0)))
 """5 x 5 x 4 gaits; omega from 2 rad/s, since a gait at 0.5 rad/s costs 12.6 s of simulated time."""
-KINEMATIC_CHUNK = 1024  # grid gaits per batch of the perfect-tracking backend (a few seconds each)
 
 
 def _seeds(name: str, seeds: object) -> tuple[int, ...]:
@@ -340,7 +338,7 @@ def reproduce(
     out_dir: str | os.PathLike,
     *,
     nthread: int | None = None,
-    chunk_size: int = DEFAULT_CHUNK,
+    chunk_size: int | None = None,
     progress: Progress | None = None,
 ) -> ReproduceResult:
     """Run (or resume, or reread) the whole pipeline.
@@ -349,8 +347,8 @@ def reproduce(
         config: All settings.
         out_dir: Output folder; the caches go to ``<out_dir>/cache``.
         nthread: MuJoCo rollout threads (default: all cores); does not change results.
-        chunk_size: Grid gaits per batch and per stored update (at least
-            ``KINEMATIC_CHUNK`` for the perfect-tracking grid).
+        chunk_size: Grid gaits per batch and per stored update (default: per backend,
+            see :func:`~snakemj.grid.compute_grid`).
         progress: ``progress(label, advance, total)`` after each unit of work (grid gaits,
             generations, study cycles, simulated populations).
 
@@ -486,13 +484,11 @@ def _eval_settings(config: ReproduceConfig, friction: str) -> dict:
 
 def _grid_stage(config: ReproduceConfig, friction: str, backend: str, cache: Path,
                 timings: dict[str, StageTiming], report: Progress, nthread: int | None,
-                chunk_size: int, prefix: str = "grid") -> GridData:
+                chunk_size: int | None, prefix: str = "grid") -> GridData:
     label = f"{prefix} {friction} ({backend})"
     total = config.grid.size
     t0 = time.perf_counter()
     report(label, 0, total)
-    if backend == "kinematic":  # vectorised: cheaper per gait in big batches (seconds each)
-        chunk_size = max(chunk_size, KINEMATIC_CHUNK)
     data = compute_grid(config.grid, config.robot_for(friction), cache_dir=cache, backend=backend,
                         ground=config.ground, controller=config.controller, sim=config.sim,
                         nthread=nthread, chunk_size=chunk_size,
