@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from snakemj import native
 from snakemj.analytic import apply, chain_matrices, kinematic_affine, kinematic_rhs
 from snakemj.gait import joint_reference
 from snakemj.measure import CycleMeter
@@ -95,6 +96,16 @@ def _upsample(c: np.ndarray, n_out: int) -> np.ndarray:
 
 def _cycle(A, b, xi0, h):
     """RK4 over one cycle of S steps on the stage grid A, b (B, 2S+1, ...).
+
+    The compiled kernel (:func:`snakemj.native.orbit_cycle`) when it is available,
+    else :func:`_cycle_numpy`; the two agree to rounding.
+    """
+    out = native.orbit_cycle(A, b, xi0, h)
+    return _cycle_numpy(A, b, xi0, h) if out is None else out
+
+
+def _cycle_numpy(A, b, xi0, h):
+    """RK4 over one cycle of S steps on the stage grid A, b (B, 2S+1, ...), in numpy.
 
     The variational equation Phi' = J Phi (J = A + dq/dxi) rides along: since q
     is a homogeneous quadratic, f(xi) = J xi + b - q(xi), so one product J [xi | Phi]
