@@ -3,7 +3,7 @@
 <mujoco model="snake6_contact_sliding">
   <compiler autolimits="true" angle="radian"/>
   <option timestep="0.002" impratio="0.001" gravity="0 0 0" integrator="RK4" cone="elliptic" jacobian="dense">
-    <flag energy="disable"/>
+    <flag warmstart="disable" energy="disable"/>
   </option>
   <size memory="4M"/>
   <visual>

@@ -158,11 +158,17 @@ class CycleMeter:
         self.heading[rows[bi], h[bi, bk]] = heading[bi, bk]
         if body is not None:
             self.body[rows[bi], h[bi, bk]] = body[bi, bk]
-        last = k0 + K - 1
-        self.halves_done[rows] = np.clip(
-            np.floor_divide(last - self.settle[rows], self.half[rows]), 0, self.max_halves
-        )
+        self.halves_done[rows] = self.halves_through(k0 + K - 1, rows)
         self._test(rows)
+
+    def halves_through(self, last: int, rows: np.ndarray) -> np.ndarray:
+        """(b,) complete halves once samples up to step ``last`` are in (0 to max_halves).
+
+        It depends on step counts alone, so a caller knows before simulating a chunk
+        whether it can end a half (only then can :attr:`done` change, bar a failure).
+        """
+        return np.clip(np.floor_divide(last - self.settle[rows], self.half[rows]), 0,
+                       self.max_halves)
 
     def _half_values(self, rows: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         P = self.power[rows, h] / self.half[rows]

@@ -147,6 +147,11 @@ def build_mjcf(
     root.option.integrator = integrator
     if ground == "contact":
         root.option.impratio = law.impratio
+        # The soft, unbinding contacts make the solver's cost quadratic, so one Newton
+        # iteration from the unconstrained acceleration is exact; starting it from the
+        # last step's solution only adds a cost evaluation (measured: 67 -> 62 us per
+        # step, results equal to 1e-13 relative).
+        root.option.flag.warmstart = "disable"
     z0 = r - law.depth if ground == "contact" else r
     inertia = robot.inertia
     parent = root.worldbody

@@ -13,6 +13,7 @@ measured once it is done.
 
 from __future__ import annotations
 
+import concurrent.futures
 import copy
 import functools
 
@@ -41,6 +42,12 @@ def compiled_model(
 @functools.lru_cache(maxsize=8)
 def _pool(nthread: int) -> rollout.Rollout:
     return rollout.Rollout(nthread=nthread)
+
+
+@functools.lru_cache(maxsize=1)
+def _rollout_thread() -> concurrent.futures.ThreadPoolExecutor:
+    """The thread that waits on the rollout pool, so the caller's thread can reduce meanwhile."""
+    return concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="snakemj-rollout")
 
 
 class Layout:
@@ -145,23 +152,26 @@ def simulate(
     avg = np.tril(np.ones((n, n - 1)), k=-1).mean(axis=0)  # mean link angle = yaw + avg . phi
     pool = _pool(nthread)
     datas = [mujoco.MjData(base) for _ in range(max(nthread, 1))]
-    k0 = 0
-    active = np.flatnonzero(~meter.done)
-    while active.size:
-        K = chunk_steps
+    K = chunk_steps
+
+    def inputs(k0: int, rows: np.ndarray) -> dict:
         # Reference at steps k0-1 .. k0+K: ctrl of step k is the slope over [t_k, t_k+1].
-        t = (k0 - 1 + np.arange(K + 2))[None, :] * dt[active, None]
-        phi_r, phi_r_dot, _ = joint_reference(gaits[active], t, n)
-        slope = np.diff(phi_r, axis=1) / dt[active, None, None]  # (b, K+1, n-1)
-        slope_dot = np.diff(phi_r_dot, axis=1) / dt[active, None, None]
-        ctrl = np.zeros((active.size, K, base.nu))
+        t = (k0 - 1 + np.arange(K + 2))[None, :] * dt[rows, None]
+        phi_r, phi_r_dot, _ = joint_reference(gaits[rows], t, n)
+        slope = np.diff(phi_r, axis=1) / dt[rows, None, None]  # (b, K+1, n-1)
+        slope_dot = np.diff(phi_r_dot, axis=1) / dt[rows, None, None]
+        ctrl = np.zeros((rows.size, K, base.nu))
         ctrl[:, :, lay.kp_ctrl] = slope[:, 1:]
         ctrl[:, :, lay.kd_ctrl] = slope_dot[:, 1:]
-        st, sd = pool.rollout([models[b] for b in active], datas, state[active], ctrl)
+        return {"k0": k0, "rows": rows, "phi_r": phi_r, "slope": slope, "slope_dot": slope_dot,
+                "ctrl": ctrl}
+
+    def reduce(chunk: dict, st: np.ndarray, sd: np.ndarray) -> None:
+        k0, rows, slope, slope_dot = chunk["k0"], chunk["rows"], chunk["slope"], chunk["slope_dot"]
         # Sensor rows are evaluated at the start of each step: row k is time (k0 + k) dt.
-        time_ok = np.isclose(st[:, -1, 0], (k0 + K) * dt[active], rtol=1e-9, atol=1e-9)
+        time_ok = np.isclose(st[:, -1, 0], (k0 + K) * dt[rows], rtol=1e-9, atol=1e-9)
         bad = ~time_ok | ~np.isfinite(st).all(axis=(1, 2))
-        unstable[active[bad]] = True
+        unstable[rows[bad]] = True
         torque = sd[:, :, lay.kp_torque] + sd[:, :, lay.kd_torque]
         phi_dot = sd[:, :, lay.phi_dot]
         phi = sd[:, :, lay.phi]
@@ -170,20 +180,48 @@ def simulate(
         # Euler-Maclaurin end correction dt^2/12 * sum(kink . phi') makes the
         # step-sampled mean power exact to O(dt^4) instead of O(dt^2).
         kink = controller.kp * np.diff(slope, axis=1) + controller.kd * np.diff(slope_dot, axis=1)
-        power = (torque * phi_dot).sum(-1) + dt[active, None] / 12.0 * (kink * phi_dot).sum(-1)
+        power = (torque * phi_dot).sum(-1) + dt[rows, None] / 12.0 * (kink * phi_dot).sum(-1)
         dissipated = None
         if lay.friction_frc.size:
             dissipated = -(sd[:, :, lay.friction_frc] * sd[:, :, lay.friction_vel]).sum(-1)
         heading = sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
-        error = np.abs(phi - phi_r[:, 1:-1]).max(-1)
+        error = np.abs(phi - chunk["phi_r"][:, 1:-1]).max(-1)
         com = sd[:, :, lay.com]
         body = body_velocity(sd[:, :, lay.com_vel], sd[:, :, lay.yaw], sd[:, :, lay.yaw_rate])
         power[bad] = np.nan
-        meter.add(k0, power, com, heading, error, dissipated, rows=active, body=body)
-        meter.failed[active[bad]] = True
-        state[active] = st[:, -1]
-        k0 += K
-        active = np.flatnonzero(~meter.done)
+        meter.add(k0, power, com, heading, error, dissipated, rows=rows, body=body)
+        meter.failed[rows[bad]] = True
+
+    # Pipelined: while the threads roll chunk k out, this thread reduces chunk k-1 and
+    # prepares chunk k+1. Which gaits take part in chunk k+1 is known before chunk k is
+    # reduced unless chunk k ends a half of some gait (only then can the steady test pass
+    # or the cycles run out), which step counts alone tell; such a chunk is reduced before
+    # going on. A gait that fails mid-way may so run one chunk more: its numbers are NaN
+    # either way. Every gait sees the same steps, states and controls as without the
+    # pipeline, so results do not change.
+    ahead = _rollout_thread()
+    chunk = inputs(0, np.flatnonzero(~meter.done))
+    pending = None
+    while chunk["rows"].size:
+        rows, k0 = chunk["rows"], chunk["k0"]
+        job = ahead.submit(pool.rollout, [models[b] for b in rows], datas, state[rows],
+                           chunk["ctrl"])
+        if pending is not None:
+            reduce(*pending)
+            pending = None
+        ends_half = bool((meter.halves_through(k0 + K - 1, rows)
+                          != meter.halves_through(k0 - 1, rows)).any())
+        following = None if ends_half else inputs(k0 + K, rows)
+        st, sd = job.result()
+        state[rows] = st[:, -1]
+        if ends_half:
+            reduce(chunk, st, sd)
+            following = inputs(k0 + K, np.flatnonzero(~meter.done))
+        else:
+            pending = (chunk, st, sd)
+        chunk = following
+    if pending is not None:
+        reduce(*pending)
     out = meter.results()
     out["unstable"] = unstable
     return out

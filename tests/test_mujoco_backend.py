@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from conftest import FAST, gait_array
-from snakemj.evaluate import evaluate, evaluate_batches
+from snakemj import integrate, mujoco_backend
+from snakemj.evaluate import evaluate, evaluate_batches, timestep_for
 from snakemj.mjcf_model import (
     calibrate_friction_damping, compile_model, default_model_path, model_xml, scene,
 )
-from snakemj.params import Robot
+from snakemj.params import Controller, Robot
 
 # Spread over the bounds of eq. 24: low/high amplitude, phase lag and frequency.
 SPREAD = gait_array((10, 30, 1.5), (30, 60, 2.0), (60, 120, 5.0), (90, 170, 4.0))
@@ -68,6 +69,30 @@ def test_batch_equals_single_value_for_value():
         one = evaluate(G[i:i + 1], ground="viscous", sim=FAST, nthread=1)
         assert one.power[0] == batch.power[i] and one.speed[0] == batch.speed[i]
         assert one.status[0] == batch.status[i]
+
+
+@pytest.mark.parametrize("ground", ["viscous", "contact"])
+def test_chunking_and_pipelining_do_not_change_a_number(ground):
+    """Chunks of 37 steps (many end a half, so the pipeline often stops to reduce first),
+    101 and 256 give the same numbers, bit for bit: each gait sees the same steps,
+    states and controls, and its sums run in step order. (A chunk is shorter than
+    any half here, 359 steps at omega 5, as the default 256 always is.)"""
+    G = gait_array((30, 60, 3.0), (50, 90, 4.5), (10, 170, 5.0))
+    robot, controller = Robot(friction="rolling"), Controller()
+    sim = dataclasses.replace(FAST, steady_rtol=1e-6, max_cycles=2)  # some gaits need 2+ halves
+    y0, ratio = integrate.warm_start(G, robot, controller)
+    max_dt = timestep_for(sim, ratio, G[:, 2], robot.friction)
+    runs = [mujoco_backend.simulate(G, y0, robot, ground=ground, controller=controller, sim=sim,
+                                    nthread=2, chunk_steps=k, max_dt=max_dt)
+            for k in (37, 101, 256)]
+    assert (runs[0]["cycles"] > 0.5).any() and np.isfinite(runs[0]["power"]).all()
+    for other in runs[1:]:
+        for key in ("power", "speed", "vx", "vy", "cycles", "steady", "mirror_error"):
+            np.testing.assert_array_equal(runs[0][key], other[key], err_msg=key)
+        # |phi - phi_r| subtracts numbers 1e4 times larger: last-bit noise of the
+        # vectorised sine, whatever the chunks.
+        np.testing.assert_allclose(runs[0]["max_tracking_error"], other["max_tracking_error"],
+                                   rtol=1e-6)
 
 
 def test_batches_cover_every_gait_once_and_equal_one_call():
@@ -129,6 +154,16 @@ def test_contact_friction_acts_as_the_viscous_law(friction):
                                    rtol=1e-3)
     # the friction cone never binds: friction is far inside mu * normal force
     assert np.all(np.abs(f[:, 1:]).max(1) < 1e-3 * model.pair_friction[0, 0] * f[:, 0])
+    # ...so the solver's cost is quadratic: one Newton iteration from the unconstrained
+    # acceleration solves it (why the model runs without the solver's warm start), and
+    # a warm-started solve lands on the same forces.
+    assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_WARMSTART
+    assert data.solver_niter[0] <= 1
+    cold = data.efc_force.copy()
+    model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_WARMSTART)
+    data.qacc_warmstart[:] = data.qacc * 1.01
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.efc_force, cold, rtol=1e-9, atol=1e-12 * np.abs(cold).max())
 
 
 def test_calibration_does_not_depend_on_the_pose():
