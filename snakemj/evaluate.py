@@ -47,7 +47,7 @@ from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
 BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 # Bumped whenever evaluate() returns different numbers for the same settings
 # (stored results keyed on settings alone would otherwise be silently stale).
-RESULTS_REVISION = 5
+RESULTS_REVISION = 6
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "mirror_error", "cycles",
