@@ -283,7 +283,12 @@ def run_ivp(gaits: np.ndarray, robot: Robot, sim: Simulation) -> tuple[np.ndarra
 # --- where time goes inside evaluate ------------------------------------------------
 
 class Stopwatch:
-    """Accumulated CPU time (process, all threads) of wrapped functions, s."""
+    """Accumulated CPU time of wrapped functions in the thread that runs them, s.
+
+    Thread time, not process time: the rollout thread works while the caller's thread
+    reduces the previous chunk and another thread computes the next batch's warm start,
+    so a process clock would count the same second in several stages.
+    """
 
     def __init__(self) -> None:
         self.totals: dict[str, float] = {}
@@ -291,18 +296,19 @@ class Stopwatch:
 
     def wrap(self, name: str, fn: Callable) -> Callable:
         def timed_fn(*args, **kwargs):
-            t0 = time.process_time()
+            t0 = time.thread_time()
             try:
                 return fn(*args, **kwargs)
             finally:
-                self.totals[name] = self.totals.get(name, 0.0) + time.process_time() - t0
+                self.totals[name] = self.totals.get(name, 0.0) + time.thread_time() - t0
                 self.calls[name] = self.calls.get(name, 0) + 1
         return timed_fn
 
 
-class _TimedPool:
+class _CountingPool:
     def __init__(self, pool, sw: Stopwatch) -> None:
-        self._pool, self.rollout = pool, sw.wrap("rollout (C, GIL released)", pool.rollout)
+        self._pool = pool
+        self.rollout = sw.wrap("rollout calls", pool.rollout)  # its time: the pool's own threads
 
 
 @contextlib.contextmanager
@@ -320,7 +326,7 @@ def instrumented(sw: Stopwatch) -> Iterator[None]:
          sw.wrap("initial MuJoCo states", mujoco_backend.initial_mujoco_state)),
         (mujoco_backend, "joint_reference",
          sw.wrap("reference + ctrl arrays", mujoco_backend.joint_reference)),
-        (mujoco_backend, "_pool", lambda nthread: _TimedPool(real_pool(nthread), sw)),
+        (mujoco_backend, "_pool", lambda nthread: _CountingPool(real_pool(nthread), sw)),
         (measure.CycleMeter, "add", sw.wrap("CycleMeter.add", measure.CycleMeter.add)),
     ]
     # Only what exists: the engine is refactored while this script is kept.
@@ -336,19 +342,26 @@ def instrumented(sw: Stopwatch) -> Iterator[None]:
 
 
 def breakdown(gaits: np.ndarray, **options: Any) -> dict[str, float]:
-    """CPU seconds per stage of one evaluate call; 'python reduction' is the rest of simulate."""
+    """CPU seconds per stage of one evaluate call.
+
+    The Python stages are timed in their own threads; the rollout (the pool's threads
+    and the one that waits on them) is what the process used beyond the caller's thread
+    and the warm starts, and 'python reduction' is the rest of simulate's own thread.
+    """
     sw = Stopwatch()
     with instrumented(sw):
-        t0 = time.process_time()
+        t0, main0 = time.process_time(), time.thread_time()
         evaluate(gaits, **options)
-        total = time.process_time() - t0
+        total, main = time.process_time() - t0, time.thread_time() - main0
     out = {"evaluate total": total, **sw.totals}
     if options.get("backend") == "mujoco":
+        sw.totals.pop("rollout calls", None)
+        out["rollout (C, GIL released)"] = total - main - sw.totals.get(
+            "warm start (periodic orbit)", 0.0)
         inner = sum(sw.totals.get(k, 0.0) for k in (
-            "rollout (C, GIL released)", "initial MuJoCo states", "reference + ctrl arrays",
-            "CycleMeter.add"))
+            "initial MuJoCo states", "reference + ctrl arrays", "CycleMeter.add"))
         out["python reduction (rest of simulate)"] = sw.totals["backend total"] - inner
-        out["rollout calls"] = sw.calls.get("rollout (C, GIL released)", 0)
+        out["rollout calls"] = sw.calls.get("rollout calls", 0)
     if options.get("backend") != "kinematic":
         out.pop("periodic orbit", None)  # nested inside the warm start
     return out
