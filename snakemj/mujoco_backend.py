@@ -16,6 +16,7 @@ from __future__ import annotations
 import concurrent.futures
 import copy
 import functools
+import threading
 
 import mujoco
 import numpy as np
@@ -42,6 +43,27 @@ def compiled_model(
 @functools.lru_cache(maxsize=8)
 def _pool(nthread: int) -> rollout.Rollout:
     return rollout.Rollout(nthread=nthread)
+
+
+_per_thread = threading.local()
+
+
+def _models_with_steps(base: mujoco.MjModel, dt: np.ndarray) -> list[mujoco.MjModel]:
+    """One copy of ``base`` per gait, with that gait's time step.
+
+    The copies (about 0.8 ms each) are kept per thread and per base model and only
+    their time step is set again, so a stream of batches copies each model once; per
+    thread, so that concurrent callers never share one.
+    """
+    cache = getattr(_per_thread, "models", None)
+    if cache is None:
+        cache = _per_thread.models = {}
+    _, pool = cache.setdefault(id(base), (base, []))  # keeps base alive: its id stays unique
+    while len(pool) < len(dt):
+        pool.append(copy.copy(base))
+    for model, step in zip(pool, dt):
+        model.opt.timestep = step
+    return pool[:len(dt)]
 
 
 @functools.lru_cache(maxsize=1)
@@ -142,11 +164,7 @@ def simulate(
     dt, half, settle = step_plan(gaits, sim, max_dt)
     meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
                        rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
-    models = []
-    for b in range(len(gaits)):
-        m = copy.copy(base)
-        m.opt.timestep = dt[b]
-        models.append(m)
+    models = _models_with_steps(base, dt)
     state = initial_mujoco_state(base, y0, gaits, robot)
     unstable = np.zeros(len(gaits), dtype=bool)
     avg = np.tril(np.ones((n, n - 1)), k=-1).mean(axis=0)  # mean link angle = yaw + avg . phi

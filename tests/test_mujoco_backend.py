@@ -235,3 +235,21 @@ def test_viscous_trajectories_match_analytic_link_angles_and_com(friction):
     assert np.abs(np.array(theta_an) - theta_mj).max() < 1e-6  # rad
     assert np.abs(np.array(com_an) - com_mj).max() < 1e-6  # m, over ~8 m travelled
     assert np.hypot(*(com_mj[-1] - com_mj[0])) > 5.0
+
+
+def test_model_copies_are_reused_per_thread_with_each_gaits_step():
+    import threading
+
+    base = mujoco_backend.compiled_model(Robot(), "viscous", Controller(), "RK4")
+    base_step = base.opt.timestep
+    first = mujoco_backend._models_with_steps(base, np.array([1e-3, 1.5e-3, 1.75e-3]))
+    again = mujoco_backend._models_with_steps(base, np.array([1.2e-3, 1.4e-3]))
+    assert [m.opt.timestep for m in again] == [1.2e-3, 1.4e-3]
+    assert all(a is b for a, b in zip(again, first))  # reused, not copied again
+    assert all(m is not base for m in first) and base.opt.timestep == base_step
+    other = []
+    thread = threading.Thread(target=lambda: other.extend(
+        mujoco_backend._models_with_steps(base, np.array([1e-3]))))
+    thread.start()
+    thread.join()
+    assert other[0] is not first[0]  # another thread never shares a copy
