@@ -12,8 +12,8 @@ Rows (per gait, n = 6 snake, default Robot and Controller):
 * ``analytic``: ``evaluate(backend="analytic")`` (batched fixed-step RK4 in numpy).
 * ``kinematic``: ``evaluate(backend="kinematic")`` (perfect tracking).
 
-The machine's own ceiling for 2 threads is measured too: the bare step loop in one
-process, then in two processes at once (no shared state, no GIL); on a virtual machine
+The machine's own ceiling for 2 threads is measured too, on each ground's model: the bare
+step loop in one process, then in two processes at once (no shared state, no GIL); on a virtual machine
 whose two vCPUs do not get two cores' worth when both are busy (CPU "steal"), that
 ratio, not 2, bounds any 2-thread speed-up. The steal share of the run is read from
 ``/proc/stat``.
@@ -379,15 +379,15 @@ print(time.perf_counter() - t0)
 """
 
 
-def machine_ceiling(nstep: int, repeats: int = 3) -> dict:
+def machine_ceiling(nstep: int, repeats: int = 3, ground: str = "viscous") -> dict:
     """Throughput of two bare-step processes at once over one process (median of repeats).
 
-    Each process runs ``nstep`` mj_step calls on the committed viscous model; the ratio
+    Each process runs ``nstep`` mj_step calls on the committed model of ``ground``; the ratio
     2 t_1 / t_2 is what the machine gives two independent workers, the ceiling of a
     2-thread speed-up. Also returns the share of CPU time stolen by the hypervisor
     while the pairs ran.
     """
-    path = str(MODELS_DIR / "snake6_viscous_sliding.xml")
+    path = str(MODELS_DIR / f"snake6_{ground}_sliding.xml")
     cmd = [sys.executable, "-c", _BARE_LOOP, path, str(nstep)]
 
     def run(k: int) -> float:
@@ -402,6 +402,12 @@ def machine_ceiling(nstep: int, repeats: int = 3) -> dict:
     return {"nstep": nstep, "one_s": statistics.median(singles), "two_s": statistics.median(pairs),
             "speedup": 2 * statistics.median(singles) / statistics.median(pairs),
             "steal_share": meter.read()["steal_share"] or 0.0}
+
+
+def _ceilings(plan: Plan) -> dict:
+    """The 2-process ceiling on each ground's model (contact steps cost about twice as much)."""
+    return {"viscous": machine_ceiling(plan.ceiling_steps, ground="viscous"),
+            "contact": machine_ceiling(plan.ceiling_steps // 2, ground="contact")}
 
 
 def rel_err(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -427,7 +433,7 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
                 "analytic": np.concatenate([probes[ep], sample[:plan.analytic_error_sample]])}
     load_start = os.getloadavg()
     log("machine ceiling: the bare step loop in one and in two processes")
-    ceiling = [machine_ceiling(plan.ceiling_steps)]
+    ceiling = [_ceilings(plan)]
 
     log("warm-up (compile and calibrate each model)")
     cheap = Simulation(settle_time=0.0, max_cycles=1)
@@ -606,7 +612,7 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
     stages["analytic"] = breakdown(sample, backend="analytic")
     stages["kinematic"] = breakdown(sample, backend="kinematic")
     log("machine ceiling again")
-    ceiling.append(machine_ceiling(plan.ceiling_steps))
+    ceiling.append(_ceilings(plan))
 
     return {
         "machine": {
@@ -687,10 +693,13 @@ def markdown(result: dict) -> str:
         )
     lines.append("")
     ceiling = result.get("machine_ceiling", [])
-    if ceiling:
-        lines.append("Machine ceiling for 2 threads: two bare-step processes at once ran " + " and ".join(
-            f"{c['speedup']:.2f}x one ({100 * c['steal_share']:.0f} % of CPU time stolen)"
-            for c in ceiling) + " (at the start and at the end of the run).")
+    for g in ("viscous", "contact"):
+        if ceiling and g in ceiling[0]:
+            lines.append(f"Machine ceiling for 2 threads, {g} model: two bare-step processes at "
+                         "once ran " + " and ".join(
+                             f"{c[g]['speedup']:.2f}x one ({100 * c[g]['steal_share']:.0f} % of "
+                             "CPU time stolen)" for c in ceiling)
+                         + " (at the start and at the end of the run).")
     for g, s in result["thread_speedup_wall"].items():
         lines.append(f"2-thread speed-up (wall), mujoco {g}: {s['sample']:.2f}x on the sample "
                      f"(single-gait probes: {', '.join(f'{x:.2f}' for x in s['probes'])}).")

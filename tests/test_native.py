@@ -73,3 +73,20 @@ def test_native_can_be_switched_off(monkeypatch):
     assert not native.enabled()
     monkeypatch.setenv("SNAKEMJ_NATIVE", "1")
     assert native.enabled()
+
+
+def test_an_unwritable_cache_falls_back_to_a_private_temporary_folder(tmp_path, monkeypatch):
+    _kernel_or_skip()
+    blocker = tmp_path / "home-is-a-file"
+    blocker.write_text("")
+    monkeypatch.delenv("SNAKEMJ_CACHE_DIR", raising=False)
+    monkeypatch.setattr(native, "cache_dir", lambda: blocker / "cache")  # mkdir fails
+    monkeypatch.setattr(native.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    lib = native.build()
+    assert lib.parent == tmp_path / "tmp" / f"snakemj-{os.getuid()}"
+    assert oct(lib.parent.stat().st_mode & 0o777) == oct(0o700)
+    # A folder another user could write is never trusted.
+    lib.parent.chmod(0o777)
+    with pytest.raises(native.NativeUnavailable, match="not ours alone"):
+        native.build()

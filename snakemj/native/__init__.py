@@ -7,7 +7,7 @@ same operations in the same order, per gait, and releases the GIL, so that warm
 starts run beside the MuJoCo rollout threads instead of taking turns with them.
 
 The shared library is cached under ``$SNAKEMJ_CACHE_DIR`` (default
-``~/.cache/snakemj``), named by a hash of the source, the flags and the
+``~/.cache/snakemj``, or the temporary folder if the home is read-only), named by a hash of the source, the flags and the
 platform, and written atomically (a Dask worker compiling at the same time
 cannot load a half-written file). Without a compiler, or with ``SNAKEMJ_NATIVE=0``,
 :func:`orbit_cycle` returns None and callers use numpy, with one warning.
@@ -66,12 +66,26 @@ def build() -> Path:
     tag = hashlib.sha256(
         source + " ".join(CFLAGS).encode() + sys.platform.encode() + platform.machine().encode()
     ).hexdigest()[:16]
-    lib = cache_dir() / f"orbit_cycle-{tag}.so"
-    if lib.exists():
-        return lib
+    name = f"orbit_cycle-{tag}.so"
+    folders = [cache_dir()]
+    if "SNAKEMJ_CACHE_DIR" not in os.environ and hasattr(os, "getuid"):  # read-only home
+        folders.append(Path(tempfile.gettempdir()) / f"snakemj-{os.getuid()}")
+    for folder in folders:
+        if (folder / name).exists() and _private(folder, folder is not folders[0]):
+            return folder / name
     cc = _compiler()
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=lib.parent, suffix=".so.tmp")
+    for folder in folders:
+        try:
+            folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+            if not _private(folder, folder is not folders[0]):
+                raise OSError(f"{folder} is not ours alone")
+            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".so.tmp")
+            break
+        except OSError as err:
+            reason = err
+    else:
+        raise NativeUnavailable(f"no writable cache folder ({reason})")
+    lib = folder / name
     os.close(fd)
     try:
         done = subprocess.run([cc, *CFLAGS, "-o", tmp, str(SOURCE)], capture_output=True,
@@ -83,6 +97,14 @@ def build() -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return lib
+
+
+def _private(folder: Path, shared_parent: bool) -> bool:
+    """True unless ``folder`` sits in a shared temporary folder and another user could write it."""
+    if not shared_parent:
+        return True
+    st = folder.stat()
+    return st.st_uid == os.getuid() and not st.st_mode & 0o022
 
 
 @functools.lru_cache(maxsize=1)
