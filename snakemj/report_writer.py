@@ -33,7 +33,8 @@ from snakemj.reproduce import REPORT, ReproduceResult
 
 SLOPE_RTOL = 0.05  # relative difference of a slope counted as agreement
 ANGLE_TOL_DEG = 5.0  # alpha and beta within this many degrees count as agreement
-SUMMARY_KEYS = ("config", "versions", "report", "cases", "wall_time_s", "machine", "outputs")
+SUMMARY_KEYS = ("config", "versions", "report", "cases", "wall_time_s", "machine",
+                "machine_when_computed", "outputs")
 
 
 def write_report(result: ReproduceResult, out_dir: str | os.PathLike, *, dpi: int = 110
@@ -206,7 +207,8 @@ def render_markdown(summary: Mapping[str, object]) -> str:
     lines += _spread_md(cases)
     lines += _drift_md(cases)
     lines += _compare_md(cases, cfg)
-    lines += _timing_md(summary.get("wall_time_s", {}), summary.get("machine"))
+    lines += _timing_md(summary.get("wall_time_s", {}), summary.get("machine"),
+                        summary.get("machine_when_computed"))
     outputs = summary.get("outputs", {})
     figs = sorted(v for k, v in outputs.items() if str(v).startswith("figures/"))
     if figs:
@@ -422,7 +424,8 @@ def _compare_md(cases, cfg) -> list[str]:
 
 
 def _timing_md(timings: Mapping[str, Mapping[str, object]],
-               machine: Mapping[str, object] | None = None) -> list[str]:
+               machine: Mapping[str, object] | None = None,
+               computed: Mapping[str, object] | None = None) -> list[str]:
     if not timings:
         return []
     out = ["## Wall time per stage", "", "| stage | this run (s) | when computed (s) | cached |",
@@ -432,10 +435,16 @@ def _timing_md(timings: Mapping[str, Mapping[str, object]],
                    f"{t['cached']} |")
     out.append("")
     if machine:
-        steal = machine.get("steal_share")
-        out += [f"This run used {machine['cpu_s']:.0f} CPU s in {machine['wall_s']:.0f} s of wall "
-                f"time ({machine['cores_used']:.2f} of {machine['cpus']} cores on average)"
-                + ("" if steal is None else f"; the hypervisor stole {100 * steal:.0f} % of the "
-                   "machine's CPU time meanwhile (time the vCPUs were ready but not run)")
-                + ".", ""]
+        out += [_machine_sentence("This run", machine), ""]
+    if computed and computed.get("wall_s") != (machine or {}).get("wall_s"):
+        n = len(computed.get("stages", ()))
+        out += [_machine_sentence(f"The last run that computed stages ({n} of them)", computed), ""]
     return out
+
+
+def _machine_sentence(who: str, m: Mapping[str, object]) -> str:
+    steal = m.get("steal_share")
+    return (f"{who} used {m['cpu_s']:.0f} CPU s in {m['wall_s']:.0f} s of wall time "
+            f"({m['cores_used']:.2f} of {m['cpus']} cores on average)"
+            + ("" if steal is None else f"; the hypervisor stole {100 * steal:.0f} % of the "
+               "machine's CPU time meanwhile (time the vCPUs were ready but not run)") + ".")

@@ -470,8 +470,29 @@ def reproduce(
     summary = dict(summary)
     summary["wall_time_s"] = {k: dataclasses.asdict(v) for k, v in timings.items()}
     summary["machine"] = machine.read()  # this run: CPU used, host's steal share
+    summary["machine_when_computed"] = _machine_when_computed(cache, timings, summary["machine"])
     return ReproduceResult(config=config, cases=cases, timings=timings, summary=summary,
                            cache_dir=cache)
+
+
+def _machine_when_computed(cache: Path, timings: Mapping[str, StageTiming],
+                           machine: dict) -> dict | None:
+    """The machine figures of the last run that computed a stage (this one, if it did).
+
+    Stored beside the stages, so that a rerun that only reads the cache still reports
+    what the computation cost and how much of the host it got; None if unknown.
+    """
+    path = cache / "machine_when_computed.json"
+    stages = [name for name, t in timings.items()
+              if name not in ("analysis", "total") and not t.cached]
+    if stages:
+        record = {**machine, "stages": stages}
+        atomic_write_text(path, json.dumps(record, indent=1))
+        return record
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def _eval_settings(config: ReproduceConfig, friction: str) -> dict:

@@ -15,7 +15,7 @@ from conftest import CountingEvaluate
 from snakemj.evaluate import evaluate
 from snakemj.grid import GridSpec
 from snakemj.params import ParameterError, Robot, SearchSpace, Simulation
-from snakemj.report_writer import SUMMARY_KEYS, write_report
+from snakemj.report_writer import SUMMARY_KEYS, render_markdown, write_report
 from snakemj.reproduce import EvaluationStore, ReproduceConfig, reproduce, simulation_objective
 
 TINY = GridSpec(alpha_step_deg=29.0, beta_step_deg=58.0, omega_step=0.25,
@@ -91,6 +91,13 @@ def test_second_run_reuses_every_stage(wiring_run, monkeypatch) -> None:
     again = reproduce(WIRING, out)
     assert all(t.cached for k, t in again.timings.items() if k not in ("analysis", "total"))
     assert again.timings["total"].seconds < 10.0
+    # What the computation cost is still reported: the first run's machine figures.
+    computed = again.summary["machine_when_computed"]
+    assert computed == first.summary["machine_when_computed"]
+    assert computed["wall_s"] == first.summary["machine"]["wall_s"]
+    assert "grid sliding (kinematic)" in computed["stages"]
+    assert again.summary["machine"]["wall_s"] < computed["wall_s"]
+    assert "The last run that computed stages" in render_markdown(dict(again.summary))
     for method in ("PA", "AS"):
         for f, runs in _fronts(first, method).items():
             for (X1, F1), (X2, F2) in zip(runs, _fronts(again, method)[f], strict=True):

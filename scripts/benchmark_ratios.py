@@ -1,0 +1,114 @@
+"""Issue 3's two ratio targets as medians of interleaved repeats, on each ground.
+
+On a shared virtual machine the cost of a step drifts by 10-20 % from one minute to
+the next, so a ratio of two figures measured minutes apart (as in the long
+``benchmark.py`` run) carries that drift. Here every repeat runs, back to back on the
+same seeded sample of the report's grid:
+
+1. the bare ``mj_step`` loop over exactly the steps the engine takes (the floor),
+2. the engine (``evaluate``) on 1 thread, warm start and reduction included,
+3. the engine on 2 threads,
+4. the machine's own 2-process ceiling on the same model (two bare-step processes at
+   once against one: what two independent workers get from this host right now),
+
+and forms the ratios within the repeat: overhead = engine CPU / bare CPU (target
+<= 1.15), speed-up = 1-thread wall / 2-thread wall (target >= 1.8), and the ceiling.
+The medians over repeats are reported, with the hypervisor's steal share.
+
+Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--json PATH]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchmark as bm  # noqa: E402  (the step plan, the bare loop and the ceiling)
+
+from snakemj.evaluate import evaluate  # noqa: E402
+from snakemj.machine import MachineMeter  # noqa: E402
+from snakemj.params import Robot  # noqa: E402
+
+GROUNDS = ("viscous", "contact")
+
+
+def measure(n_gaits: int, repeats: int, seed: int, log) -> dict:
+    grid = bm.report_grid()
+    sample = grid[np.random.default_rng(seed).choice(len(grid), n_gaits, replace=False)]
+    out = {}
+    for ground in GROUNDS:
+        ev, plan = bm.recorded_evaluate(sample, ground=ground, nthread=1)  # warm-up + plan
+        steps = plan.steps(ev)
+        runs = []
+        meter = MachineMeter()
+        for r in range(repeats):
+            bare = bm.bare_steps(ground, plan, steps, Robot()).sum(axis=0)  # (wall, CPU)
+            clock = bm.Clock()
+            evaluate(sample, ground=ground, nthread=1)
+            one = clock.read()
+            clock = bm.Clock()
+            evaluate(sample, ground=ground, nthread=2)
+            two = clock.read()
+            ceiling = bm.machine_ceiling(int(2.0 / max(bare[1] / steps.sum(), 1e-6)), repeats=1,
+                                         ground=ground)["speedup"]
+            runs.append({"bare_cpu_s": float(bare[1]), "one_cpu_s": one[1], "one_wall_s": one[0],
+                         "two_wall_s": two[0], "overhead": one[1] / bare[1],
+                         "speedup": one[0] / two[0], "ceiling": ceiling})
+            log(f"{ground} repeat {r + 1}: overhead {runs[-1]['overhead']:.3f}, 2-thread "
+                f"{runs[-1]['speedup']:.2f}x, ceiling {ceiling:.2f}x")
+        med = {k: statistics.median(run[k] for run in runs) for k in runs[0]}
+        out[ground] = {"runs": runs, "median": med, "steps": int(steps.sum()),
+                       "steal_share": meter.read()["steal_share"]}
+    return out
+
+
+def markdown(result: dict, n_gaits: int, repeats: int) -> str:
+    lines = [f"{n_gaits} grid gaits, {repeats} interleaved repeats; medians (min-max):", "",
+             "| ground | steps | bare us/step | engine 1 thread us/step | overhead (<= 1.15) "
+             "| 2-thread speed-up (>= 1.8) | machine ceiling | speed-up / ceiling | steal |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for ground, r in result.items():
+        m, runs = r["median"], r["runs"]
+
+        def span(key: str, fmt: str) -> str:
+            vals = [run[key] for run in runs]
+            return f"{m[key]:{fmt}} ({min(vals):{fmt}}-{max(vals):{fmt}})"
+
+        ratio = statistics.median(run["speedup"] / run["ceiling"] for run in runs)
+        steal = r["steal_share"]
+        lines.append(
+            f"| {ground} | {r['steps']} | {1e6 * m['bare_cpu_s'] / r['steps']:.1f} | "
+            f"{1e6 * m['one_cpu_s'] / r['steps']:.1f} | {span('overhead', '.3f')} | "
+            f"{span('speedup', '.2f')} | {span('ceiling', '.2f')} | {ratio:.2f} | "
+            f"{'-' if steal is None else f'{100 * steal:.1f} %'} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--gaits", type=int, default=128, help="grid gaits per evaluate call")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    result = measure(args.gaits, args.repeats, args.seed,
+                     lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}",
+                                       file=sys.stderr, flush=True))
+    print(markdown(result, args.gaits, args.repeats))
+    print(f"\n(wall time {time.perf_counter() - t0:.0f} s)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
