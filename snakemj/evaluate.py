@@ -55,6 +55,7 @@ FIELDS: tuple[str, ...] = (
 Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
 KINEMATIC_BATCH = 4096  # measured: 4.9 ms per gait in batches of 256, 2.5 ms at 2000
+FIRST_BATCH = 16  # gaits in the opening batch of a call of >= 96 gaits (see evaluate_batches)
 
 # The step-sampled input power of the stiff closed loop (RK4) is off by about
 # C(omega) (P_peak / P) (dt / 1 ms)^4, relative: u = kp e + kd e' inherits the
@@ -238,7 +239,7 @@ def evaluate_batches(
     """:func:`evaluate` batch by batch: yields (indices into ``gaits``, their Evaluation).
 
     Batches hold gaits of similar period (longest first), so that no gait waits for a
-    slower one; the next batch's warm start (numpy, one core) is computed while the
+    slower one; a call of 96 gaits or more opens with a batch of ``FIRST_BATCH``; the next batch's warm start (numpy, one core) is computed while the
     current batch's rollout (threads without the GIL) runs. A consumer that stores
     each batch as it comes (:func:`snakemj.grid.compute_grid`) loses at most one batch
     on interruption and still has every warm start after the first overlap a
@@ -257,7 +258,12 @@ def evaluate_batches(
     if not len(G):
         return
     order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
-    batches = [order[s:s + batch_size] for s in range(0, len(G), batch_size)]
+    # A call of many gaits opens with a small batch, so that the rest's first warm start
+    # overlaps a rollout instead of running alone (measured on 128 gaits, 2 threads: 8 % and
+    # 9 % less wall time, viscous and contact). A small call stays one batch: split, its
+    # longest gaits would run alone at the end of the first part (48 contact gaits: 12 % more).
+    first = FIRST_BATCH if len(G) >= 6 * FIRST_BATCH and batch_size > FIRST_BATCH else batch_size
+    batches = [order[:first]] + [order[s:s + batch_size] for s in range(first, len(G), batch_size)]
     with concurrent.futures.ThreadPoolExecutor(max_workers=1) as ahead:
         start = ahead.submit(_start, G[batches[0]], robot, backend, controller, sim)
         for i, idx in enumerate(batches):

@@ -111,6 +111,22 @@ def test_batches_cover_every_gait_once_and_equal_one_call():
     assert len(evaluate(np.zeros((0, 3)), ground="viscous")) == 0
 
 
+def test_a_large_call_opens_with_a_small_batch():
+    """>= 96 gaits: a first batch of FIRST_BATCH (its rollout overlaps the next warm start);
+    fewer: plain batches. Either way every gait comes once, with one call's numbers."""
+    from snakemj.evaluate import FIRST_BATCH
+    rng = np.random.default_rng(4)
+    G = np.column_stack([rng.uniform(0.1, 1.5, 100), rng.uniform(0.2, 3.0, 100),
+                         rng.choice([1.0, 2.5, 4.0], 100)])
+    for n, sizes in ((100, [FIRST_BATCH, 40, 40, 4]), (50, [40, 10])):
+        parts = list(evaluate_batches(G[:n], backend="kinematic", batch_size=40))
+        assert [len(idx) for idx, _ in parts] == sizes
+        idx = np.concatenate([i for i, _ in parts])
+        np.testing.assert_array_equal(np.sort(idx), np.arange(n))
+        whole = evaluate(G[:n], backend="kinematic")
+        np.testing.assert_array_equal(np.concatenate([p.power for _, p in parts]), whole.power[idx])
+
+
 def test_an_unstable_gait_fails_alone_inside_a_batch():
     """At 4 ms the stiff PD (kp = 1e5) diverges under RK4: that gait is a failure, not a number."""
     G = gait_array((30, 60, 3.0), (90, 180, 5.0))
