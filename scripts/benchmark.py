@@ -744,6 +744,21 @@ def _stage_order(name: str) -> int:
     return order.index(name) if name in order else len(order)
 
 
+def stamped_log(t0: float) -> Callable[[str], None]:
+    """A progress logger to stderr, each line stamped with the seconds since ``t0``."""
+    return lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr,
+                             flush=True)
+
+
+def dump_json(result: dict, dest: str | None) -> None:
+    """Write ``result`` as JSON to the file ``dest``, to stdout for "-", nowhere for None."""
+    if dest == "-":
+        print(json.dumps(result, indent=1))
+    elif dest:
+        with open(dest, "w") as f:
+            json.dump(result, f, indent=1)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sample, < 3 minutes")
@@ -753,17 +768,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     plan = QUICK if args.quick else FULL
     t0 = time.perf_counter()
-    result = measure_all(plan, args.seed,
-                         lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}",
-                                           file=sys.stderr, flush=True))
+    result = measure_all(plan, args.seed, stamped_log(t0))
     result["wall_s"] = time.perf_counter() - t0
     print(markdown(result))
     print(f"\n(benchmark wall time {result['wall_s']:.0f} s)")
-    if args.json == "-":
-        print(json.dumps(result, indent=1))
-    elif args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=1)
+    dump_json(result, args.json)
     return 0
 
 

@@ -21,7 +21,6 @@ Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--json 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -99,14 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
-    result = measure(args.gaits, args.repeats, args.seed,
-                     lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}",
-                                       file=sys.stderr, flush=True))
+    result = measure(args.gaits, args.repeats, args.seed, bm.stamped_log(t0))
     print(markdown(result, args.gaits, args.repeats))
     print(f"\n(wall time {time.perf_counter() - t0:.0f} s)")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=1)
+    bm.dump_json(result, args.json)
     return 0
 
 
