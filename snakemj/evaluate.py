@@ -239,11 +239,12 @@ def evaluate_batches(
     """:func:`evaluate` batch by batch: yields (indices into ``gaits``, their Evaluation).
 
     Batches hold gaits of similar period (longest first), so that no gait waits for a
-    slower one; a call of 96 gaits or more opens with a batch of ``FIRST_BATCH``; the next batch's warm start (numpy, one core) is computed while the
-    current batch's rollout (threads without the GIL) runs. A consumer that stores
-    each batch as it comes (:func:`snakemj.grid.compute_grid`) loses at most one batch
-    on interruption and still has every warm start after the first overlap a
-    rollout. Arguments as :func:`evaluate`; the numbers do not depend on the batches.
+    slower one; a call of 96 gaits or more opens with a batch of ``FIRST_BATCH``. The
+    next batch's warm start (one thread, its orbit kernel compiled and without the GIL)
+    is computed while the current batch's rollout (threads without the GIL) runs. A
+    consumer that stores each batch as it comes (:func:`snakemj.grid.compute_grid`)
+    loses at most one batch on interruption and still has every warm start after the
+    first overlap a rollout. Arguments as :func:`evaluate`; the numbers do not depend on the batches.
     """
     G = as_gait_array(gaits)
     check_backend(backend)

@@ -291,7 +291,8 @@ def compute_grid(
         nthread: MuJoCo rollout threads (default: all cores); does not change results.
         chunk_size: Gaits per batch and per stored update (>= 1); default
             ``DEFAULT_CHUNK``, and ``KINEMATIC_CHUNK`` for ``kinematic``, whose cost per
-            gait falls with the batch (22 s per 9000-gait grid in chunks of 1024, 49 s in 96).
+            gait falls with the batch (measured before the compiled orbit kernel: 22 s per
+            9000-gait grid in chunks of 1024, 49 s in 96; now 12 s in chunks of 1024).
         progress: Called with the number of gaits finished after each chunk, and once
             with the number already stored when a run resumes.
 
