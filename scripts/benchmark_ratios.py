@@ -7,13 +7,21 @@ same seeded sample of the report's grid:
 
 1. the bare ``mj_step`` loop over exactly the steps the engine takes (the floor),
 2. the engine (``evaluate``) on 1 thread, warm start and reduction included,
-3. the engine on 2 threads,
-4. the machine's own 2-process ceiling on the same model (two bare-step processes at
+3. the engine on 1 thread in a child process pinned to one CPU (``sched_setaffinity``),
+4. the engine on 2 threads,
+5. the machine's own 2-process ceiling on the same model (two bare-step processes at
    once against one: what two independent workers get from this host right now),
 
 and forms the ratios within the repeat: overhead = engine CPU / bare CPU (target
 <= 1.15), speed-up = 1-thread wall / 2-thread wall (target >= 1.8), and the ceiling.
 The medians over repeats are reported, with the hypervisor's steal share.
+
+Why two 1-thread figures: with one rollout thread the engine still runs its Python
+side (reducing the last chunk, preparing the next, the next batch's warm start) on
+the caller's thread, which the second core takes in parallel, so "1 thread" already
+uses a little of both cores and the 2-thread speed-up over it is at most
+2 / (1 + python share). Pinned to one CPU, nothing overlaps: that figure is the
+scaling from one core to two.
 
 Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--json PATH]``.
 """
@@ -21,7 +29,11 @@ Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--json 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import tempfile
 import sys
 import time
 from pathlib import Path
@@ -37,42 +49,79 @@ from snakemj.params import Robot  # noqa: E402
 
 GROUNDS = ("viscous", "contact")
 
+# Child process: pin to one CPU before anything starts a thread, warm up, time one call.
+_ONE_CORE = """
+import json, os, sys, time
+os.sched_setaffinity(0, {int(sys.argv[3])})
+import numpy as np
+from snakemj.evaluate import evaluate
+gaits = np.load(sys.argv[1])
+evaluate(gaits[:2], ground=sys.argv[2], nthread=1)
+wall, cpu = time.perf_counter(), time.process_time()
+evaluate(gaits, ground=sys.argv[2], nthread=1)
+print(json.dumps([time.perf_counter() - wall, time.process_time() - cpu]))
+"""
+
+
+def one_core(gaits_file: str, ground: str) -> tuple[float, float]:
+    """Wall and CPU s of ``evaluate(nthread=1)`` in a child pinned to this process's first CPU."""
+    cpu = min(os.sched_getaffinity(0))
+    out = subprocess.run([sys.executable, "-c", _ONE_CORE, gaits_file, ground, str(cpu)],
+                         check=True, capture_output=True, text=True).stdout
+    wall, cpu_s = json.loads(out.strip().splitlines()[-1])
+    return wall, cpu_s
+
 
 def measure(n_gaits: int, repeats: int, seed: int, log) -> dict:
     grid = bm.report_grid()
     sample = grid[np.random.default_rng(seed).choice(len(grid), n_gaits, replace=False)]
     out = {}
-    for ground in GROUNDS:
-        ev, plan = bm.recorded_evaluate(sample, ground=ground, nthread=1)  # warm-up + plan
-        steps = plan.steps(ev)
-        runs = []
-        meter = MachineMeter()
-        for r in range(repeats):
-            bare = bm.bare_steps(ground, plan, steps, Robot()).sum(axis=0)  # (wall, CPU)
-            clock = bm.Clock()
-            evaluate(sample, ground=ground, nthread=1)
-            one = clock.read()
-            clock = bm.Clock()
-            evaluate(sample, ground=ground, nthread=2)
-            two = clock.read()
-            ceiling = bm.machine_ceiling(int(2.0 / max(bare[1] / steps.sum(), 1e-6)), repeats=1,
-                                         ground=ground)["speedup"]
-            runs.append({"bare_cpu_s": float(bare[1]), "one_cpu_s": one[1], "one_wall_s": one[0],
-                         "two_wall_s": two[0], "overhead": one[1] / bare[1],
-                         "speedup": one[0] / two[0], "ceiling": ceiling})
-            log(f"{ground} repeat {r + 1}: overhead {runs[-1]['overhead']:.3f}, 2-thread "
-                f"{runs[-1]['speedup']:.2f}x, ceiling {ceiling:.2f}x")
-        med = {k: statistics.median(run[k] for run in runs) for k in runs[0]}
-        out[ground] = {"runs": runs, "median": med, "steps": int(steps.sum()),
-                       "steal_share": meter.read()["steal_share"]}
+    gaits_file = tempfile.NamedTemporaryFile(suffix=".npy", delete=False).name
+    np.save(gaits_file, sample)
+    try:
+        for ground in GROUNDS:
+            out[ground] = _measure_ground(sample, gaits_file, ground, repeats, log)
+    finally:
+        os.unlink(gaits_file)
     return out
+
+
+def _measure_ground(sample: np.ndarray, gaits_file: str, ground: str, repeats: int,
+                    log) -> dict:
+    ev, plan = bm.recorded_evaluate(sample, ground=ground, nthread=1)  # warm-up + plan
+    steps = plan.steps(ev)
+    runs = []
+    meter = MachineMeter()
+    for r in range(repeats):
+        bare = bm.bare_steps(ground, plan, steps, Robot()).sum(axis=0)  # (wall, CPU)
+        clock = bm.Clock()
+        evaluate(sample, ground=ground, nthread=1)
+        one = clock.read()
+        pinned = one_core(gaits_file, ground)
+        clock = bm.Clock()
+        evaluate(sample, ground=ground, nthread=2)
+        two = clock.read()
+        ceiling = bm.machine_ceiling(int(2.0 / max(bare[1] / steps.sum(), 1e-6)), repeats=1,
+                                     ground=ground)["speedup"]
+        runs.append({"bare_cpu_s": float(bare[1]), "one_cpu_s": one[1], "one_wall_s": one[0],
+                     "one_core_wall_s": pinned[0], "one_core_cpu_s": pinned[1],
+                     "two_wall_s": two[0], "overhead": one[1] / bare[1],
+                     "speedup": one[0] / two[0], "core_speedup": pinned[0] / two[0],
+                     "ceiling": ceiling})
+        log(f"{ground} repeat {r + 1}: overhead {runs[-1]['overhead']:.3f}, 2-thread "
+            f"{runs[-1]['speedup']:.2f}x (over one core {runs[-1]['core_speedup']:.2f}x), "
+            f"ceiling {ceiling:.2f}x")
+    med = {k: statistics.median(run[k] for run in runs) for k in runs[0]}
+    return {"runs": runs, "median": med, "steps": int(steps.sum()),
+            "steal_share": meter.read()["steal_share"]}
 
 
 def markdown(result: dict, n_gaits: int, repeats: int) -> str:
     lines = [f"{n_gaits} grid gaits, {repeats} interleaved repeats; medians (min-max):", "",
              "| ground | steps | bare us/step | engine 1 thread us/step | overhead (<= 1.15) "
-             "| 2-thread speed-up (>= 1.8) | machine ceiling | speed-up / ceiling | steal |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| 2-thread speed-up (>= 1.8) | 2 threads over one pinned core | machine ceiling "
+             "| speed-up / ceiling | steal |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for ground, r in result.items():
         m, runs = r["median"], r["runs"]
 
@@ -85,7 +134,8 @@ def markdown(result: dict, n_gaits: int, repeats: int) -> str:
         lines.append(
             f"| {ground} | {r['steps']} | {1e6 * m['bare_cpu_s'] / r['steps']:.1f} | "
             f"{1e6 * m['one_cpu_s'] / r['steps']:.1f} | {span('overhead', '.3f')} | "
-            f"{span('speedup', '.2f')} | {span('ceiling', '.2f')} | {ratio:.2f} | "
+            f"{span('speedup', '.2f')} | {span('core_speedup', '.2f')} | "
+            f"{span('ceiling', '.2f')} | {ratio:.2f} | "
             f"{'-' if steal is None else f'{100 * steal:.1f} %'} |")
     return "\n".join(lines)
 
