@@ -33,8 +33,8 @@ import json
 import os
 import statistics
 import subprocess
-import tempfile
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -76,7 +76,8 @@ def measure(n_gaits: int, repeats: int, seed: int, log) -> dict:
     grid = bm.report_grid()
     sample = grid[np.random.default_rng(seed).choice(len(grid), n_gaits, replace=False)]
     out = {}
-    gaits_file = tempfile.NamedTemporaryFile(suffix=".npy", delete=False).name
+    handle, gaits_file = tempfile.mkstemp(suffix=".npy")
+    os.close(handle)
     np.save(gaits_file, sample)
     try:
         for ground in GROUNDS:
