@@ -64,7 +64,8 @@ def apply(M: np.ndarray, X: np.ndarray) -> np.ndarray:
 
 
 def link_velocities(
-    theta: np.ndarray, theta_dot: np.ndarray, w_dot: np.ndarray, N: np.ndarray
+    theta: np.ndarray, theta_dot: np.ndarray, w_dot: np.ndarray, N: np.ndarray,
+    sincos: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Link centre velocities: x' = e w_x' + N S theta', y' = e w_y' - N C theta' (from eq. 11).
 
@@ -72,18 +73,20 @@ def link_velocities(
         theta, theta_dot: (B, n) rad, rad/s.
         w_dot: (B, 2) centre-of-mass velocity, m/s.
         N: (n, n) matrix of eq. 11, m.
+        sincos: (sin theta, cos theta) if the caller has them already.
 
     Returns:
         x_dot, y_dot: (B, n) m/s.
     """
-    s, c = np.sin(theta), np.cos(theta)
+    s, c = (np.sin(theta), np.cos(theta)) if sincos is None else sincos
     x_dot = w_dot[:, :1] + apply(N, s * theta_dot)
     y_dot = w_dot[:, 1:] - apply(N, c * theta_dot)
     return x_dot, y_dot
 
 
 def viscous_friction(
-    theta: np.ndarray, x_dot: np.ndarray, y_dot: np.ndarray, c_t: float, c_n: float
+    theta: np.ndarray, x_dot: np.ndarray, y_dot: np.ndarray, c_t: float, c_n: float,
+    sincos: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Anisotropic viscous friction on each link (eq. 18-19): f = -Omega D_f Omega' v.
 
@@ -91,11 +94,12 @@ def viscous_friction(
         theta: (B, n) link angles, rad.
         x_dot, y_dot: (B, n) link centre velocities, m/s.
         c_t, c_n: tangential and normal coefficients, N s/m.
+        sincos: (sin theta, cos theta) if the caller has them already.
 
     Returns:
         f_x, f_y: (B, n) friction forces, N.
     """
-    s, c = np.sin(theta), np.cos(theta)
+    s, c = (np.sin(theta), np.cos(theta)) if sincos is None else sincos
     v_t = c * x_dot + s * y_dot
     v_n = -s * x_dot + c * y_dot
     return -(c_t * v_t * c - c_n * v_n * s), -(c_t * v_t * s + c_n * v_n * c)
@@ -116,9 +120,9 @@ def dynamics_terms(
     diff = theta[:, :, None] - theta[:, None, :]
     inertia = robot.inertia * np.eye(robot.n_links) + ch.H * np.cos(diff)
     coriolis = np.einsum("bij,bj->bi", ch.H * np.sin(diff), theta_dot**2)
-    x_dot, y_dot = link_velocities(theta, theta_dot, w_dot, ch.N)
-    f_x, f_y = viscous_friction(theta, x_dot, y_dot, robot.c_t, robot.c_n)
     s, c = np.sin(theta), np.cos(theta)
+    x_dot, y_dot = link_velocities(theta, theta_dot, w_dot, ch.N, sincos=(s, c))
+    f_x, f_y = viscous_friction(theta, x_dot, y_dot, robot.c_t, robot.c_n, sincos=(s, c))
     generalised_friction = s * apply(ch.N.T, f_x) - c * apply(ch.N.T, f_y)  # L' f, eq. 10
     tau = robot.c_rot * theta_dot  # eq. 5 (zero when rolling)
     bias = coriolis - generalised_friction + tau
@@ -252,10 +256,10 @@ def kinematic_affine(
     # The shape's own motion, then unit w_x', w_y' and theta_0' (each alone, no shape rate).
     cases = [(s_dot, unit), (zeros, unit + [1.0, 0.0]), (zeros, unit + [0.0, 1.0]), (ones, unit)]
     rot, com = [], []
+    sn, cs = np.sin(theta), np.cos(theta)  # once for the four cases
     for theta_dot, w_dot in cases:
-        x_dot, y_dot = link_velocities(theta, theta_dot, w_dot, ch.N)
-        f_x, f_y = viscous_friction(theta, x_dot, y_dot, robot.c_t, robot.c_n)
-        sn, cs = np.sin(theta), np.cos(theta)
+        x_dot, y_dot = link_velocities(theta, theta_dot, w_dot, ch.N, sincos=(sn, cs))
+        f_x, f_y = viscous_friction(theta, x_dot, y_dot, robot.c_t, robot.c_n, sincos=(sn, cs))
         generalised = sn * apply(ch.N.T, f_x) - cs * apply(ch.N.T, f_y)
         rot.append((robot.c_rot * theta_dot - generalised).sum(axis=1))
         com.append(np.stack([f_x.sum(axis=1), f_y.sum(axis=1)], axis=1) / robot.total_mass)
