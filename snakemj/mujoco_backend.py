@@ -72,6 +72,20 @@ def _rollout_thread() -> concurrent.futures.ThreadPoolExecutor:
     return concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="snakemj-rollout")
 
 
+def _view(idx: np.ndarray) -> slice | np.ndarray:
+    """``idx`` as a slice where it is an arithmetic progression, else ``idx`` itself.
+
+    Indexing sensor data with a slice makes a view; with an index array numpy gathers
+    a copy, which on the reduction's (B, K, nsensor) chunks cost more than the
+    arithmetic (the 36 friction columns alone: 30 of 62 ms per 256 x 256 chunk).
+    """
+    if idx.size >= 2:
+        step = int(idx[1] - idx[0])
+        if step > 0 and np.all(np.diff(idx) == step):
+            return slice(int(idx[0]), int(idx[-1]) + 1, step)
+    return idx
+
+
 class Layout:
     """Indices of the actuators, sensors and state entries the backend reads."""
 
@@ -184,14 +198,21 @@ def simulate(
         return {"k0": k0, "rows": rows, "phi_r": phi_r, "slope": slope, "slope_dot": slope_dot,
                 "ctrl": ctrl}
 
+    # Views where the arithmetic's order does not depend on the layout (checked bit for bit
+    # against gathered copies); phi stays gathered: the heading's einsum sums in another
+    # order over a strided view.
+    kp_torque, kd_torque, phi_dot_cols, frc_cols, vel_cols = (
+        _view(idx) for idx in (lay.kp_torque, lay.kd_torque, lay.phi_dot, lay.friction_frc,
+                               lay.friction_vel))
+
     def reduce(chunk: dict, st: np.ndarray, sd: np.ndarray) -> None:
         k0, rows, slope, slope_dot = chunk["k0"], chunk["rows"], chunk["slope"], chunk["slope_dot"]
         # Sensor rows are evaluated at the start of each step: row k is time (k0 + k) dt.
         time_ok = np.isclose(st[:, -1, 0], (k0 + K) * dt[rows], rtol=1e-9, atol=1e-9)
         bad = ~time_ok | ~np.isfinite(st).all(axis=(1, 2))
         unstable[rows[bad]] = True
-        torque = sd[:, :, lay.kp_torque] + sd[:, :, lay.kd_torque]
-        phi_dot = sd[:, :, lay.phi_dot]
+        torque = sd[:, :, kp_torque] + sd[:, :, kd_torque]
+        phi_dot = sd[:, :, phi_dot_cols]
         phi = sd[:, :, lay.phi]
         # The PD torque is continuous but its slope jumps at every step by
         # kink = kp (slope_k - slope_k-1) + kd (slope'_k - slope'_k-1). The
@@ -201,7 +222,7 @@ def simulate(
         power = (torque * phi_dot).sum(-1) + dt[rows, None] / 12.0 * (kink * phi_dot).sum(-1)
         dissipated = None
         if lay.friction_frc.size:
-            dissipated = -(sd[:, :, lay.friction_frc] * sd[:, :, lay.friction_vel]).sum(-1)
+            dissipated = -np.einsum("bki,bki->bk", sd[:, :, frc_cols], sd[:, :, vel_cols])
         heading = sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
         error = np.abs(phi - chunk["phi_r"][:, 1:-1]).max(-1)
         com = sd[:, :, lay.com]

@@ -269,3 +269,21 @@ def test_model_copies_are_reused_per_thread_with_each_gaits_step():
     thread.start()
     thread.join()
     assert other[0] is not first[0]  # another thread never shares a copy
+
+
+def test_sensor_column_views_equal_the_gathered_columns_bit_for_bit():
+    # The reduction reads sensor columns through slices (views) where they are evenly
+    # spaced; the friction power, summed by einsum over those views, must equal the sum
+    # over gathered copies to the last bit, or stored results would silently change.
+    base = mujoco_backend.compiled_model(Robot(), "viscous", Controller(), "RK4")
+    lay = mujoco_backend.Layout(base, Robot().n_links)
+    sd = np.random.default_rng(0).standard_normal((7, 33, base.nsensordata))
+    for idx in (lay.kp_torque, lay.kd_torque, lay.phi_dot, lay.friction_frc, lay.friction_vel):
+        view = mujoco_backend._view(idx)
+        assert isinstance(view, slice)
+        assert np.array_equal(sd[:, :, view], sd[:, :, idx])
+    frc, vel = mujoco_backend._view(lay.friction_frc), mujoco_backend._view(lay.friction_vel)
+    gathered = -(sd[:, :, lay.friction_frc] * sd[:, :, lay.friction_vel]).sum(-1)
+    assert np.array_equal(-np.einsum("bki,bki->bk", sd[:, :, frc], sd[:, :, vel]), gathered)
+    uneven = np.array([1, 2, 4])
+    assert mujoco_backend._view(uneven) is uneven
