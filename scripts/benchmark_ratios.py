@@ -16,12 +16,11 @@ and forms the ratios within the repeat: overhead = engine CPU / bare CPU (target
 <= 1.15), speed-up = 1-thread wall / 2-thread wall (target >= 1.8), and the ceiling.
 The medians over repeats are reported, with the hypervisor's steal share.
 
-Why two 1-thread figures: with one rollout thread the engine still runs its Python
-side (reducing the last chunk, preparing the next, the next batch's warm start) on
-the caller's thread, which the second core takes in parallel, so "1 thread" already
-uses a little of both cores and the 2-thread speed-up over it is at most
-2 / (1 + python share). Pinned to one CPU, nothing overlaps: that figure is the
-scaling from one core to two.
+Why a pinned 1-thread figure too: ``nthread=1`` runs the whole call in the caller's
+thread (:mod:`snakemj.overlap`; until 2026-12-14 it overlapped its Python side with
+the rollouts on a second thread, so "1 thread" used a little of both cores and the
+2-thread speed-up over it was at most 2 / (1 + python share)). The child pinned to
+one CPU checks that it now takes one core: pinned and unpinned walls agree.
 
 Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--json PATH]``.
 """

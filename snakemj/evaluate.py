@@ -42,6 +42,7 @@ import numpy as np
 from snakemj import integrate, mujoco_backend
 from snakemj.gait import as_gait_array
 from snakemj.mjcf_model import check_ground
+from snakemj.overlap import Inline
 from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
 
 BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
@@ -200,7 +201,9 @@ def evaluate(
         ground: ``contact`` or ``viscous`` (``mujoco`` backend only).
         controller: joint PD gains (ignored by ``kinematic``).
         sim: time step, settling, steady-state test.
-        nthread: MuJoCo rollout threads (default: all cores).
+        nthread: threads (default: all cores): MuJoCo rollout threads, and with 2 or
+            more the warm start and reduction overlap them on helper threads; with 1
+            everything runs in the calling thread (:mod:`snakemj.overlap`).
         batch_size: gaits simulated together (bounds memory; default 256, and
             4096 for ``kinematic``, whose per-step cost is mostly Python overhead).
         progress: called with the number of gaits finished after each batch.
@@ -241,7 +244,8 @@ def evaluate_batches(
     Batches hold gaits of similar period (longest first), so that no gait waits for a
     slower one; a call of 96 gaits or more opens with a batch of ``FIRST_BATCH``. The
     next batch's warm start (one thread, its orbit kernel compiled and without the GIL)
-    is computed while the current batch's rollout (threads without the GIL) runs. A
+    is computed while the current batch's rollout (threads without the GIL) runs, when
+    ``nthread`` >= 2; with one thread it runs in the caller's thread before the batch. A
     consumer that stores each batch as it comes (:func:`snakemj.grid.compute_grid`)
     loses at most one batch on interruption and still has every warm start after the
     first overlap a rollout. Arguments as :func:`evaluate`; the numbers do not depend on the batches.
@@ -265,7 +269,8 @@ def evaluate_batches(
     # longest gaits would run alone at the end of the first part (48 contact gaits: 12 % more).
     first = FIRST_BATCH if len(G) >= 6 * FIRST_BATCH and batch_size > FIRST_BATCH else batch_size
     batches = [order[:first]] + [order[s:s + batch_size] for s in range(first, len(G), batch_size)]
-    with concurrent.futures.ThreadPoolExecutor(max_workers=1) as ahead:
+    helper = concurrent.futures.ThreadPoolExecutor(max_workers=1) if nthread > 1 else Inline()
+    with helper as ahead:
         start = ahead.submit(_start, G[batches[0]], robot, backend, controller, sim)
         for i, idx in enumerate(batches):
             y0, max_dt = start.result()

@@ -27,6 +27,7 @@ from snakemj.gait import joint_reference
 from snakemj.integrate import step_plan
 from snakemj.measure import CycleMeter, body_velocity
 from snakemj.mjcf_model import compile_model, scene
+from snakemj.overlap import INLINE
 from snakemj.params import Controller, Robot, Simulation
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -42,6 +43,7 @@ def compiled_model(
 
 @functools.lru_cache(maxsize=8)
 def _pool(nthread: int) -> rollout.Rollout:
+    """The rollout pool of ``nthread`` threads (0: rollouts run in the calling thread)."""
     return rollout.Rollout(nthread=nthread)
 
 
@@ -166,7 +168,9 @@ def simulate(
     Args:
         gaits: (B, 3) gait array. y0: (B, 2n+4) analytic initial states at t = 0.
         robot, ground, controller, sim: model and measurement settings.
-        nthread: rollout threads. chunk_steps: steps per rollout call.
+        nthread: rollout threads; with 1 the whole call runs in the calling thread, the
+            rollouts and the reduction one after the other (:mod:`snakemj.overlap`).
+        chunk_steps: steps per rollout call.
         max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
 
     Returns:
@@ -182,7 +186,8 @@ def simulate(
     state = initial_mujoco_state(base, y0, gaits, robot)
     unstable = np.zeros(len(gaits), dtype=bool)
     avg = np.tril(np.ones((n, n - 1)), k=-1).mean(axis=0)  # mean link angle = yaw + avg . phi
-    pool = _pool(nthread)
+    serial = nthread <= 1
+    pool = _pool(0 if serial else nthread)
     datas = [mujoco.MjData(base) for _ in range(max(nthread, 1))]
     K = chunk_steps
 
@@ -237,8 +242,8 @@ def simulate(
     # or the cycles run out), which step counts alone tell; such a chunk is reduced before
     # going on. A gait that fails mid-way may so run one chunk more: its numbers are NaN
     # either way. Every gait sees the same steps, states and controls as without the
-    # pipeline, so results do not change.
-    ahead = _rollout_thread()
+    # pipeline, so results do not change. With one thread the same loop runs inline.
+    ahead = INLINE if serial else _rollout_thread()
     chunk = inputs(0, np.flatnonzero(~meter.done))
     pending = None
     while chunk["rows"].size:

@@ -1,6 +1,7 @@
 """MuJoCo against the analytic model, batch against single, failures inside a batch."""
 
 import dataclasses
+import threading
 
 import mujoco
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 
 from conftest import FAST, gait_array
 from snakemj import integrate, mujoco_backend
-from snakemj.evaluate import evaluate, evaluate_batches, timestep_for
+from snakemj.evaluate import FIELDS, evaluate, evaluate_batches, timestep_for
 from snakemj.mjcf_model import (
     calibrate_friction_damping, compile_model, default_model_path, model_xml, scene,
 )
@@ -93,6 +94,35 @@ def test_chunking_and_pipelining_do_not_change_a_number(ground):
         # vectorised sine, whatever the chunks.
         np.testing.assert_allclose(runs[0]["max_tracking_error"], other["max_tracking_error"],
                                    rtol=1e-6)
+
+
+def test_one_thread_does_all_its_work_in_the_calling_thread_with_the_same_numbers(monkeypatch):
+    """nthread=1 bounds the cores a call uses (a Dask task, one of several processes):
+    every rollout and warm start runs in the caller's thread, none on a helper, and the
+    numbers equal those of the overlapped 2-thread path bit for bit."""
+    G = gait_array((30, 60, 3.0), (50, 90, 4.5), (20, 40, 3.5), (40, 70, 2.5), (25, 60, 4.0))
+    two = evaluate(G, ground="viscous", sim=FAST, nthread=2, batch_size=2)
+    seen = {"rollout": set(), "warm_start": set()}
+    pool, warm_start = mujoco_backend._pool, integrate.warm_start
+
+    class Recorded:
+        def __init__(self, nthread):
+            self.inner = pool(nthread)
+
+        def rollout(self, *args):
+            seen["rollout"].add(threading.get_ident())
+            return self.inner.rollout(*args)
+
+    def recorded_warm_start(*args, **kwargs):
+        seen["warm_start"].add(threading.get_ident())
+        return warm_start(*args, **kwargs)
+
+    monkeypatch.setattr(mujoco_backend, "_pool", Recorded)
+    monkeypatch.setattr(integrate, "warm_start", recorded_warm_start)
+    one = evaluate(G, ground="viscous", sim=FAST, nthread=1, batch_size=2)
+    assert seen == {"rollout": {threading.get_ident()}, "warm_start": {threading.get_ident()}}
+    for key in FIELDS + ("steady", "status"):
+        np.testing.assert_array_equal(getattr(one, key), getattr(two, key), err_msg=key)
 
 
 def test_batches_cover_every_gait_once_and_equal_one_call():
