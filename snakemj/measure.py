@@ -124,7 +124,7 @@ class CycleMeter:
         rows: np.ndarray | None = None,
         body: np.ndarray | None = None,
     ) -> None:
-        """Add samples k0 .. k0+K-1.
+        """Add samples k0 .. k0+K-1: :meth:`add_sums`, then :meth:`add_boundaries`.
 
         Args:
             k0: global step index of the first sample.
@@ -135,6 +135,25 @@ class CycleMeter:
             body: (b, K, 3) xi = (u_x, u_y m/s, theta_0' rad/s); needed by ``half``.
         """
         rows = np.arange(self.settle.shape[0]) if rows is None else np.asarray(rows)
+        self.add_sums(k0, power, com, heading, error, dissipated, rows)
+        bi, bk = self.boundaries(k0, power.shape[1], rows)
+        self.add_boundaries(k0, power.shape[1], rows, com[bi, bk], heading[bi, bk],
+                            None if body is None else body[bi, bk])
+
+    def add_sums(
+        self,
+        k0: int,
+        power: np.ndarray,
+        com: np.ndarray,
+        heading: np.ndarray,
+        error: np.ndarray,
+        dissipated: np.ndarray | None,
+        rows: np.ndarray,
+    ) -> None:
+        """The per-step part of :meth:`add`: half-cycle sums, peaks, errors and failures.
+
+        Arguments as :meth:`add` (``com`` only flags a gait that failed: not finite).
+        """
         K = power.shape[1]
         k = k0 + np.arange(K)[None, :]
         rel = k - self.settle[rows, None]
@@ -152,12 +171,42 @@ class CycleMeter:
         self.peak_power[rows] = np.maximum(self.peak_power[rows], peak)
         err = np.where(rel >= 0, error, 0.0)
         self.max_error[rows] = np.maximum(self.max_error[rows], np.nan_to_num(err, nan=np.inf).max(1))
-        boundary = (rel >= 0) & (np.remainder(rel, self.half[rows, None]) == 0) & (h <= self.max_halves)
-        bi, bk = np.nonzero(boundary)
-        self.com[rows[bi], h[bi, bk]] = com[bi, bk]
-        self.heading[rows[bi], h[bi, bk]] = heading[bi, bk]
+
+    def boundaries(self, k0: int, K: int, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(i, k): the samples of a chunk (rows, steps k0 .. k0+K-1) on half-cycle boundaries.
+
+        They depend on step counts alone, in row-major order.
+        """
+        rel = k0 + np.arange(K)[None, :] - self.settle[rows, None]
+        return np.nonzero((rel >= 0) & (np.remainder(rel, self.half[rows, None]) == 0)
+                          & (rel <= self.max_halves * self.half[rows, None]))
+
+    def add_boundaries(
+        self,
+        k0: int,
+        K: int,
+        rows: np.ndarray,
+        com: np.ndarray,
+        heading: np.ndarray,
+        body: np.ndarray | None = None,
+    ) -> None:
+        """The boundary samples of a chunk alone (those :meth:`boundaries` lists), and the test.
+
+        The second part of :meth:`add`. With the ``half`` window the steady test reads
+        boundary samples only, so a caller may call this before :meth:`add_sums` to learn
+        which gaits are done before the rest of the chunk is reduced (a gait that failed
+        in the chunk may then pass the test first; :meth:`results` still reports it failed).
+
+        Args:
+            com: (m, 2) m, heading: (m,) rad, body: (m, 3) or None, at the m boundary samples.
+        """
+        rows = np.asarray(rows)
+        bi, bk = self.boundaries(k0, K, rows)
+        h = (k0 + bk - self.settle[rows[bi]]) // self.half[rows[bi]]
+        self.com[rows[bi], h] = com
+        self.heading[rows[bi], h] = heading
         if body is not None:
-            self.body[rows[bi], h[bi, bk]] = body[bi, bk]
+            self.body[rows[bi], h] = body
         self.halves_done[rows] = self.halves_through(k0 + K - 1, rows)
         self._test(rows)
 

@@ -218,7 +218,7 @@ def simulate(
         unstable[rows[bad]] = True
         torque = sd[:, :, kp_torque] + sd[:, :, kd_torque]
         phi_dot = sd[:, :, phi_dot_cols]
-        phi = sd[:, :, lay.phi]
+        phi = chunk["phi"] if "phi" in chunk else sd[:, :, lay.phi]
         # The PD torque is continuous but its slope jumps at every step by
         # kink = kp (slope_k - slope_k-1) + kd (slope'_k - slope'_k-1). The
         # Euler-Maclaurin end correction dt^2/12 * sum(kink . phi') makes the
@@ -228,21 +228,50 @@ def simulate(
         dissipated = None
         if lay.friction_frc.size:
             dissipated = -np.einsum("bki,bki->bk", sd[:, :, frc_cols], sd[:, :, vel_cols])
-        heading = sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
+        heading = chunk["heading"] if "heading" in chunk else headings(sd, phi)
         error = np.abs(phi - chunk["phi_r"][:, 1:-1]).max(-1)
-        com = sd[:, :, lay.com]
-        body = body_velocity(sd[:, :, lay.com_vel], sd[:, :, lay.yaw], sd[:, :, lay.yaw_rate])
         power[bad] = np.nan
-        meter.add(k0, power, com, heading, error, dissipated, rows=rows, body=body)
+        meter.add_sums(k0, power, sd[:, :, lay.com], heading, error, dissipated, rows)
+        if "heading" not in chunk:  # else decide() has added them
+            meter.add_boundaries(k0, K, rows, *at_boundaries(chunk, sd, heading))
         meter.failed[rows[bad]] = True
 
+    def headings(sd: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        # The mean link angle at every sample, from the gathered phi (an einsum over a
+        # strided view sums in another order).
+        return sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
+
+    def at_boundaries(chunk: dict, sd: np.ndarray, heading: np.ndarray) -> tuple:
+        # com, heading and body velocity at the samples on half boundaries, the steady
+        # test's only inputs (the body velocity is needed nowhere else).
+        bi, bk = meter.boundaries(chunk["k0"], K, chunk["rows"])
+        at = sd[bi, bk]
+        return (at[:, lay.com], heading[bi, bk],
+                body_velocity(at[:, lay.com_vel], at[:, lay.yaw], at[:, lay.yaw_rate]))
+
+    def decide(chunk: dict, sd: np.ndarray) -> None:
+        # The half window's test reads the boundary samples alone, so it can run before the
+        # chunk is reduced; the headings are kept for reduce, so both use the same array.
+        chunk["phi"] = sd[:, :, lay.phi]
+        chunk["heading"] = headings(sd, chunk["phi"])
+        meter.add_boundaries(chunk["k0"], K, chunk["rows"], *at_boundaries(chunk, sd,
+                                                                          chunk["heading"]))
+
+    def subset(chunk: dict, keep: np.ndarray) -> dict:
+        # The inputs of fewer gaits: row by row the same arrays, so the same numbers.
+        return {key: value if key == "k0" else value[keep] for key, value in chunk.items()}
+
     # Pipelined: while the threads roll chunk k out, this thread reduces chunk k-1 and
-    # prepares chunk k+1. Which gaits take part in chunk k+1 is known before chunk k is
-    # reduced unless chunk k ends a half of some gait (only then can the steady test pass
-    # or the cycles run out), which step counts alone tell; such a chunk is reduced before
-    # going on. A gait that fails mid-way may so run one chunk more: its numbers are NaN
-    # either way. Every gait sees the same steps, states and controls as without the
-    # pipeline, so results do not change. With one thread the same loop runs inline.
+    # prepares chunk k+1 for the same gaits. Which of them go on is known before chunk k
+    # is reduced unless chunk k ends a half of some gait (only then can the steady test
+    # pass or the cycles run out), which step counts alone tell; then the test runs
+    # first on the boundary samples (``half`` window; the ``cycle`` window's test needs
+    # the half's sums, so that chunk is reduced in full first), and the prepared chunk
+    # drops the gaits that are done. A gait that fails mid-way may so run one chunk more:
+    # its numbers are NaN either way. Every gait sees the same steps, states and controls
+    # as without the pipeline, so results do not change. With one thread the same loop
+    # runs inline.
+    early = meter.window == "half"
     ahead = INLINE if serial else _rollout_thread()
     chunk = inputs(0, np.flatnonzero(~meter.done))
     pending = None
@@ -255,13 +284,16 @@ def simulate(
             pending = None
         ends_half = bool((meter.halves_through(k0 + K - 1, rows)
                           != meter.halves_through(k0 - 1, rows)).any())
-        following = None if ends_half else inputs(k0 + K, rows)
+        following = inputs(k0 + K, rows)
         st, sd = job.result()
         state[rows] = st[:, -1]
         if ends_half:
-            reduce(chunk, st, sd)
-            following = inputs(k0 + K, np.flatnonzero(~meter.done))
-        else:
+            if early:
+                decide(chunk, sd)
+            else:
+                reduce(chunk, st, sd)
+            following = subset(following, ~meter.done[rows])
+        if not ends_half or early:
             pending = (chunk, st, sd)
         chunk = following
     if pending is not None:
