@@ -14,7 +14,10 @@ same seeded sample of the report's grid:
 
 and forms the ratios within the repeat: overhead = engine CPU / bare CPU (target
 <= 1.15), speed-up = 1-thread wall / 2-thread wall (target >= 1.8), and the ceiling.
-The medians over repeats are reported, with the hypervisor's steal share.
+The medians over repeats are reported, with the hypervisor's steal share, and the
+median speed-up over the repeats whose ceiling reached 1.9x: in an hour when this
+host's two vCPUs do not get two cores' worth (ceilings of 1.4-1.6x were measured), no
+program reaches 1.8x, so those repeats say more about the host than the engine.
 
 Why a pinned 1-thread figure too: ``nthread=1`` runs the whole call in the caller's
 thread (:mod:`snakemj.overlap`; until 2026-12-14 it overlapped its Python side with
@@ -47,6 +50,9 @@ from snakemj.machine import MachineMeter  # noqa: E402
 from snakemj.params import Robot  # noqa: E402
 
 GROUNDS = ("viscous", "contact")
+# A repeat in which two bare-step processes got at least this over one ran on a host that
+# gave both cores; the speed-up over those repeats is reported beside the median of all.
+QUIET_CEILING = 1.9
 
 # Child process: pin to one CPU before anything starts a thread, warm up, time one call.
 _ONE_CORE = """
@@ -120,8 +126,8 @@ def markdown(result: dict, n_gaits: int, repeats: int) -> str:
     lines = [f"{n_gaits} grid gaits, {repeats} interleaved repeats; medians (min-max):", "",
              "| ground | steps | bare us/step | engine 1 thread us/step | overhead (<= 1.15) "
              "| 2-thread speed-up (>= 1.8) | 2 threads over one pinned core | machine ceiling "
-             "| speed-up / ceiling | steal |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"| speed-up / ceiling | speed-up where ceiling >= {QUIET_CEILING} (repeats) | steal |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for ground, r in result.items():
         m, runs = r["median"], r["runs"]
 
@@ -130,12 +136,14 @@ def markdown(result: dict, n_gaits: int, repeats: int) -> str:
             return f"{m[key]:{fmt}} ({min(vals):{fmt}}-{max(vals):{fmt}})"
 
         ratio = statistics.median(run["speedup"] / run["ceiling"] for run in runs)
+        quiet = [run["speedup"] for run in runs if run["ceiling"] >= QUIET_CEILING]
+        quiet_cell = f"{statistics.median(quiet):.2f} ({len(quiet)})" if quiet else "- (0)"
         steal = r["steal_share"]
         lines.append(
             f"| {ground} | {r['steps']} | {1e6 * m['bare_cpu_s'] / r['steps']:.1f} | "
             f"{1e6 * m['one_cpu_s'] / r['steps']:.1f} | {span('overhead', '.3f')} | "
             f"{span('speedup', '.2f')} | {span('core_speedup', '.2f')} | "
-            f"{span('ceiling', '.2f')} | {ratio:.2f} | "
+            f"{span('ceiling', '.2f')} | {ratio:.2f} | {quiet_cell} | "
             f"{'-' if steal is None else f'{100 * steal:.1f} %'} |")
     return "\n".join(lines)
 
