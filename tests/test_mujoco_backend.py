@@ -109,9 +109,9 @@ def test_one_thread_does_all_its_work_in_the_calling_thread_with_the_same_number
         def __init__(self, nthread):
             self.inner = pool(nthread)
 
-        def rollout(self, *args):
+        def rollout(self, *args, **kwargs):
             seen["rollout"].add(threading.get_ident())
-            return self.inner.rollout(*args)
+            return self.inner.rollout(*args, **kwargs)
 
     def recorded_warm_start(*args, **kwargs):
         seen["warm_start"].add(threading.get_ident())
