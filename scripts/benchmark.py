@@ -45,6 +45,7 @@ import platform
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from typing import Any, Callable, Iterator
 
@@ -285,14 +286,16 @@ def run_ivp(gaits: np.ndarray, robot: Robot, sim: Simulation) -> tuple[np.ndarra
 class Stopwatch:
     """Accumulated CPU time of wrapped functions in the thread that runs them, s.
 
-    Thread time, not process time: the rollout thread works while the caller's thread
-    reduces the previous chunk and another thread computes the next batch's warm start,
-    so a process clock would count the same second in several stages.
+    Thread time, not process time: with 2 or more threads the rollout threads work
+    while the caller's thread reduces the previous chunk and another thread computes
+    the next batch's warm start, so a process clock would count the same second in
+    several stages. Also records which threads ran each stage.
     """
 
     def __init__(self) -> None:
         self.totals: dict[str, float] = {}
         self.calls: dict[str, int] = {}
+        self.threads: dict[str, set[int]] = {}
 
     def wrap(self, name: str, fn: Callable) -> Callable:
         def timed_fn(*args, **kwargs):
@@ -302,6 +305,7 @@ class Stopwatch:
             finally:
                 self.totals[name] = self.totals.get(name, 0.0) + time.thread_time() - t0
                 self.calls[name] = self.calls.get(name, 0) + 1
+                self.threads.setdefault(name, set()).add(threading.get_ident())
         return timed_fn
 
 
@@ -327,7 +331,10 @@ def instrumented(sw: Stopwatch) -> Iterator[None]:
         (mujoco_backend, "joint_reference",
          sw.wrap("reference + ctrl arrays", mujoco_backend.joint_reference)),
         (mujoco_backend, "_pool", lambda nthread: _CountingPool(real_pool(nthread), sw)),
-        (measure.CycleMeter, "add", sw.wrap("CycleMeter.add", measure.CycleMeter.add)),
+        (measure.CycleMeter, "add_sums", sw.wrap("CycleMeter.add_sums",
+                                                 measure.CycleMeter.add_sums)),
+        (measure.CycleMeter, "add_boundaries", sw.wrap("CycleMeter.add_boundaries",
+                                                       measure.CycleMeter.add_boundaries)),
     ]
     # Only what exists: the engine is refactored while this script is kept.
     patches = [(obj, name, new) for obj, name, new in patches if hasattr(obj, name)]
@@ -344,23 +351,26 @@ def instrumented(sw: Stopwatch) -> Iterator[None]:
 def breakdown(gaits: np.ndarray, **options: Any) -> dict[str, float]:
     """CPU seconds per stage of one evaluate call.
 
-    The Python stages are timed in their own threads; the rollout (the pool's threads
-    and the one that waits on them) is what the process used beyond the caller's thread
-    and the warm starts, and 'python reduction' is the rest of simulate's own thread.
+    The Python stages are timed in their own threads. For the MuJoCo backend the call
+    must use one thread (``nthread=1``), which runs everything in the caller's thread:
+    the rollout is then the rollout calls' own thread time, and 'python reduction' is
+    the rest of simulate.
     """
     sw = Stopwatch()
     with instrumented(sw):
-        t0, main0 = time.process_time(), time.thread_time()
+        t0 = time.process_time()
         evaluate(gaits, **options)
-        total, main = time.process_time() - t0, time.thread_time() - main0
+        total = time.process_time() - t0
     out = {"evaluate total": total, **sw.totals}
     if options.get("backend") == "mujoco":
-        sw.totals.pop("rollout calls", None)
-        out["rollout (C, GIL released)"] = total - main - sw.totals.get(
-            "warm start (periodic orbit)", 0.0)
+        if sw.threads.get("rollout calls") != {threading.get_ident()}:
+            raise ValueError("breakdown of the MuJoCo backend needs nthread=1 (one thread)")
+        rollout = out.pop("rollout calls")
+        out["rollout (C, GIL released)"] = rollout
         inner = sum(sw.totals.get(k, 0.0) for k in (
-            "initial MuJoCo states", "reference + ctrl arrays", "CycleMeter.add"))
-        out["python reduction (rest of simulate)"] = sw.totals["backend total"] - inner
+            "initial MuJoCo states", "reference + ctrl arrays", "CycleMeter.add_sums",
+            "CycleMeter.add_boundaries"))
+        out["python reduction (rest of simulate)"] = sw.totals["backend total"] - rollout - inner
         out["rollout calls"] = sw.calls.get("rollout calls", 0)
     if options.get("backend") != "kinematic":
         out.pop("periodic orbit", None)  # nested inside the warm start
@@ -740,7 +750,8 @@ def markdown(result: dict) -> str:
 def _stage_order(name: str) -> int:
     order = ["evaluate total", "warm start (periodic orbit)", "periodic orbit", "backend total",
              "initial MuJoCo states", "rollout (C, GIL released)", "reference + ctrl arrays",
-             "CycleMeter.add", "python reduction (rest of simulate)", "rollout calls"]
+             "CycleMeter.add_sums", "CycleMeter.add_boundaries",
+             "python reduction (rest of simulate)", "rollout calls"]
     return order.index(name) if name in order else len(order)
 
 
