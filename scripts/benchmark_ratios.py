@@ -25,7 +25,7 @@ the rollouts on a second thread, so "1 thread" used a little of both cores and t
 2-thread speed-up over it was at most 2 / (1 + python share)). The child pinned to
 one CPU checks that it now takes one core: pinned and unpinned walls agree.
 
-Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--json PATH]``.
+Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--ground G] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -77,7 +77,8 @@ def one_core(gaits_file: str, ground: str) -> tuple[float, float]:
     return wall, cpu_s
 
 
-def measure(n_gaits: int, repeats: int, seed: int, log) -> dict:
+def measure(n_gaits: int, repeats: int, seed: int, log,
+            grounds: tuple[str, ...] = GROUNDS) -> dict:
     grid = bm.report_grid()
     sample = grid[np.random.default_rng(seed).choice(len(grid), n_gaits, replace=False)]
     out = {}
@@ -85,7 +86,7 @@ def measure(n_gaits: int, repeats: int, seed: int, log) -> dict:
     os.close(handle)
     np.save(gaits_file, sample)
     try:
-        for ground in GROUNDS:
+        for ground in grounds:
             out[ground] = _measure_ground(sample, gaits_file, ground, repeats, log)
     finally:
         os.unlink(gaits_file)
@@ -153,10 +154,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gaits", type=int, default=128, help="grid gaits per evaluate call")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ground", choices=GROUNDS, help="one ground only (default: both)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
-    result = measure(args.gaits, args.repeats, args.seed, bm.stamped_log(t0))
+    result = measure(args.gaits, args.repeats, args.seed, bm.stamped_log(t0),
+                     (args.ground,) if args.ground else GROUNDS)
     print(markdown(result, args.gaits, args.repeats))
     print(f"\n(wall time {time.perf_counter() - t0:.0f} s)")
     bm.dump_json(result, args.json)

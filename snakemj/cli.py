@@ -52,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--gaits", metavar="FILE.csv",
                     help="many gaits: a CSV with columns alpha,beta,omega (deg, deg, rad/s)")
     ev.add_argument("--out", metavar="RESULTS.csv", help="with --gaits: write here, not stdout")
-    ev.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: all cores)")
+    ev.add_argument("--threads", type=int, default=None,
+                    help="threads (default: all cores; 1 keeps all the work on one core)")
     ev.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                     help=f"send the batches to a Dask scheduler (or set {SCHEDULER_ENV})")
     ev.add_argument("--backend", choices=BACKENDS, default="mujoco")

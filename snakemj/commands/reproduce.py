@@ -44,7 +44,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="seeds of NSGA-II on the surrogate (default 5, quick 2); the simulation "
                         "runs use the first min(N, 2) (quick: 1)")
     p.add_argument("--threads", type=_positive_int, default=None,
-                   help="MuJoCo rollout threads (default: all cores)")
+                   help="threads (default: all cores; 1 keeps all the work on one core)")
     p.add_argument("--compare-backend", choices=BACKENDS + ("none",), default=None,
                    help="second model on the same grid (default kinematic: eq. 4 with the joints "
                         "prescribed; analytic: eq. 4 under the PD loop, much slower)")
