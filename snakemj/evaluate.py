@@ -42,7 +42,7 @@ import numpy as np
 from snakemj import integrate, mujoco_backend
 from snakemj.gait import as_gait_array
 from snakemj.mjcf_model import check_ground
-from snakemj.overlap import Inline
+from snakemj.overlap import INLINE
 from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
 
 BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
@@ -269,7 +269,7 @@ def evaluate_batches(
     # longest gaits would run alone at the end of the first part (48 contact gaits: 12 % more).
     first = FIRST_BATCH if len(G) >= 6 * FIRST_BATCH and batch_size > FIRST_BATCH else batch_size
     batches = [order[:first]] + [order[s:s + batch_size] for s in range(first, len(G), batch_size)]
-    helper = concurrent.futures.ThreadPoolExecutor(max_workers=1) if nthread > 1 else Inline()
+    helper = concurrent.futures.ThreadPoolExecutor(max_workers=1) if nthread > 1 else INLINE
     with helper as ahead:
         start = ahead.submit(_start, G[batches[0]], robot, backend, controller, sim)
         for i, idx in enumerate(batches):

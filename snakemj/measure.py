@@ -136,9 +136,9 @@ class CycleMeter:
         """
         rows = np.arange(self.settle.shape[0]) if rows is None else np.asarray(rows)
         self.add_sums(k0, power, com, heading, error, dissipated, rows)
-        bi, bk = self.boundaries(k0, power.shape[1], rows)
-        self.add_boundaries(k0, power.shape[1], rows, com[bi, bk], heading[bi, bk],
-                            None if body is None else body[bi, bk])
+        where = self.boundaries(k0, power.shape[1], rows)
+        self.add_boundaries(k0, power.shape[1], rows, where, com[where], heading[where],
+                            None if body is None else body[where])
 
     def add_sums(
         self,
@@ -186,6 +186,7 @@ class CycleMeter:
         k0: int,
         K: int,
         rows: np.ndarray,
+        where: tuple[np.ndarray, np.ndarray],
         com: np.ndarray,
         heading: np.ndarray,
         body: np.ndarray | None = None,
@@ -198,10 +199,11 @@ class CycleMeter:
         in the chunk may then pass the test first; :meth:`results` still reports it failed).
 
         Args:
-            com: (m, 2) m, heading: (m,) rad, body: (m, 3) or None, at the m boundary samples.
+            where: :meth:`boundaries` of this chunk, the m samples (i, k).
+            com: (m, 2) m, heading: (m,) rad, body: (m, 3) or None, at those samples.
         """
         rows = np.asarray(rows)
-        bi, bk = self.boundaries(k0, K, rows)
+        bi, bk = where
         h = (k0 + bk - self.settle[rows[bi]]) // self.half[rows[bi]]
         self.com[rows[bi], h] = com
         self.heading[rows[bi], h] = heading

@@ -242,11 +242,11 @@ def simulate(
         return sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
 
     def at_boundaries(chunk: dict, sd: np.ndarray, heading: np.ndarray) -> tuple:
-        # com, heading and body velocity at the samples on half boundaries, the steady
-        # test's only inputs (the body velocity is needed nowhere else).
-        bi, bk = meter.boundaries(chunk["k0"], K, chunk["rows"])
-        at = sd[bi, bk]
-        return (at[:, lay.com], heading[bi, bk],
+        # The samples on half boundaries and their com, heading and body velocity, the
+        # steady test's only inputs (the body velocity is needed nowhere else).
+        where = meter.boundaries(chunk["k0"], K, chunk["rows"])
+        at = sd[where]
+        return (where, at[:, lay.com], heading[where],
                 body_velocity(at[:, lay.com_vel], at[:, lay.yaw], at[:, lay.yaw_rate]))
 
     def decide(chunk: dict, sd: np.ndarray) -> None:
@@ -254,8 +254,8 @@ def simulate(
         # chunk is reduced; the headings are kept for reduce, so both use the same array.
         chunk["phi"] = sd[:, :, lay.phi]
         chunk["heading"] = headings(sd, chunk["phi"])
-        meter.add_boundaries(chunk["k0"], K, chunk["rows"], *at_boundaries(chunk, sd,
-                                                                          chunk["heading"]))
+        meter.add_boundaries(chunk["k0"], K, chunk["rows"],
+                             *at_boundaries(chunk, sd, chunk["heading"]))
 
     def subset(chunk: dict, keep: np.ndarray) -> dict:
         # The inputs of fewer gaits: row by row the same arrays, so the same numbers.

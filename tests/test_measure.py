@@ -94,9 +94,9 @@ def test_boundaries_first_then_sums_gives_what_add_gives():
         K_ = part["power"].shape[1]
         whole.add(k0, part["power"], part["com"], part["heading"], part["error"],
                   part["dissipated"], rows=rows, body=part["body"])
-        bi, bk = split.boundaries(k0, K_, rows)
-        split.add_boundaries(k0, K_, rows, part["com"][bi, bk], part["heading"][bi, bk],
-                             part["body"][bi, bk])
+        where = split.boundaries(k0, K_, rows)
+        split.add_boundaries(k0, K_, rows, where, part["com"][where], part["heading"][where],
+                             part["body"][where])
         split.add_sums(k0, part["power"], part["com"], part["heading"], part["error"],
                        part["dissipated"], rows)
     a, b = whole.results(), split.results()
