@@ -71,6 +71,35 @@ def joint_reference(
     return a * s, a * w * c, -a * w * w * s
 
 
+def reference_slopes(
+    gaits: np.ndarray, dt: np.ndarray | float, *, first: int, steps: int, n_links: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reference at steps ``first .. first+steps`` and its slope over each step.
+
+    A joint actuator whose activation integrates its ctrl follows phi_r exactly at
+    every step when ctrl holds the slope (phi_r(t_k+1) - phi_r(t_k)) / dt over
+    [t_k, t_k+1], t_k = k dt; likewise phi_r'. This is the one place the controls
+    are derived from eq. 20.
+
+    Args:
+        gaits: (B, 3) array of (alpha rad, beta rad, omega rad/s).
+        dt: (B,) or scalar time step, s.
+        first: index of the first step (may be negative: t = first dt).
+        steps: number of steps S.
+        n_links: number of links n.
+
+    Returns:
+        phi_r (B, S+1, n-1) rad at steps first .. first+S; the slopes of phi_r
+        (rad/s) and of phi_r' (rad/s^2), each (B, S, n-1).
+    """
+    dt = np.broadcast_to(np.asarray(dt, dtype=float), (len(gaits),))
+    t = (first + np.arange(steps + 1))[None, :] * dt[:, None]
+    phi_r, phi_r_dot, _ = joint_reference(gaits, t, n_links)
+    slope = np.diff(phi_r, axis=1) / dt[:, None, None]
+    slope_dot = np.diff(phi_r_dot, axis=1) / dt[:, None, None]
+    return phi_r, slope, slope_dot
+
+
 def cumulative_matrix(n_links: int) -> np.ndarray:
     """T of shape (n, n-1) with theta = theta_0 e + T phi: T[i, j] = 1 if j < i."""
     return np.tril(np.ones((n_links, n_links - 1)), k=-1)

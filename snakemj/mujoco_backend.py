@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import copy
+import dataclasses
 import functools
 import threading
 
@@ -23,7 +24,7 @@ import numpy as np
 from mujoco import rollout
 
 from snakemj.analytic import chain_matrices, split_state
-from snakemj.gait import joint_reference
+from snakemj.gait import cumulative_matrix, joint_reference, reference_slopes
 from snakemj.integrate import step_plan
 from snakemj.measure import CycleMeter, body_velocity
 from snakemj.mjcf_model import compile_model, scene
@@ -115,6 +116,22 @@ class Layout:
         )
         self.kp_act = model.actuator_actadr[self.kp_ctrl]
         self.kd_act = model.actuator_actadr[self.kd_ctrl]
+        self.nu = int(model.nu)
+
+    def controls(self, slope: np.ndarray, slope_dot: np.ndarray) -> np.ndarray:
+        """The ctrl array that makes the kp and kd activations follow phi_r and phi_r'.
+
+        Args:
+            slope, slope_dot: (..., K, n-1) per-step slopes of phi_r (rad/s) and phi_r'
+                (rad/s^2), from :func:`snakemj.gait.reference_slopes`.
+
+        Returns:
+            (..., K, nu) controls: the slopes on the kp and kd actuators, zero elsewhere.
+        """
+        ctrl = np.zeros(slope.shape[:-1] + (self.nu,))
+        ctrl[..., self.kp_ctrl] = slope
+        ctrl[..., self.kd_ctrl] = slope_dot
+        return ctrl
 
 
 def initial_mujoco_state(
@@ -176,128 +193,211 @@ def simulate(
     Returns:
         The :meth:`CycleMeter.results` dict, plus ``unstable`` (B,) bool.
     """
-    n = robot.n_links
     base = compiled_model(robot, ground, controller, sim.integrator)
-    lay = Layout(base, n)
     dt, half, settle = step_plan(gaits, sim, max_dt)
     meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
                        rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
-    models = _models_with_steps(base, dt)
-    state = initial_mujoco_state(base, y0, gaits, robot)
-    unstable = np.zeros(len(gaits), dtype=bool)
-    avg = np.tril(np.ones((n, n - 1)), k=-1).mean(axis=0)  # mean link angle = yaw + avg . phi
+    reducer = ChunkReducer(gaits, dt, Layout(base, robot.n_links), meter, controller,
+                           steps=chunk_steps)
     serial = nthread <= 1
-    pool = _pool(0 if serial else nthread)
-    datas = [mujoco.MjData(base) for _ in range(max(nthread, 1))]
-    K = chunk_steps
-
-    def inputs(k0: int, rows: np.ndarray) -> dict:
-        # Reference at steps k0-1 .. k0+K: ctrl of step k is the slope over [t_k, t_k+1].
-        t = (k0 - 1 + np.arange(K + 2))[None, :] * dt[rows, None]
-        phi_r, phi_r_dot, _ = joint_reference(gaits[rows], t, n)
-        slope = np.diff(phi_r, axis=1) / dt[rows, None, None]  # (b, K+1, n-1)
-        slope_dot = np.diff(phi_r_dot, axis=1) / dt[rows, None, None]
-        ctrl = np.zeros((rows.size, K, base.nu))
-        ctrl[:, :, lay.kp_ctrl] = slope[:, 1:]
-        ctrl[:, :, lay.kd_ctrl] = slope_dot[:, 1:]
-        return {"k0": k0, "rows": rows, "phi_r": phi_r, "slope": slope, "slope_dot": slope_dot,
-                "ctrl": ctrl}
-
-    # Views where the arithmetic's order does not depend on the layout (checked bit for bit
-    # against gathered copies); phi stays gathered: the heading's einsum sums in another
-    # order over a strided view.
-    kp_torque, kd_torque, phi_dot_cols, frc_cols, vel_cols = (
-        _view(idx) for idx in (lay.kp_torque, lay.kd_torque, lay.phi_dot, lay.friction_frc,
-                               lay.friction_vel))
-
-    def reduce(chunk: dict, st: np.ndarray, sd: np.ndarray) -> None:
-        k0, rows, slope, slope_dot = chunk["k0"], chunk["rows"], chunk["slope"], chunk["slope_dot"]
-        # Sensor rows are evaluated at the start of each step: row k is time (k0 + k) dt.
-        time_ok = np.isclose(st[:, -1, 0], (k0 + K) * dt[rows], rtol=1e-9, atol=1e-9)
-        bad = ~time_ok | ~np.isfinite(st).all(axis=(1, 2))
-        unstable[rows[bad]] = True
-        torque = sd[:, :, kp_torque] + sd[:, :, kd_torque]
-        phi_dot = sd[:, :, phi_dot_cols]
-        phi = chunk["phi"] if "phi" in chunk else sd[:, :, lay.phi]
-        # The PD torque is continuous but its slope jumps at every step by
-        # kink = kp (slope_k - slope_k-1) + kd (slope'_k - slope'_k-1). The
-        # Euler-Maclaurin end correction dt^2/12 * sum(kink . phi') makes the
-        # step-sampled mean power exact to O(dt^4) instead of O(dt^2).
-        kink = controller.kp * np.diff(slope, axis=1) + controller.kd * np.diff(slope_dot, axis=1)
-        power = (torque * phi_dot).sum(-1) + dt[rows, None] / 12.0 * (kink * phi_dot).sum(-1)
-        dissipated = None
-        if lay.friction_frc.size:
-            dissipated = -np.einsum("bki,bki->bk", sd[:, :, frc_cols], sd[:, :, vel_cols])
-        heading = chunk["heading"] if "heading" in chunk else headings(sd, phi)
-        error = np.abs(phi - chunk["phi_r"][:, 1:-1]).max(-1)
-        power[bad] = np.nan
-        meter.add_sums(k0, power, sd[:, :, lay.com], heading, error, dissipated, rows)
-        if "heading" not in chunk:  # else decide() has added them
-            meter.add_boundaries(k0, K, rows, *at_boundaries(chunk, sd, heading))
-        meter.failed[rows[bad]] = True
-
-    def headings(sd: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        # The mean link angle at every sample, from the gathered phi (an einsum over a
-        # strided view sums in another order).
-        return sd[:, :, lay.yaw] + np.einsum("bkj,j->bk", phi, avg)
-
-    def at_boundaries(chunk: dict, sd: np.ndarray, heading: np.ndarray) -> tuple:
-        # The samples on half boundaries and their com, heading and body velocity, the
-        # steady test's only inputs (the body velocity is needed nowhere else).
-        where = meter.boundaries(chunk["k0"], K, chunk["rows"])
-        at = sd[where]
-        return (where, at[:, lay.com], heading[where],
-                body_velocity(at[:, lay.com_vel], at[:, lay.yaw], at[:, lay.yaw_rate]))
-
-    def decide(chunk: dict, sd: np.ndarray) -> None:
-        # The half window's test reads the boundary samples alone, so it can run before the
-        # chunk is reduced; the headings are kept for reduce, so both use the same array.
-        chunk["phi"] = sd[:, :, lay.phi]
-        chunk["heading"] = headings(sd, chunk["phi"])
-        meter.add_boundaries(chunk["k0"], K, chunk["rows"],
-                             *at_boundaries(chunk, sd, chunk["heading"]))
-
-    def subset(chunk: dict, keep: np.ndarray) -> dict:
-        # The inputs of fewer gaits: row by row the same arrays, so the same numbers.
-        return {key: value if key == "k0" else value[keep] for key, value in chunk.items()}
-
-    # Pipelined: while the threads roll chunk k out, this thread reduces chunk k-1 and
-    # prepares chunk k+1 for the same gaits. Which of them go on is known before chunk k
-    # is reduced unless chunk k ends a half of some gait (only then can the steady test
-    # pass or the cycles run out), which step counts alone tell; then the test runs
-    # first on the boundary samples (``half`` window; the ``cycle`` window's test needs
-    # the half's sums, so that chunk is reduced in full first), and the prepared chunk
-    # drops the gaits that are done. A gait that fails mid-way may so run one chunk more:
-    # its numbers are NaN either way. Every gait sees the same steps, states and controls
-    # as without the pipeline, so results do not change. With one thread the same loop
-    # runs inline.
-    early = meter.window == "half"
-    ahead = INLINE if serial else _rollout_thread()
-    chunk = inputs(0, np.flatnonzero(~meter.done))
-    pending = None
-    while chunk["rows"].size:
-        rows, k0 = chunk["rows"], chunk["k0"]
-        job = ahead.submit(pool.rollout, [models[b] for b in rows], datas, state[rows],
-                           chunk["ctrl"])
-        if pending is not None:
-            reduce(*pending)
-            pending = None
-        ends_half = bool((meter.halves_through(k0 + K - 1, rows)
-                          != meter.halves_through(k0 - 1, rows)).any())
-        following = inputs(k0 + K, rows)
-        st, sd = job.result()
-        state[rows] = st[:, -1]
-        if ends_half:
-            if early:
-                decide(chunk, sd)
-            else:
-                reduce(chunk, st, sd)
-            following = subset(following, ~meter.done[rows])
-        if not ends_half or early:
-            pending = (chunk, st, sd)
-        chunk = following
-    if pending is not None:
-        reduce(*pending)
+    runner = ChunkRunner(
+        models=_models_with_steps(base, dt),
+        datas=[mujoco.MjData(base) for _ in range(max(nthread, 1))],
+        state=initial_mujoco_state(base, y0, gaits, robot),
+        pool=_pool(0 if serial else nthread),
+        ahead=INLINE if serial else _rollout_thread(),
+    )
+    runner.run(reducer)
     out = meter.results()
-    out["unstable"] = unstable
+    out["unstable"] = reducer.unstable
     return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """The inputs of one rollout call: steps k0 .. k0+K-1 of the gaits ``rows``.
+
+    The references cover one step more on each side than the call, so that the
+    slope of the step before (k0-1) is there for the power's end correction.
+    """
+
+    k0: int  # first step of the call
+    rows: np.ndarray  # (b,) indices of the gaits in the batch
+    phi_r: np.ndarray  # (b, K+2, n-1) rad, reference at steps k0-1 .. k0+K
+    slope: np.ndarray  # (b, K+1, n-1) rad/s, slope of phi_r over steps k0-1 .. k0+K-1
+    slope_dot: np.ndarray  # (b, K+1, n-1) rad/s^2, slope of phi_r' likewise
+    ctrl: np.ndarray  # (b, K, nu) the rollout's controls
+
+    def subset(self, keep: np.ndarray) -> "Chunk":
+        """The inputs of the gaits where ``keep`` (b,) is True: row by row the same arrays."""
+        return Chunk(self.k0, self.rows[keep], self.phi_r[keep], self.slope[keep],
+                     self.slope_dot[keep], self.ctrl[keep])
+
+
+class Rolled:
+    """One chunk rolled out: its inputs, states (b, K, nstate) and sensor data (b, K, nsensor).
+
+    The joint angles and headings are computed on first use and kept, so that the
+    half window's early test and the later reduction read the same arrays.
+    """
+
+    def __init__(self, chunk: Chunk, st: np.ndarray, sd: np.ndarray, reducer: "ChunkReducer"):
+        self.chunk, self.st, self.sd = chunk, st, sd
+        self._reducer = reducer
+        self.tested = False  # True once its half-boundary samples are in the meter
+
+    @functools.cached_property
+    def phi(self) -> np.ndarray:
+        """(b, K) rad joint angles, gathered (not a view)."""
+        return self.sd[:, :, self._reducer.lay.phi]
+
+    @functools.cached_property
+    def heading(self) -> np.ndarray:
+        """(b, K) rad, the mean link angle = yaw + avg . phi at every sample."""
+        # From the gathered phi: an einsum over a strided view sums in another order.
+        return self.sd[:, :, self._reducer.lay.yaw] + np.einsum("bkj,j->bk", self.phi,
+                                                                self._reducer.avg)
+
+
+class ChunkReducer:
+    """Prepares each chunk's controls and reduces its sensor data into a CycleMeter.
+
+    Args:
+        gaits: (B, 3) gait array. dt: (B,) time step per gait, s.
+        lay: the model's :class:`Layout`. meter: the batch's meter.
+        controller: the PD gains (the power's end correction uses them).
+        steps: K, steps per rollout call.
+    """
+
+    def __init__(self, gaits: np.ndarray, dt: np.ndarray, lay: "Layout", meter: CycleMeter,
+                 controller: Controller, *, steps: int) -> None:
+        self.gaits, self.dt, self.lay, self.meter = gaits, dt, lay, meter
+        self.controller, self.K = controller, steps
+        n = lay.phi.size + 1
+        self.avg = cumulative_matrix(n).mean(axis=0)  # mean link angle = yaw + avg . phi
+        self.unstable = np.zeros(len(gaits), dtype=bool)
+        # Views where the arithmetic's order does not depend on the layout (checked bit for
+        # bit against gathered copies); phi stays gathered (see Rolled.heading).
+        self.cols = {name: _view(getattr(lay, name)) for name in (
+            "kp_torque", "kd_torque", "phi_dot", "friction_frc", "friction_vel")}
+
+    def inputs(self, k0: int, rows: np.ndarray) -> Chunk:
+        """The chunk of steps k0 .. k0+K-1 for the gaits ``rows``: ctrl of step k is the
+        slope of the reference over [t_k, t_k+1]."""
+        phi_r, slope, slope_dot = reference_slopes(self.gaits[rows], self.dt[rows], first=k0 - 1,
+                                                   steps=self.K + 1,
+                                                   n_links=self.lay.phi.size + 1)
+        return Chunk(k0, rows, phi_r, slope, slope_dot,
+                     self.lay.controls(slope[:, 1:], slope_dot[:, 1:]))
+
+    def ends_half(self, chunk: Chunk) -> bool:
+        """Whether the chunk ends a half cycle of some gait (only then can a gait be done)."""
+        k0, rows = chunk.k0, chunk.rows
+        return bool((self.meter.halves_through(k0 + self.K - 1, rows)
+                     != self.meter.halves_through(k0 - 1, rows)).any())
+
+    def test_boundaries(self, rolled: Rolled) -> None:
+        """Give the meter the chunk's half-boundary samples: the steady test's only inputs."""
+        chunk, sd, lay = rolled.chunk, rolled.sd, self.lay
+        where = self.meter.boundaries(chunk.k0, self.K, chunk.rows)
+        at = sd[where]
+        # The body velocity is needed nowhere else, so only at the boundaries.
+        self.meter.add_boundaries(
+            chunk.k0, self.K, chunk.rows, where, at[:, lay.com], rolled.heading[where],
+            body_velocity(at[:, lay.com_vel], at[:, lay.yaw], at[:, lay.yaw_rate]))
+        rolled.tested = True
+
+    def reduce(self, rolled: Rolled) -> None:
+        """Add the chunk's sums (and its boundary samples, unless tested) to the meter."""
+        chunk, st, sd, cols = rolled.chunk, rolled.st, rolled.sd, self.cols
+        k0, rows, dt = chunk.k0, chunk.rows, self.dt[chunk.rows]
+        # Sensor rows are evaluated at the start of each step: row k is time (k0 + k) dt.
+        time_ok = np.isclose(st[:, -1, 0], (k0 + self.K) * dt, rtol=1e-9, atol=1e-9)
+        bad = ~time_ok | ~np.isfinite(st).all(axis=(1, 2))
+        self.unstable[rows[bad]] = True
+        power = self.power(chunk, sd)
+        dissipated = None
+        if self.lay.friction_frc.size:
+            dissipated = -np.einsum("bki,bki->bk", sd[:, :, cols["friction_frc"]],
+                                    sd[:, :, cols["friction_vel"]])
+        error = np.abs(rolled.phi - chunk.phi_r[:, 1:-1]).max(-1)
+        power[bad] = np.nan
+        self.meter.add_sums(k0, power, sd[:, :, self.lay.com], rolled.heading, error, dissipated,
+                            rows)
+        if not rolled.tested:
+            self.test_boundaries(rolled)
+        self.meter.failed[rows[bad]] = True
+
+    def power(self, chunk: Chunk, sd: np.ndarray) -> np.ndarray:
+        """(b, K) W, input power sum_j u_j phi_j' at each sample, end-corrected.
+
+        The PD torque is continuous but its slope jumps at every step by
+        kink = kp (slope_k - slope_k-1) + kd (slope'_k - slope'_k-1). The
+        Euler-Maclaurin end correction dt^2/12 * sum(kink . phi') makes the
+        step-sampled mean power exact to O(dt^4) instead of O(dt^2).
+        """
+        cols, c = self.cols, self.controller
+        torque = sd[:, :, cols["kp_torque"]] + sd[:, :, cols["kd_torque"]]
+        phi_dot = sd[:, :, cols["phi_dot"]]
+        kink = c.kp * np.diff(chunk.slope, axis=1) + c.kd * np.diff(chunk.slope_dot, axis=1)
+        return ((torque * phi_dot).sum(-1)
+                + self.dt[chunk.rows, None] / 12.0 * (kink * phi_dot).sum(-1))
+
+
+@dataclasses.dataclass
+class ChunkRunner:
+    """Rolls chunks out on the pool while the calling thread reduces the one before.
+
+    Attributes:
+        models: one model per gait of the batch, with its time step.
+        datas: one MjData per rollout thread.
+        state: (B, nstate) each gait's state at the start of its next chunk (updated).
+        pool: the rollout pool. ahead: where the rollout call waits (a thread, or inline).
+    """
+
+    models: list[mujoco.MjModel]
+    datas: list[mujoco.MjData]
+    state: np.ndarray
+    pool: rollout.Rollout
+    ahead: concurrent.futures.Executor
+
+    def run(self, reducer: ChunkReducer) -> None:
+        """Roll out and reduce chunks until every gait of the reducer's meter is done.
+
+        While the threads roll chunk k out, this thread reduces chunk k-1 and prepares
+        chunk k+1 for the same gaits. Which of them go on is known before chunk k is
+        reduced unless chunk k ends a half of some gait (only then can the steady test
+        pass or the cycles run out), which step counts alone tell; then the test runs
+        first on the boundary samples (``half`` window; the ``cycle`` window's test
+        needs the half's sums, so that chunk is reduced in full first), and the
+        prepared chunk drops the gaits that are done. A gait that fails mid-way may so
+        run one chunk more: its numbers are NaN either way. Every gait sees the same
+        steps, states and controls as without the pipeline, so results do not change.
+        """
+        meter = reducer.meter
+        early = meter.window == "half"
+        chunk = reducer.inputs(0, np.flatnonzero(~meter.done))
+        pending: Rolled | None = None
+        while chunk.rows.size:
+            rows = chunk.rows
+            job = self.ahead.submit(self.pool.rollout, [self.models[b] for b in rows],
+                                    self.datas, self.state[rows], chunk.ctrl)
+            if pending is not None:
+                reducer.reduce(pending)
+                pending = None
+            ends_half = reducer.ends_half(chunk)
+            following = reducer.inputs(chunk.k0 + reducer.K, rows)
+            st, sd = job.result()
+            self.state[rows] = st[:, -1]
+            rolled = Rolled(chunk, st, sd, reducer)
+            if ends_half:
+                if early:
+                    reducer.test_boundaries(rolled)
+                else:
+                    reducer.reduce(rolled)
+                following = following.subset(~meter.done[rows])
+            if not ends_half or early:
+                pending = rolled
+            chunk = following
+        if pending is not None:
+            reducer.reduce(pending)
