@@ -1,4 +1,4 @@
-"""Write the default MJCF models (n = 6, both grounds, both friction cases) into models/."""
+"""Write the default MJCF models (n = 6, both grounds, both friction cases) into snakemj/models/ (package data)."""
 
 from __future__ import annotations
 

@@ -1,12 +1,12 @@
-"""snakemj: energy-optimal serpenoid gaits of a planar snake robot in MuJoCo."""
+"""snakemj: energy-optimal serpenoid gaits of a planar snake robot in MuJoCo.
 
-import os as _os
+Importing the package has no side effects: ``os.environ`` (``MUJOCO_GL`` included) is
+left as it is. The command line is ``snakemj`` or ``python -m snakemj``.
+"""
 
-# dm_control (used here for PyMJCF only) probes GLFW at import when MUJOCO_GL is
-# unset, which prints a DISPLAY warning on every headless run. Until something
-# renders, no GL back-end is needed: say so, and mark it as our default so that
-# snakemj.gl still chooses the real back-end (EGL, then OSMesa) when rendering.
-GL_DEFAULTED_ENV = "SNAKEMJ_GL_DEFAULTED"
-if not _os.environ.get("MUJOCO_GL") and not _os.environ.get("DISPLAY"):
-    _os.environ["MUJOCO_GL"] = "disable"
-    _os.environ[GL_DEFAULTED_ENV] = "1"
+import importlib.metadata as _metadata
+
+try:
+    __version__: str = _metadata.version("snakemj")
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"

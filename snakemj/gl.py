@@ -2,13 +2,15 @@
 
 MuJoCo renders through one of three OpenGL context providers on Linux:
 ``egl`` (headless; a GPU driver or Mesa's llvmpipe), ``osmesa`` (pure software)
-and ``glfw`` (needs a display). Which one works depends on the machine, and a
+and ``glfw`` (needs a display); on macOS through ``cgl`` (headless, part of the
+system) or ``glfw``. Which one works depends on the machine, and a
 failing one can leave the process unusable: PyOpenGL fixes its platform at its
 first import, and a missing library surfaces as an ``AttributeError`` deep
 inside it. So:
 
 * ``MUJOCO_GL`` is respected when set (the user knows the machine);
-* otherwise ``egl`` and then ``osmesa`` are probed, each in a fresh Python
+* otherwise the platform's headless back-ends (:func:`headless_backends`: ``egl``
+  then ``osmesa`` on Linux, ``cgl`` on macOS) are probed, each in a fresh Python
   subprocess, and the first that creates a context and a MuJoCo render context
   is used in this process;
 * when none works, :class:`RenderBackendError` says in one line what to install.
@@ -16,7 +18,9 @@ inside it. So:
 Note that ``import mujoco`` itself reads ``MUJOCO_GL`` (mujoco 3.x/4.x binds its
 default ``GLContext`` at import), and so does ``dm_control`` at the import of its
 ``_render`` module. snakemj never uses those defaults: :func:`create_context`
-imports the chosen back-end's ``GLContext`` class directly.
+imports the chosen back-end's ``GLContext`` class directly, and importing snakemj
+leaves ``MUJOCO_GL`` and the rest of ``os.environ`` alone, so ``mujoco.Renderer``
+works as MuJoCo documents it.
 """
 
 from __future__ import annotations
@@ -28,13 +32,13 @@ import subprocess
 import sys
 from typing import Any, Callable, Mapping
 
-from snakemj import GL_DEFAULTED_ENV
-
-HEADLESS_BACKENDS: tuple[str, ...] = ("egl", "osmesa")  # probed in this order
-KNOWN_BACKENDS: tuple[str, ...] = ("egl", "osmesa", "glfw", "glx")  # accepted in MUJOCO_GL
+HEADLESS_BACKENDS: tuple[str, ...] = ("egl", "osmesa")  # probed in this order on Linux
+MACOS_BACKENDS: tuple[str, ...] = ("cgl",)  # probed on macOS (Core OpenGL, always there)
+KNOWN_BACKENDS: tuple[str, ...] = ("egl", "osmesa", "cgl", "glfw", "glx")  # accepted in MUJOCO_GL
 INSTALL_HINTS: dict[str, str] = {
     "egl": "apt-get install libegl1 libgl1 libgl1-mesa-dri",
     "osmesa": "apt-get install libosmesa6",
+    "cgl": "xcode-select --install",  # CGL is part of macOS; a broken toolchain is the usual cause
     "glfw": "apt-get install libglfw3",  # and a display: GLFW opens a window
 }
 PROBE_TIMEOUT = 60.0  # s, per probed back-end (a first EGL start can be slow)
@@ -98,6 +102,19 @@ def probe_backend(backend: str) -> str | None:
     return None if done.returncode == 0 else _last_line(done.stderr)
 
 
+def headless_backends(platform: str | None = None) -> tuple[str, ...]:
+    """The back-ends probed, in order, when ``MUJOCO_GL`` is unset.
+
+    Args:
+        platform: a :data:`sys.platform` value (default: this machine's).
+
+    Returns:
+        :data:`MACOS_BACKENDS` on macOS, :data:`HEADLESS_BACKENDS` elsewhere.
+    """
+    platform = sys.platform if platform is None else platform
+    return MACOS_BACKENDS if platform == "darwin" else HEADLESS_BACKENDS
+
+
 def _loaded_platform() -> str | None:
     """PyOpenGL's platform if PyOpenGL is already initialised in this process."""
     if "OpenGL.platform" not in sys.modules:
@@ -106,7 +123,10 @@ def _loaded_platform() -> str | None:
 
 
 def choose_backend(
-    *, environ: Mapping[str, str] | None = None, probe: Probe = probe_backend
+    *,
+    environ: Mapping[str, str] | None = None,
+    probe: Probe = probe_backend,
+    platform: str | None = None,
 ) -> str:
     """Pick the OpenGL back-end to render with.
 
@@ -114,10 +134,11 @@ def choose_backend(
         environ: environment to read ``MUJOCO_GL`` from (default ``os.environ``).
         probe: tests a back-end, returning ``None`` or a failure reason
             (default :func:`probe_backend`, a subprocess).
+        platform: a :data:`sys.platform` value (default: this machine's).
 
     Returns:
         ``MUJOCO_GL`` (lower case) if it is set, else the first of
-        :data:`HEADLESS_BACKENDS` that works.
+        :func:`headless_backends` that works.
 
     Raises:
         RenderBackendError: if ``MUJOCO_GL`` names no known back-end, or none works;
@@ -125,8 +146,6 @@ def choose_backend(
     """
     environ = os.environ if environ is None else environ
     requested = environ.get("MUJOCO_GL", "").lower().strip()
-    if environ.get(GL_DEFAULTED_ENV) and requested == "disable":
-        requested = ""  # snakemj's own import-time placeholder, not the user's choice
     if requested:
         if requested not in KNOWN_BACKENDS:
             raise RenderBackendError(
@@ -134,15 +153,16 @@ def choose_backend(
                 f"use one of {', '.join(KNOWN_BACKENDS)} or unset it to choose automatically"
             )
         return requested
+    headless = headless_backends(platform)
     loaded = _loaded_platform()
-    candidates = (loaded,) if loaded in HEADLESS_BACKENDS else HEADLESS_BACKENDS
+    candidates = (loaded,) if loaded in headless else headless
     reasons = []
     for backend in candidates:
         reason = probe(backend)
         if reason is None:
             return backend
         reasons.append(f"{backend}: {reason}")
-    hints = " or ".join(f"`{INSTALL_HINTS[b]}` ({b})" for b in HEADLESS_BACKENDS)
+    hints = " or ".join(f"`{INSTALL_HINTS[b]}` ({b})" for b in headless)
     raise RenderBackendError(
         f"no off-screen OpenGL back-end works ({'; '.join(reasons)}); "
         f"install one with {hints}, or set MUJOCO_GL"

@@ -12,10 +12,11 @@ non-dominated set of the grid as the "known" front. Here the grid is evaluated t
 
 ``name`` carries a hash of the settings, so datasets of different settings live side by
 side; a dataset is reused only when its stored settings equal the requested ones. Both
-files are rewritten atomically (a temporary file in the same folder, then
-:func:`os.replace`) after every chunk, so an interrupted run resumes at the first
-unfinished chunk without recomputing finished gaits. Library versions are recorded
-but are not part of the key.
+files are rewritten atomically (:func:`snakemj.files.atomic_write_bytes`) after every
+chunk, so an interrupted run resumes at the first unfinished chunk without recomputing
+finished gaits. Library versions and the orbit kernel's form are recorded; the versions
+are not part of the key, and the kernel's form is when it is numpy (see
+:func:`settings_dict`).
 """
 
 from __future__ import annotations
@@ -23,18 +24,19 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import importlib.metadata
-import io
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 
+from snakemj import native
 from snakemj.evaluate import FIELDS, RESULTS_REVISION, check_backend, evaluate_batches
+# atomic_write_bytes and atomic_write_text are also imported from here by other modules.
+from snakemj.files import atomic_savez, atomic_write_bytes, atomic_write_text, dumps  # noqa: F401
 from snakemj.mjcf_model import check_ground
 from snakemj.params import Controller, ParameterError, Robot, SearchSpace, Simulation
 from snakemj.pareto import front_indices
@@ -217,8 +219,12 @@ def settings_dict(
     ``ground`` is stored as ``viscous`` for the analytic and kinematic backends, which
     ignore it, and ``controller`` as ``None`` for the kinematic backend (perfect tracking),
     so equivalent settings share one dataset.
+
+    The orbit kernel's form (:func:`snakemj.native.kernel_form`) changes results in the
+    last bits: results of the numpy form carry ``"kernel": "numpy"``, and those of the
+    compiled form carry no such field, so their keys are those of every stored result.
     """
-    return {
+    settings = {
         "model": "snakemj serpenoid snake (report eqs. 4-23)",
         "revision": RESULTS_REVISION,
         "grid": dataclasses.asdict(spec),
@@ -229,6 +235,9 @@ def settings_dict(
         "controller": None if backend == "kinematic" else dataclasses.asdict(controller),
         "simulation": None if backend == "kinematic" else dataclasses.asdict(sim),
     }
+    if native.kernel_form() == "numpy":
+        settings["kernel"] = "numpy"
+    return settings
 
 
 def settings_key(settings: Mapping[str, object]) -> str:
@@ -397,7 +406,8 @@ def _empty(spec: GridSpec, settings: Mapping[str, object], path: Path) -> GridDa
     fields = {k: np.full(shape, np.nan) for k in FIELDS}
     status = np.full(shape, STATUS_PENDING, dtype="<U10")
     done = np.zeros(shape, dtype=bool)
-    meta = {"settings": _jsonable(settings), "versions": versions(), "compute_seconds": 0.0}
+    meta = {"settings": _jsonable(settings), "versions": versions(),
+            "kernel": native.kernel_form(), "compute_seconds": 0.0}
     return GridData(spec=spec, fields=fields, status=status, done=done, metadata=meta, path=path)
 
 
@@ -413,6 +423,7 @@ def _store(path, spec, settings, fields, status, done, computed_s) -> GridData:
     meta = {
         "settings": _jsonable(settings),
         "versions": versions(),
+        "kernel": native.kernel_form(),
         "shape": list(shape),
         "n_gaits": int(done.size),
         "n_done": int(done.sum()),
@@ -425,7 +436,7 @@ def _store(path, spec, settings, fields, status, done, computed_s) -> GridData:
                    "cycles": "cycles",
                    "alpha": "rad", "beta": "rad", "omega": "rad/s"},
     }
-    atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1, sort_keys=True))
+    atomic_write_text(path.with_suffix(".json"), dumps(meta, indent=1, sort_keys=True))
     return GridData(spec=spec, fields=arrays, status=status.reshape(shape),
                     done=done.reshape(shape), metadata=meta, path=path)
 
@@ -440,38 +451,3 @@ def _jsonable(obj: object) -> object:
         return obj.item()
     return obj
 
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, then replace.
-
-    Raises:
-        OSError: if the folder is not writable.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """UTF-8 text version of :func:`atomic_write_bytes`."""
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def atomic_savez(path: str | os.PathLike, **arrays: np.ndarray) -> None:
-    """:func:`numpy.savez` to ``path`` atomically (no pickled objects)."""
-    buffer = io.BytesIO()
-    np.savez(buffer, **{k: np.asarray(v) for k, v in arrays.items()})
-    atomic_write_bytes(path, buffer.getvalue())

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 
-
 from snakemj.evaluate import evaluate
-from snakemj.params import FRICTION_CASES, Gait, Robot, Simulation
+from snakemj.params import FRICTION_CASES, Controller, Gait, Robot, Simulation
 
 # Gaits spread over the bounds of eq. 24 (corners, centre and typical optima).
 VALIDATION_GAITS_DEG: tuple[tuple[float, float, float], ...] = (
@@ -42,6 +41,10 @@ class ValidationRow:
         x, y = getattr(self, what)[a], getattr(self, what)[b]
         return (x - y) / abs(y) if y != 0 else float("nan")
 
+    def as_dict(self) -> dict:
+        """The row as a JSON-ready dict (NaN stays NaN: write it with :func:`snakemj.files.dumps`)."""
+        return dataclasses.asdict(self)
+
 
 LABELS = ("mujoco-contact", "mujoco-viscous", "analytic", "kinematic")
 
@@ -51,21 +54,30 @@ def cross_validation(
     *,
     gaits_deg=VALIDATION_GAITS_DEG,
     sim: Simulation = Simulation(),
+    controller: Controller = Controller(),
     nthread: int | None = None,
 ) -> list[ValidationRow]:
     """Evaluate every gait with every backend, in both friction cases.
+
+    Args:
+        robot: the robot (its ``friction`` is replaced by each case in turn).
+        gaits_deg: (alpha deg, beta deg, omega rad/s) of each gait.
+        sim: simulation and measurement settings.
+        controller: joint PD gains of the closed-loop backends (MuJoCo, analytic).
+        nthread: MuJoCo threads (default: all cores); does not change results.
 
     Returns:
         One :class:`ValidationRow` per (friction case, gait).
     """
     gaits = [Gait.from_degrees(*g) for g in gaits_deg]
     rows: list[ValidationRow] = []
+    loop = dict(sim=sim, controller=controller)
     for friction in FRICTION_CASES:
         r = dataclasses.replace(robot, friction=friction)
         runs = {
-            "mujoco-contact": evaluate(gaits, r, ground="contact", sim=sim, nthread=nthread),
-            "mujoco-viscous": evaluate(gaits, r, ground="viscous", sim=sim, nthread=nthread),
-            "analytic": evaluate(gaits, r, backend="analytic", sim=sim),
+            "mujoco-contact": evaluate(gaits, r, ground="contact", nthread=nthread, **loop),
+            "mujoco-viscous": evaluate(gaits, r, ground="viscous", nthread=nthread, **loop),
+            "analytic": evaluate(gaits, r, backend="analytic", **loop),
             "kinematic": evaluate(gaits, r, backend="kinematic"),
         }
         visc = runs["mujoco-viscous"]

@@ -1,22 +1,6 @@
-"""Sub-commands of the ``snakemj`` command line beyond evaluate and validate.
+"""Former home of the ``render`` and ``reproduce`` sub-commands, now in :mod:`snakemj.cli`.
 
-Each module here defines ``add_parser(subparsers) -> None`` (registering one
-sub-command whose ``func`` default is its runner) and ``run(args) -> int``.
-They only parse arguments, call the library and write its results.
+Kept so that existing imports keep working; new code imports from :mod:`snakemj.cli`.
 """
 
-import argparse
-import math
-
-PLUGINS: tuple[str, ...] = ("render", "reproduce")
-
-
-def finite_number(text: str) -> float:
-    """argparse type: a finite float, else a usage error naming the text."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
+from snakemj.cli.options import finite_number  # noqa: F401

@@ -129,6 +129,15 @@ def available() -> bool:
     return _library() is not None
 
 
+def kernel_form() -> str:
+    """The form of the orbit kernel this process uses: ``"compiled"`` or ``"numpy"``.
+
+    The two differ in the last bits (about 1e-14 relative), so results record the form
+    and cache keys tell them apart. Asking builds the compiled kernel if it is missing.
+    """
+    return "compiled" if available() else "numpy"
+
+
 def orbit_cycle(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray):
     """Compiled :func:`snakemj.orbit._cycle_numpy`; None when the kernel is unavailable.
 

@@ -1,0 +1,177 @@
+"""``snakemj evaluate``: score one gait, or a CSV of gaits, by mean input power and speed.
+
+One gait prints a short report (or one JSON object with ``--json``). A gait table
+(``--gaits``) gives one CSV row per input row; ``--out`` is checked before any gait is
+computed, and if writing it still fails the rows go to a fallback file that the error names.
+Exit status 1 when a gait diverged, 2 when a row was refused (the other rows are computed
+and written all the same).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from snakemj.cli import EXIT_BAD_INPUT, EXIT_FAILED_GAITS, EXIT_OK, HelpFormatter, require_extra
+from snakemj.cli.options import (
+    add_controller_options, add_gait_options, add_robot_options, add_threads_option,
+    controller_from, gait_from, robot_from,
+)
+from snakemj.distributed import SCHEDULER_ENV, scheduler_address
+from snakemj.evaluate import BACKENDS, Evaluation, evaluate
+from snakemj.files import OutputError, check_output_path, dumps
+from snakemj.mjcf_model import GROUNDS
+from snakemj.params import ParameterError
+from snakemj.tables import FIELD_COLUMNS, read_gait_table, result_rows, write_rows
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register the ``evaluate`` sub-command."""
+    p = subparsers.add_parser(
+        "evaluate", formatter_class=HelpFormatter,
+        help="score gaits by mean input power and forward speed",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    add_gait_options(p, required=False)
+    p.add_argument("--gaits", metavar="FILE.csv",
+                   help="many gaits: a CSV with columns alpha_deg,beta_deg,omega_rad_s (or "
+                        "alpha,beta,omega); any result or front file of snakemj works")
+    p.add_argument("--out", type=Path, metavar="RESULTS.csv",
+                   help="with --gaits: write the results here (default: stdout)")
+    p.add_argument("--backend", choices=BACKENDS, default="mujoco",
+                   help="mujoco (closed loop), analytic (eq. 4, PD loop) or kinematic "
+                        "(eq. 4, joints prescribed)")
+    p.add_argument("--ground", choices=GROUNDS, default="contact",
+                   help="MuJoCo ground model (mujoco backend only)")
+    p.add_argument("--json", action="store_true", help="one gait: print one JSON object")
+    add_threads_option(p)
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help=f"send the batches to a Dask scheduler (or set {SCHEDULER_ENV}); "
+                        "needs snakemj[dask]")
+    add_robot_options(p)
+    add_controller_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate as asked and write the results; return the exit status.
+
+    Raises:
+        ParameterError: for a bad option, gait or output path.
+        OutputError: if the results could not be written (the message says where they are).
+    """
+    if args.gaits is not None:
+        if any(v is not None for v in (args.alpha, args.beta, args.omega)):
+            raise ParameterError("give either --gaits FILE or --alpha/--beta/--omega, not both")
+        return _run_table(args)
+    missing = [f"--{n}" for n in ("alpha", "beta", "omega") if getattr(args, n) is None]
+    if missing:
+        raise ParameterError(f"missing {', '.join(missing)} (or give --gaits FILE.csv)")
+    if args.out is not None:
+        raise ParameterError("--out goes with --gaits")
+    gait = gait_from(args)
+    result = _evaluate(gait, args)
+    rec = gait_record(result, 0, echo=(args.alpha, args.beta, args.omega))
+    if args.json:
+        print(dumps(rec))
+    else:
+        _print_report(rec, args)
+    return EXIT_FAILED_GAITS if rec["status"] == "unstable" else EXIT_OK
+
+
+def gait_record(result: Evaluation, i: int, *, echo: tuple[float, float, float]) -> dict:
+    """Gait ``i`` as a flat dict in the table vocabulary, with the kernel form and settings.
+
+    Args:
+        echo: the gait as the user gave it (deg, deg, rad/s), reported as given.
+    """
+    from snakemj import native
+
+    rec = result.record(i)
+    out = dict(zip(("alpha_deg", "beta_deg", "omega_rad_s"), echo, strict=True))
+    out.update({column: rec[field] for field, column in FIELD_COLUMNS.items()})
+    out.update(steady=rec["steady"], status=rec["status"], backend=rec["backend"],
+               ground=rec["ground"], kernel=native.kernel_form())
+    return out
+
+
+def _evaluate(gaits, args: argparse.Namespace, progress=None) -> Evaluation:
+    robot, controller = robot_from(args), controller_from(args)
+    options = dict(backend=args.backend, ground=args.ground, controller=controller)
+    address = scheduler_address(args.scheduler)
+    if address is not None:
+        require_extra("distributed", "dask", "--scheduler")
+        from snakemj.distributed import evaluate_distributed
+
+        return evaluate_distributed(gaits, robot, scheduler=address, progress=progress, **options)
+    return evaluate(gaits, robot, nthread=args.threads, progress=progress, **options)
+
+
+def _run_table(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    if args.out is not None:
+        check_output_path(args.out)
+    table = read_gait_table(args.gaits)
+    for line, reason in table.errors.items():
+        print(f"{args.gaits}:{line}: skipped: {reason}", file=sys.stderr)
+    result = None
+    if len(table.gaits):
+        robot_from(args), controller_from(args)  # a bad option fails before any gait runs
+        with tqdm(total=len(table.gaits), unit="gait", file=sys.stderr, disable=None,
+                  desc="evaluate") as bar:
+            result = _evaluate(table.gaits, args, progress=bar.update)
+    rows = result_rows(table, result)
+    _write_or_keep(rows, args.out)
+    failed = 0 if result is None else int((result.status == "unstable").sum())
+    print(f"{len(table.gaits)} gaits evaluated, {failed} unstable, {len(table.errors)} rows "
+          f"refused" + (f"; results in {args.out}" if args.out else ""), file=sys.stderr)
+    if table.errors:
+        return EXIT_BAD_INPUT
+    return EXIT_FAILED_GAITS if failed else EXIT_OK
+
+
+def _write_or_keep(rows: list[dict], out: Path | None) -> None:
+    """Write the rows to ``out`` (or stdout); if that fails, keep them in a fallback file.
+
+    Raises:
+        OutputError: naming what failed and where the rows are.
+    """
+    try:
+        write_rows(rows, out, stream=sys.stdout)
+        return
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+    try:
+        fd, kept = tempfile.mkstemp(prefix="snakemj-results-", suffix=".csv")
+        os.close(fd)
+        write_rows(rows, kept)
+    except OSError as exc:
+        raise OutputError(f"cannot write {out} ({reason}), nor a copy in the temporary folder "
+                          f"({exc.strerror or exc}); the results are lost") from None
+    raise OutputError(f"cannot write {out} ({reason}); the results are kept in {kept}; "
+                      "copy it, or free space and run again")
+
+
+def _print_report(rec: dict, args: argparse.Namespace) -> None:
+    ground = f", {args.ground} ground" if args.backend == "mujoco" else ""
+    print(f"gait        alpha {rec['alpha_deg']:g} deg, beta {rec['beta_deg']:g} deg, "
+          f"omega {rec['omega_rad_s']:g} rad/s ({args.friction}, {args.backend}{ground})")
+    if rec["status"] == "unstable":
+        print("status      unstable: the simulation diverged; no numbers")
+        return
+    print(f"power       {rec['power_W']:.6g} W")
+    print(f"speed       {rec['speed_m_s']:.6g} m/s")
+    if rec["lateral_speed_m_s"] is not None:
+        print(f"lateral     {rec['lateral_speed_m_s']:.3g} m/s, heading drift "
+              f"{rec['heading_rate_rad_s']:.3g} rad/s, travel "
+              f"{math.degrees(rec['drift_angle_rad']):.2f} deg off the mean heading")
+    if rec["mirror_error"] is not None:
+        print(f"mirror      {rec['mirror_error']:.3g} of the speed (half-cycle window; lateral "
+              "speed and heading drift vanish on its mirror-symmetric orbit)")
+    print(f"tracking    max |phi - phi_r| {math.degrees(rec['max_tracking_error_rad']):.3g} deg")
+    print(f"status      {rec['status']} after {rec['cycles']:g} measured cycles")

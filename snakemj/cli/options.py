@@ -1,0 +1,121 @@
+"""Argument types and the option groups shared by the sub-commands, each defined once.
+
+Every command that simulates takes the same robot options (:func:`add_robot_options`);
+those that run the PD loop also take the controller gains (:func:`add_controller_options`).
+Defaults are the library's own (:class:`~snakemj.params.Robot`,
+:class:`~snakemj.params.Controller`), so a command run with default options computes
+exactly what the library computes with default arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from snakemj.params import FRICTION_CASES, Controller, Gait, ParameterError, Robot, SearchSpace
+
+_ROBOT = Robot()
+_CONTROLLER = Controller()
+_SPACE = SearchSpace()
+
+
+def finite_number(text: str) -> float:
+    """argparse type: a finite float, else a usage error naming the text."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1, else a usage error naming the text."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def add_gait_options(p: argparse.ArgumentParser, *, required: bool) -> None:
+    """``--alpha``, ``--beta``, ``--omega`` (deg, deg, rad/s), within the report's bounds."""
+    s = _SPACE
+    p.add_argument("--alpha", type=finite_number, required=required,
+                   help=f"amplitude, deg ({s.alpha_deg[0]:g}-{s.alpha_deg[1]:g})")
+    p.add_argument("--beta", type=finite_number, required=required,
+                   help=f"phase lag, deg ({s.beta_deg[0]:g}-{s.beta_deg[1]:g})")
+    p.add_argument("--omega", type=finite_number, required=required,
+                   help=f"frequency, rad/s ({s.omega[0]:g}-{s.omega[1]:g})")
+
+
+def gait_from(args: argparse.Namespace) -> Gait:
+    """The gait of ``--alpha/--beta/--omega``.
+
+    Raises:
+        ParameterError: for a gait outside the search space (eq. 24).
+    """
+    gait = Gait.from_degrees(args.alpha, args.beta, args.omega)
+    _SPACE.check(gait)
+    return gait
+
+
+def add_threads_option(p: argparse.ArgumentParser) -> None:
+    """``--threads N`` (>= 1; default all cores)."""
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="MuJoCo threads, >= 1 (default: all cores; 1 keeps all the work on "
+                        "one core); results do not depend on it")
+
+
+def add_robot_options(p: argparse.ArgumentParser, *, friction: bool = True) -> None:
+    """The robot's parameters; ``--friction`` too unless the command runs both cases."""
+    g = p.add_argument_group("robot")
+    if friction:
+        g.add_argument("--friction", choices=FRICTION_CASES, default=_ROBOT.friction,
+                       help="sliding (eq. 5 torque) or rolling (wheels, no torque)")
+    g.add_argument("--links", type=int, default=_ROBOT.n_links, help="number of links n, >= 2")
+    g.add_argument("--ct", type=finite_number, default=_ROBOT.c_t,
+                   help="tangential friction c_t per link, N s/m, > 0")
+    g.add_argument("--cn", type=finite_number, default=_ROBOT.c_n,
+                   help="normal friction c_n per link, N s/m, > 0")
+    g.add_argument("--mass", type=finite_number, default=_ROBOT.mass, help="link mass m, kg, > 0")
+    g.add_argument("--half-length", type=finite_number, default=_ROBOT.half_length,
+                   help="link half-length l, m, > 0")
+
+
+def robot_from(args: argparse.Namespace) -> Robot:
+    """The :class:`Robot` of the parsed robot options.
+
+    Raises:
+        ParameterError: for a value the robot refuses, or zero friction.
+    """
+    # The library accepts zero friction (invariant tests); a user asking for it is a mistake.
+    for name, value in (("c_t", args.ct), ("c_n", args.cn)):
+        if value <= 0:
+            raise ParameterError(f"{name} must be > 0, got {value:g}")
+    return Robot(n_links=args.links, mass=args.mass, half_length=args.half_length,
+                 c_t=args.ct, c_n=args.cn,
+                 friction=getattr(args, "friction", _ROBOT.friction))
+
+
+def add_controller_options(p: argparse.ArgumentParser) -> None:
+    """The joint PD gains of the MuJoCo and analytic closed loop."""
+    g = p.add_argument_group("controller")
+    g.add_argument("--kp", type=finite_number, default=_CONTROLLER.kp,
+                   help="joint stiffness Kp, N m/rad, > 0")
+    g.add_argument("--kd", type=finite_number, default=_CONTROLLER.kd,
+                   help="joint damping Kd, N m s/rad, >= 0")
+
+
+def controller_from(args: argparse.Namespace) -> Controller:
+    """The :class:`Controller` of ``--kp/--kd``.
+
+    Raises:
+        ParameterError: for Kp <= 0 (the joints would not follow the gait) or Kd < 0.
+    """
+    if args.kp <= 0:
+        raise ParameterError(f"kp must be > 0, got {args.kp:g}")
+    return Controller(kp=args.kp, kd=args.kd)
