@@ -15,8 +15,8 @@ import numpy as np
 from snakemj.grid import GridFront
 from snakemj.params import Gait, ParameterError, Robot
 from snakemj.render import (
-    FrameRenderer, RenderInfo, _caption, _heading, _scores, _write_gif, annotate, check_video,
-    frame_count, render_gait, simulate_frames,
+    FrameRenderer, RenderInfo, annotate, caption, check_video, frame_count, mean_scores,
+    render_gait, simulate_frames, travel_heading, write_gif,
 )
 
 SPEED_FRACTIONS: tuple[tuple[str, float], ...] = (("low", 0.2), ("middle", 0.5), ("high", 0.85))
@@ -87,28 +87,52 @@ def side_by_side(
     Raises:
         ParameterError: unless ``fronts`` holds 'sliding' and 'rolling'.
     """
-    if set(fronts) < {"sliding", "rolling"}:
+    if not {"sliding", "rolling"} <= set(fronts):
         raise ParameterError("side_by_side needs the fronts of both 'sliding' and 'rolling'")
     out, (width, height), fps, seconds = check_video(out, size=size, fps=fps, seconds=seconds)
     target = 0.5 * min(np.nanmax(fronts[f].speed) for f in ("sliding", "rolling"))
     frames = frame_count(seconds, fps)
-    columns = []
+    columns, backend = [], "none"
     for friction in ("sliding", "rolling"):
         front = fronts[friction]
         gait = Gait(*front.X[int(np.nanargmin(np.abs(front.speed - target)))])
-        r = dataclasses.replace(robot, friction=friction)
-        power, speed = _scores(gait, r, ground, None)
-        traj = simulate_frames(gait, r, ground=ground, interval=1.0 / fps, count=frames)
-        with FrameRenderer(r, ground=ground, size=(width, height), heading=_heading(traj)) as fr:
-            columns.append([
-                annotate(fr.render(traj.state[k], trail=traj.com[: k + 1]),
-                         top_left=[friction] + _caption(gait, traj.time[k], speed, power,
-                                                        traj.power[k]))
-                for k in range(frames)
-            ])
-            backend = fr.backend
+        frames_of, backend = captioned_frames(
+            gait, dataclasses.replace(robot, friction=friction), ground=ground,
+            size=(width, height), fps=fps, frames=frames, label=friction)
+        columns.append(frames_of)
     images = [np.concatenate(pair, axis=1) for pair in zip(*columns)]
     out.parent.mkdir(parents=True, exist_ok=True)
-    _write_gif(out, images, fps)
+    write_gif(out, images, fps=fps)
     return RenderInfo(path=out, frames=frames, size=(2 * width, height), fps=fps,
                       gl_backend=backend, speed=float("nan"), power=float("nan"))
+
+
+def captioned_frames(
+    gait: Gait,
+    robot: Robot,
+    *,
+    ground: str,
+    size: tuple[int, int],
+    fps: float,
+    frames: int,
+    label: str,
+) -> tuple[list[np.ndarray], str]:
+    """Frames of a gait from its periodic orbit, each captioned below a ``label`` line.
+
+    Args:
+        size: (width, height) px. fps: frames per second of simulated time.
+        frames: number of frames, the first at t = 0.
+
+    Returns:
+        The (height, width, 3) uint8 frames and the OpenGL back-end that drew them.
+    """
+    power, speed = mean_scores(gait, robot, ground=ground)
+    traj = simulate_frames(gait, robot, ground=ground, interval=1.0 / fps, count=frames)
+    with FrameRenderer(robot, ground=ground, size=size, heading=travel_heading(traj)) as fr:
+        images = [
+            annotate(fr.render(traj.state[k], trail=traj.com[: k + 1]),
+                     top_left=[label] + caption(gait, t=traj.time[k], speed=speed, power=power,
+                                                power_now=traj.power[k]))
+            for k in range(frames)
+        ]
+    return images, fr.backend

@@ -46,6 +46,21 @@ def _require_non_negative(name: str, value: float) -> float:
     return value
 
 
+def require_int(name: str, value: object, *, minimum: int, maximum: int | None = None) -> int:
+    """Return ``value`` as an int if it is an integer (not a bool) in [minimum, maximum].
+
+    Raises:
+        ParameterError: for a non-integer (a float such as 2.0 included) or a value
+            out of range; the message names the parameter and the allowed range.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ParameterError(f"{name} must be an integer, got {value!r}")
+    if value < minimum or (maximum is not None and value > maximum):
+        allowed = f">= {minimum}" if maximum is None else f"{minimum}-{maximum}"
+        raise ParameterError(f"{name} must be {allowed}, got {value!r}")
+    return int(value)
+
+
 @dataclasses.dataclass(frozen=True)
 class Robot:
     """The planar n-link snake of the report's section 2.
@@ -63,11 +78,7 @@ class Robot:
     friction: FrictionCase = "sliding"  # 'sliding' (eq. 5 torque) or 'rolling' (none)
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_links, bool) or not isinstance(self.n_links, (int, np.integer)):
-            raise ParameterError(f"n_links must be an integer, got {self.n_links!r}")
-        if self.n_links < 2:
-            raise ParameterError(f"n_links must be >= 2, got {self.n_links}")
-        object.__setattr__(self, "n_links", int(self.n_links))
+        object.__setattr__(self, "n_links", require_int("n_links", self.n_links, minimum=2))
         for name in ("mass", "half_length", "radius"):
             object.__setattr__(self, name, _require_positive(name, getattr(self, name)))
         for name in ("c_t", "c_n"):

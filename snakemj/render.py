@@ -25,7 +25,7 @@ import dataclasses
 import functools
 import math
 import pathlib
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Iterable, Sequence
 
 import imageio.v2 as imageio_v2
 import imageio.v3 as iio
@@ -34,11 +34,13 @@ import numpy as np
 
 from snakemj import gl, integrate, mujoco_backend
 from snakemj.evaluate import Evaluation, evaluate
-from snakemj.gait import joint_reference
+from snakemj.gait import reference_slopes
 from snakemj.mjcf_model import check_ground
-from snakemj.params import Controller, Gait, ParameterError, Robot
+from snakemj.mujoco_backend import STATE_SPEC
+from snakemj.params import Controller, Gait, ParameterError, Robot, require_int
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from PIL import ImageFont
 
 VIDEO_FORMATS: tuple[str, ...] = (".mp4", ".gif")
@@ -51,7 +53,6 @@ OBLIQUE_ELEVATION = -30.0  # deg, camera pitch of the oblique view
 TEXT_HEIGHT = 0.05  # caption font size, fraction of the frame height
 CAPTION_CLEARANCE = 0.1  # camera aim beyond the CoM, fraction of the snake length
 Progress = Callable[[int], None]
-STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,9 +185,7 @@ def simulate_frames(
     """
     check_ground(ground)
     interval = _check_positive("interval", interval, 3600.0, "s")
-    if count < 1:
-        raise ParameterError(f"count must be >= 1, got {count}")
-    n = robot.n_links
+    count = require_int("count", count, minimum=1)
     G = gait.as_array()[None, :]
     base = mujoco_backend.compiled_model(robot, ground, Controller(), "RK4")
     per_sample = max(1, math.ceil(interval / max_dt - 1e-9))
@@ -195,38 +194,51 @@ def simulate_frames(
     model.opt.timestep = dt
     y0, _ = integrate.warm_start(G, robot, Controller())
     state0 = mujoco_backend.initial_mujoco_state(base, y0, G, robot)[0]
-    lay = mujoco_backend.Layout(model, n)
-    total = (count - 1) * per_sample
-    phi_r, phi_r_dot, _ = joint_reference(G, (np.arange(total + 1) * dt)[None, :], n)
-    slope = np.diff(phi_r[0], axis=0) / dt  # (total, n-1)
-    slope_dot = np.diff(phi_r_dot[0], axis=0) / dt
+    lay = mujoco_backend.Layout(model, robot.n_links)
+    _, slope, slope_dot = reference_slopes(G, dt, first=0, steps=(count - 1) * per_sample,
+                                           n_links=robot.n_links)
+    # One MjData for both passes: the contact solver starts from the last solution.
     data = mujoco.MjData(model)
+    states = _step_and_sample(model, data, state0, lay.controls(slope[0], slope_dot[0]),
+                              per_sample, count)
+    com, power = _sensor_samples(model, data, lay, states)
+    return Trajectory(time=np.arange(count) * interval, state=states, com=com, power=power,
+                      dt=dt)
+
+
+def _step_and_sample(model: mujoco.MjModel, data: mujoco.MjData, state0: np.ndarray,
+                     ctrl: np.ndarray, per_sample: int, count: int) -> np.ndarray:
+    """Step from ``state0`` with ctrl (S, nu), keeping every ``per_sample``-th state: (count, nstate)."""
     mujoco.mj_setState(model, data, state0, STATE_SPEC)
     mujoco.mj_forward(model, data)
     states = np.empty((count, state0.size))
+    total = len(ctrl)
     for k in range(total + 1):
         if k % per_sample == 0:
             mujoco.mj_getState(model, data, states[k // per_sample], STATE_SPEC)
         if k == total:
             break
-        data.ctrl[:] = 0.0
-        data.ctrl[lay.kp_ctrl] = slope[k]
-        data.ctrl[lay.kd_ctrl] = slope_dot[k]
+        data.ctrl[:] = ctrl[k]
         mujoco.mj_step(model, data)
+    return states
+
+
+def _sensor_samples(model: mujoco.MjModel, data: mujoco.MjData, lay: mujoco_backend.Layout,
+                    states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CoM (K, 2) m and input power (K,) W at each state, from the sensors."""
     # Sensors after an RK4 step describe its start, so read them from each saved state.
-    com = np.empty((count, 2))
-    power = np.empty(count)
+    com = np.empty((len(states), 2))
+    power = np.empty(len(states))
     for i, state in enumerate(states):
         mujoco.mj_setState(model, data, state, STATE_SPEC)
         mujoco.mj_forward(model, data)
         sd = data.sensordata
         com[i] = sd[lay.com]
         power[i] = float(((sd[lay.kp_torque] + sd[lay.kd_torque]) * sd[lay.phi_dot]).sum())
-    return Trajectory(time=np.arange(count) * interval, state=states, com=com, power=power,
-                      dt=dt)
+    return com, power
 
 
-def _heading(traj: Trajectory) -> float:
+def travel_heading(traj: Trajectory) -> float:
     """Direction of travel, rad: of the net CoM displacement (0 if it barely moved)."""
     d = traj.com[-1] - traj.com[0]
     return math.atan2(d[1], d[0]) if np.hypot(*d) > 1e-6 else 0.0
@@ -412,13 +424,21 @@ def annotate(
     return np.asarray(Image.alpha_composite(base, layer).convert("RGB"))
 
 
-def _scores(gait: Gait, robot: Robot, ground: str, evaluation: Evaluation | None) -> tuple[
-        float, float]:
+def mean_scores(gait: Gait, robot: Robot, *, ground: str,
+                evaluation: Evaluation | None = None) -> tuple[float, float]:
+    """Mean input power (W) and forward speed (m/s) of a gait, as the captions show them.
+
+    Args:
+        evaluation: the gait's :func:`~snakemj.evaluate.evaluate` result; computed
+            when ``None``.
+    """
     ev = evaluate(gait, robot, ground=ground) if evaluation is None else evaluation
     return float(ev.power[0]), float(ev.speed[0])
 
 
-def _caption(gait: Gait, t: float, speed: float, power: float, power_now: float) -> list[str]:
+def caption(gait: Gait, *, t: float, speed: float, power: float, power_now: float) -> list[str]:
+    """The two caption lines of a frame: the gait, then the time t (s), the mean speed
+    (m/s) and power (W) and the instantaneous power ``power_now`` (W)."""
     if abs(power_now) < 1e-3 * abs(power):  # no "-0.0001 W" at the start (zero PD error)
         power_now = 0.0
     return [
@@ -432,7 +452,7 @@ def _footer(robot: Robot, ground: str) -> list[str]:
     return [f"n = {robot.n_links}, {robot.friction}, {ground} ground"]
 
 
-def _write_gif(out: pathlib.Path, images: list[np.ndarray], fps: float) -> None:
+def write_gif(out: pathlib.Path, images: list[np.ndarray], *, fps: float) -> None:
     """Write a looping GIF with one palette for all frames.
 
     A shared palette (median cut over a sample of frames, no dithering) keeps the
@@ -497,38 +517,49 @@ def render_gait(
     out, (width, height), fps, seconds = check_video(out, size=size, fps=fps, seconds=seconds)
     check_view(view)
     check_ground(ground)
-    mp4 = out.suffix.lower() == ".mp4"
     frames = frame_count(seconds, fps)
-    power, speed = _scores(gait, robot, ground, evaluation)
+    power, speed = mean_scores(gait, robot, ground=ground, evaluation=evaluation)
     traj = simulate_frames(gait, robot, ground=ground, interval=1.0 / fps, count=frames)
     out.parent.mkdir(parents=True, exist_ok=True)
     with FrameRenderer(robot, ground=ground, size=(width, height), view=view,
-                       heading=_heading(traj), backend=backend) as renderer:
-        if mp4:
-            writer = imageio_v2.get_writer(out, format="FFMPEG", mode="I", fps=fps,
-                                           codec="libx264", pixelformat="yuv420p", quality=7,
-                                           macro_block_size=1)
-        images = []
-        try:
-            for k in range(frames):
-                image = annotate(
-                    renderer.render(traj.state[k], trail=traj.com[: k + 1]),
-                    top_left=_caption(gait, traj.time[k], speed, power, traj.power[k]),
-                    bottom_right=_footer(robot, ground),
-                )
-                if mp4:
-                    writer.append_data(image)
-                else:
-                    images.append(image)
-                if progress is not None:
-                    progress(1)
-        finally:
-            if mp4:
-                writer.close()
-        if not mp4:
-            _write_gif(out, images, fps)
+                       heading=travel_heading(traj), backend=backend) as renderer:
+        images = (annotate(renderer.render(traj.state[k], trail=traj.com[: k + 1]),
+                           top_left=caption(gait, t=traj.time[k], speed=speed, power=power,
+                                            power_now=traj.power[k]),
+                           bottom_right=_footer(robot, ground))
+                  for k in range(frames))
+        write_video(out, images, fps=fps, progress=progress)
     return RenderInfo(path=out, frames=frames, size=(width, height), fps=fps,
                       gl_backend=renderer.backend, speed=speed, power=power)
+
+
+def write_video(out: pathlib.Path, images: Iterable[np.ndarray], *, fps: float,
+                progress: Progress | None = None) -> None:
+    """Write frames as MP4 (H.264, streamed) or GIF (one shared palette), by ``out``'s suffix.
+
+    Args:
+        images: (H, W, 3) uint8 frames, drawn as they are consumed.
+        fps: frames per second. progress: called with 1 after each frame.
+    """
+    mp4 = out.suffix.lower() == ".mp4"
+    writer = None
+    if mp4:
+        writer = imageio_v2.get_writer(out, format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                                       pixelformat="yuv420p", quality=7, macro_block_size=1)
+    kept = []
+    try:
+        for image in images:
+            if writer is not None:
+                writer.append_data(image)
+            else:
+                kept.append(image)
+            if progress is not None:
+                progress(1)
+    finally:
+        if writer is not None:
+            writer.close()
+    if not mp4:
+        write_gif(out, kept, fps=fps)
 
 
 def contact_sheet(
@@ -564,11 +595,11 @@ def contact_sheet(
     """
     out = check_sheet_path(out)
     width, height = _check_size(size)
-    if not (1 <= n_frames <= 64 and 1 <= columns <= 64):
-        raise ParameterError(f"need 1-64 frames and columns, got {n_frames} and {columns}")
+    n_frames = require_int("n_frames", n_frames, minimum=1, maximum=64)
+    columns = require_int("columns", columns, minimum=1, maximum=64)
     check_view(view)
     check_ground(ground)
-    power, speed = _scores(gait, robot, ground, evaluation)
+    power, speed = mean_scores(gait, robot, ground=ground, evaluation=evaluation)
     traj = simulate_frames(gait, robot, ground=ground, interval=gait.period / n_frames,
                            count=n_frames)
     rows = math.ceil(n_frames / columns)
@@ -576,7 +607,7 @@ def contact_sheet(
     sheet = np.full((rows * (height + gap) - gap, columns * (width + gap) - gap, 3), 255,
                     dtype=np.uint8)
     with FrameRenderer(robot, ground=ground, size=(width, height), view=view,
-                       heading=_heading(traj), backend=backend) as renderer:
+                       heading=travel_heading(traj), backend=backend) as renderer:
         for k in range(n_frames):
             image = annotate(renderer.render(traj.state[k], trail=traj.com[: k + 1]),
                              top_left=[f"t = {traj.time[k]:.2f} s = {k}/{n_frames} T"])
@@ -645,47 +676,23 @@ def body_strip(
     Raises:
         ParameterError: for a bad size, shape count, duration or ground.
     """
-    from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     out = pathlib.Path(out)
     width, height = _check_size(size)
-    if not 2 <= n_shapes <= 100:
-        raise ParameterError(f"n_shapes must be 2-100, got {n_shapes}")
+    n_shapes = require_int("n_shapes", n_shapes, minimum=2, maximum=100)
     seconds = 2.0 * gait.period if seconds is None else _check_positive(
         "seconds", seconds, 600.0, "s")
     check_ground(ground)
-    power, speed = _scores(gait, robot, ground, evaluation)
+    power, speed = mean_scores(gait, robot, ground=ground, evaluation=evaluation)
     traj = simulate_frames(gait, robot, ground=ground, interval=seconds / (n_shapes - 1),
                            count=n_shapes)
-    seg = link_segments(traj, robot, ground=ground)
-    psi = _heading(traj)
-    rot = np.array([[math.cos(psi), math.sin(psi)], [-math.sin(psi), math.cos(psi)]])
-    seg = (seg - traj.com[0]) @ rot.T
-    com = (traj.com - traj.com[0]) @ rot.T
-    lateral = np.abs(seg[..., 1] - com[:, None, None, 1]).max()
-    gap = max(2.5 * lateral, 0.5 * robot.half_length)  # m between rows
+    seg, com, gap = _strip_frame(traj, robot, ground=ground)
     fig = Figure(figsize=(width / 100, height / 100), dpi=100)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    colours = colormaps["viridis"](np.linspace(0.0, 0.9, n_shapes))
-    for k in range(n_shapes):
-        dy = -k * gap - com[k, 1]
-        pts = np.vstack([seg[k, :, 0], seg[k, -1:, 1]])  # tail of each link, then the head tip
-        ax.plot(pts[:, 0], pts[:, 1] + dy, "-", color=colours[k], lw=2.5, solid_capstyle="round")
-        ax.plot(pts[1:-1, 0], pts[1:-1, 1] + dy, "o", color=colours[k], ms=3)
-        ax.plot(seg[k, -1, 1, 0], seg[k, -1, 1, 1] + dy, "o", color="#d9731f", ms=6)
-        ax.plot(com[k, 0], com[k, 1] + dy, "o", color="#d91f1a", ms=5)
-        ax.text(seg[:, :, :, 0].min() - 0.3 * gap, -k * gap, f"{traj.time[k]:.2f} s",
-                ha="right", va="center", fontsize=9)
-    ax.plot(com[:, 0], -np.arange(n_shapes) * gap, "--", color="#d91f1a", lw=1)
-    ax.set_aspect("equal")
-    ax.set_xlabel("distance along the direction of travel, m")
-    ax.set_yticks([])
-    ax.set_xlim(seg[..., 0].min() - 1.6 * gap, seg[..., 0].max() + 0.4 * gap)
-    for side in ("left", "right", "top"):
-        ax.spines[side].set_visible(False)
+    _draw_strip(ax, seg, com, traj.time, gap=gap)
     ax.set_title(
         f"alpha {math.degrees(gait.alpha):.1f} deg, beta {math.degrees(gait.beta):.1f} deg, "
         f"omega {gait.omega:.2f} rad/s ({robot.friction}, {ground} ground): "
@@ -699,3 +706,44 @@ def body_strip(
         raise ParameterError(f"cannot write {out.name!r}: {exc}") from None
     return RenderInfo(path=out, frames=n_shapes, size=(width, height),
                       fps=(n_shapes - 1) / seconds, gl_backend="none", speed=speed, power=power)
+
+
+def _strip_frame(traj: Trajectory, robot: Robot, *,
+                 ground: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """Link segments (K, n, 2, 2) and CoM (K, 2) in the travel frame, and the row gap, m.
+
+    The travel frame starts at the first CoM, its x axis along the net direction of
+    travel; the rows are spread so that the widest lateral sweep leaves room.
+    """
+    seg = link_segments(traj, robot, ground=ground)
+    psi = travel_heading(traj)
+    rot = np.array([[math.cos(psi), math.sin(psi)], [-math.sin(psi), math.cos(psi)]])
+    seg = (seg - traj.com[0]) @ rot.T
+    com = (traj.com - traj.com[0]) @ rot.T
+    lateral = np.abs(seg[..., 1] - com[:, None, None, 1]).max()
+    return seg, com, max(2.5 * lateral, 0.5 * robot.half_length)
+
+
+def _draw_strip(ax: "Axes", seg: np.ndarray, com: np.ndarray, time: np.ndarray, *,
+                gap: float) -> None:
+    """Draw one row per sample, ``gap`` m apart downwards, and the CoM's dashed line."""
+    from matplotlib import colormaps
+
+    count = len(seg)
+    colours = colormaps["viridis"](np.linspace(0.0, 0.9, count))
+    for k in range(count):
+        dy = -k * gap - com[k, 1]
+        pts = np.vstack([seg[k, :, 0], seg[k, -1:, 1]])  # tail of each link, then the head tip
+        ax.plot(pts[:, 0], pts[:, 1] + dy, "-", color=colours[k], lw=2.5, solid_capstyle="round")
+        ax.plot(pts[1:-1, 0], pts[1:-1, 1] + dy, "o", color=colours[k], ms=3)
+        ax.plot(seg[k, -1, 1, 0], seg[k, -1, 1, 1] + dy, "o", color="#d9731f", ms=6)
+        ax.plot(com[k, 0], com[k, 1] + dy, "o", color="#d91f1a", ms=5)
+        ax.text(seg[:, :, :, 0].min() - 0.3 * gap, -k * gap, f"{time[k]:.2f} s",
+                ha="right", va="center", fontsize=9)
+    ax.plot(com[:, 0], -np.arange(count) * gap, "--", color="#d91f1a", lw=1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("distance along the direction of travel, m")
+    ax.set_yticks([])
+    ax.set_xlim(seg[..., 0].min() - 1.6 * gap, seg[..., 0].max() + 0.4 * gap)
+    for side in ("left", "right", "top"):
+        ax.spines[side].set_visible(False)
