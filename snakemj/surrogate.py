@@ -23,7 +23,7 @@ generation.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -88,6 +88,60 @@ def _fill_nearest(values: np.ndarray) -> np.ndarray:
     return out
 
 
+def _check_axes(axes: Sequence[np.ndarray], *,
+                uniform: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The three grid axes as float arrays, checked (see :class:`CubicSurrogate`).
+
+    Raises:
+        ParameterError: unless there are three strictly increasing finite 1-D axes of at
+            least four nodes, uniformly spaced where ``uniform``.
+    """
+    if len(axes) != 3:
+        raise ParameterError(f"axes must hold 3 arrays (alpha, beta, omega), got {len(axes)}")
+    checked = []
+    for name, axis in zip(_AXIS_NAMES, axes, strict=True):
+        axis = np.asarray(axis, dtype=float)
+        if axis.ndim != 1 or axis.size < _MIN_NODES:
+            raise ParameterError(
+                f"{name} axis must be 1-D with at least {_MIN_NODES} nodes, "
+                f"got shape {axis.shape}"
+            )
+        if not np.all(np.isfinite(axis)) or not np.all(np.diff(axis) > 0):
+            raise ParameterError(f"{name} axis must be finite and strictly increasing")
+        steps = np.diff(axis)
+        if uniform and np.ptp(steps) > _UNIFORM_RTOL * (axis[-1] - axis[0]):
+            raise ParameterError(
+                f"{name} axis is not uniformly spaced; method='convolution' needs a "
+                f"uniform grid, use method='spline' for a non-uniform one"
+            )
+        checked.append(axis)
+    return tuple(checked)  # type: ignore[return-value]
+
+
+def _check_values(values: np.ndarray, shape: tuple[int, ...],
+                  nan_policy: NanPolicy) -> tuple[np.ndarray, int]:
+    """The node values (na, nb, nw, k) as floats, NaN nodes filled, and how many were NaN.
+
+    Raises:
+        ParameterError: for a wrong shape, infinite values, or NaN nodes under
+            ``nan_policy="raise"``.
+    """
+    values = np.asarray(values, dtype=float)
+    if values.ndim != 4 or values.shape[:3] != shape or values.shape[3] < 1:
+        raise ParameterError(
+            f"values must have shape {shape + ('k',)} for these axes, got {values.shape}"
+        )
+    if np.any(np.isinf(values)):
+        raise ParameterError("values must not be infinite")
+    n_nan = int(np.isnan(values).any(axis=3).sum())
+    if n_nan and nan_policy == "raise":
+        raise ParameterError(
+            f"{n_nan} of {np.prod(shape)} grid nodes hold NaN (failed gaits); "
+            f"re-evaluate them or pass nan_policy='nearest' to fill them"
+        )
+    return (_fill_nearest(values) if n_nan else values), n_nan
+
+
 class CubicSurrogate:
     """Cubic interpolation of k objectives over a regular (alpha, beta, omega) grid.
 
@@ -133,71 +187,46 @@ class CubicSurrogate:
             raise ParameterError(f"method must be 'convolution' or 'spline', got {method!r}")
         if nan_policy not in ("raise", "nearest"):
             raise ParameterError(f"nan_policy must be 'raise' or 'nearest', got {nan_policy!r}")
-        if len(axes) != 3:
-            raise ParameterError(f"axes must hold 3 arrays (alpha, beta, omega), got {len(axes)}")
-        checked = []
-        for name, axis in zip(_AXIS_NAMES, axes, strict=True):
-            axis = np.asarray(axis, dtype=float)
-            if axis.ndim != 1 or axis.size < _MIN_NODES:
-                raise ParameterError(
-                    f"{name} axis must be 1-D with at least {_MIN_NODES} nodes, "
-                    f"got shape {axis.shape}"
-                )
-            if not np.all(np.isfinite(axis)) or not np.all(np.diff(axis) > 0):
-                raise ParameterError(f"{name} axis must be finite and strictly increasing")
-            steps = np.diff(axis)
-            if method == "convolution" and np.ptp(steps) > _UNIFORM_RTOL * (axis[-1] - axis[0]):
-                raise ParameterError(
-                    f"{name} axis is not uniformly spaced; method='convolution' needs a "
-                    f"uniform grid, use method='spline' for a non-uniform one"
-                )
-            checked.append(axis)
-        shape = tuple(a.size for a in checked)
-        values = np.asarray(values, dtype=float)
-        if values.ndim != 4 or values.shape[:3] != shape or values.shape[3] < 1:
-            raise ParameterError(
-                f"values must have shape {shape + ('k',)} for these axes, got {values.shape}"
-            )
-        if np.any(np.isinf(values)):
-            raise ParameterError("values must not be infinite")
-        n_nan = int(np.isnan(values).any(axis=3).sum())
-        if n_nan and nan_policy == "raise":
-            raise ParameterError(
-                f"{n_nan} of {np.prod(shape)} grid nodes hold NaN (failed gaits); "
-                f"re-evaluate them or pass nan_policy='nearest' to fill them"
-            )
-        if n_nan:
-            values = _fill_nearest(values)
-
-        self.axes: tuple[np.ndarray, np.ndarray, np.ndarray] = tuple(checked)  # type: ignore
+        checked = _check_axes(axes, uniform=method == "convolution")
+        values, n_nan = _check_values(values, tuple(a.size for a in checked), nan_policy)
+        self.axes: tuple[np.ndarray, np.ndarray, np.ndarray] = checked
         self.method: SurrogateMethod = method
         self.n_objectives: int = values.shape[3]
         self.n_filled: int = n_nan
         self._lower = np.array([a[0] for a in checked])
         self._upper = np.array([a[-1] for a in checked])
         if method == "convolution":
-            self._step = np.array([(a[-1] - a[0]) / (a.size - 1) for a in checked])
-            padded = _pad_extrapolated(values)
-            self._n_cells = np.array(shape) - 1  # intervals per axis
-            self._flat_t = np.ascontiguousarray(padded.reshape(-1, values.shape[3]).T)  # (k, nodes)
-            self._strides = np.array([padded.shape[1] * padded.shape[2], padded.shape[2], 1])
-            offs = np.arange(4)
-            self._block_offsets = (
-                offs[:, None, None] * self._strides[0]
-                + offs[None, :, None] * self._strides[1]
-                + offs[None, None, :]
-            ).ravel()
+            self._init_convolution(values)
         else:
-            coeffs = values
-            knots = []
-            for ax, axis in enumerate(checked):
-                spline = make_interp_spline(axis, coeffs, k=3, axis=ax)
-                coeffs = np.moveaxis(spline.c, 0, ax)
-                knots.append(spline.t)
-            self._spline = NdBSpline(tuple(knots), coeffs, 3)
+            self._init_spline(values)
         for array in checked:
             array.setflags(write=False)
         self._frozen = True
+
+    def _init_convolution(self, values: np.ndarray) -> None:
+        """The padded node table (k, nodes) and the flat offsets of a 4 x 4 x 4 block."""
+        checked = self.axes
+        self._step = np.array([(a[-1] - a[0]) / (a.size - 1) for a in checked])
+        padded = _pad_extrapolated(values)
+        self._n_cells = np.array(values.shape[:3]) - 1  # intervals per axis
+        self._flat_t = np.ascontiguousarray(padded.reshape(-1, values.shape[3]).T)  # (k, nodes)
+        self._strides = np.array([padded.shape[1] * padded.shape[2], padded.shape[2], 1])
+        offs = np.arange(4)
+        self._block_offsets = (
+            offs[:, None, None] * self._strides[0]
+            + offs[None, :, None] * self._strides[1]
+            + offs[None, None, :]
+        ).ravel()
+
+    def _init_spline(self, values: np.ndarray) -> None:
+        """The not-a-knot tensor spline, built one axis at a time."""
+        coeffs = values
+        knots = []
+        for ax, axis in enumerate(self.axes):
+            spline = make_interp_spline(axis, coeffs, k=3, axis=ax)
+            coeffs = np.moveaxis(spline.c, 0, ax)
+            knots.append(spline.t)
+        self._spline = NdBSpline(tuple(knots), coeffs, 3)
 
     def __setattr__(self, name: str, value: object) -> None:
         if getattr(self, "_frozen", False):
