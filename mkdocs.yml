@@ -1,0 +1,29 @@
+site_name: snakemj
+site_description: Energy-optimal serpenoid gaits of a planar n-link snake robot, with MuJoCo and an analytic model
+docs_dir: docs
+theme:
+  name: readthedocs
+  # The theme's default web fonts and search index need nothing from the network to build.
+  highlightjs: false
+markdown_extensions:
+  - tables
+  - toc:
+      permalink: false
+# Every link, anchor and nav entry is checked by `mkdocs build --strict` (tests/test_docs.py).
+validation:
+  nav:
+    omitted_files: warn
+    not_found: warn
+    absolute_links: warn
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+nav:
+  - Overview: index.md
+  - The model: model.md
+  - Measurement: measurement.md
+  - Validation: validation.md
+  - Reproducing the report: reproduction.md
+  - Performance: performance.md

@@ -1,0 +1,229 @@
+"""The README and the docs site: they build, their links resolve, their numbers are current.
+
+* ``mkdocs build --strict`` fails on a broken link, a missing anchor or a page left out of
+  the nav, so building the site into a temporary folder checks every link of ``docs/``.
+* The README's results table is generated from the committed reproduction's
+  ``renders/paper/summary.json``; when the reproduction changes, the test fails with the
+  fresh table, and ``python tests/test_docs.py --write`` puts it in place.
+* Paths and dotted names that README and docs cite must exist, so a file moved or renamed
+  elsewhere shows up here rather than as a dead reference.
+
+Run as a script, ``python tests/test_docs.py`` prints the results table and ``--write``
+replaces the README's copy.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = ROOT / "docs"
+SUMMARY = ROOT / "renders" / "paper" / "summary.json"
+TABLE_START = "<!-- results-table:"
+TABLE_END = "<!-- /results-table -->"
+CASES = ("sliding", "rolling")
+
+
+def _pages() -> list[Path]:
+    return [README, *sorted(DOCS.glob("*.md"))]
+
+
+def test_site_builds_strict(tmp_path: Path) -> None:
+    """Every page, link and anchor of the site resolves (mkdocs' strict mode)."""
+    if importlib.util.find_spec("mkdocs") is None:
+        if os.environ.get("CI"):  # CI installs the test extra: a missing mkdocs is a defect
+            pytest.fail("mkdocs is not installed on CI (it belongs to the test extra)")
+        pytest.skip("mkdocs is not installed: pip install 'mkdocs>=1.6' to build the docs")
+    result = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict",
+         "--config-file", str(ROOT / "mkdocs.yml"), "--site-dir", str(tmp_path / "site")],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )
+    assert result.returncode == 0, result.stderr + result.stdout
+    for page in sorted(DOCS.glob("*.md")):
+        built = tmp_path / "site" / ("index.html" if page.stem == "index" else page.stem)
+        assert built.exists(), f"{page.name} was not built"
+
+
+def test_readme_test_command_is_the_ci_command() -> None:
+    """The README's test command is, character for character, the one .ci/run runs."""
+    ci = (ROOT / ".ci" / "run").read_text()
+    commands = [ln.strip() for ln in ci.splitlines() if "pytest" in ln and not ln.startswith("#")]
+    assert len(commands) == 1, f".ci/run should run pytest on one line, found {commands}"
+    assert commands[0] in README.read_text().splitlines()
+
+
+def test_readme_links_resolve() -> None:
+    """Every relative link and image of the README names a file of the repository."""
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", README.read_text())
+    local = [t for t in targets if "://" not in t]
+    assert local, "the README links nothing"
+    missing = [t for t in local if not (ROOT / t).exists()]
+    assert not missing, f"README links to missing files: {missing}"
+
+
+def _cited_paths(text: str) -> set[str]:
+    """Repository paths in backticks (``snakemj/x.py``, ``renders/paper/report.md``)."""
+    found = set()
+    for span in re.findall(r"`([^`\s]+)`", text):
+        span = span.rstrip(".,:;")
+        if re.match(r"(snakemj|scripts|tests|models|renders|docs|\.ci)/", span) and not re.search(
+            r"[<>*{}]|\.\.", span
+        ):
+            found.add(span.split("::")[0])
+    return found
+
+
+def _cited_names(text: str) -> set[str]:
+    """Dotted names of the library in backticks (``snakemj.evaluate.evaluate``)."""
+    return {m for m in re.findall(r"`(snakemj(?:\.[A-Za-z_][A-Za-z0-9_]*)+)`", text)}
+
+
+def _resolves(name: str) -> bool:
+    parts = name.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        try:
+            for attr in parts[cut:]:
+                obj = getattr(obj, attr)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+def test_cited_files_and_names_exist() -> None:
+    """Files and library names the README and docs cite exist under those names."""
+    missing = []
+    for page in _pages():
+        text = page.read_text()
+        missing += [f"{page.name}: {p}" for p in sorted(_cited_paths(text)) if not (ROOT / p).exists()]
+        missing += [f"{page.name}: {n}" for n in sorted(_cited_names(text)) if not _resolves(n)]
+    assert not missing, "cited but missing: " + "; ".join(missing)
+
+
+def test_no_references_outside_the_repository() -> None:
+    """README and docs stand alone: no notes files outside the repository, no issue numbers."""
+    pattern = re.compile(r"NOTES\.md|STYLE\.md|\bissues? #?[0-9]+", re.IGNORECASE)
+    hits = [f"{p.name}: {m.group(0)}" for p in _pages() for m in pattern.finditer(p.read_text())]
+    assert not hits, hits
+
+
+def _g3(x: float) -> str:
+    return f"{x:#.3g}".rstrip(".")
+
+
+def _metrics(m: dict) -> str:
+    return f"{_g3(m['mse'])} / {m['di']:.3f} / {_g3(m['s'])}"
+
+
+def _reported(values: list[float]) -> str:
+    mse, di, s = values
+    return f"{mse:.3g} / {di:.4f} / {s:.3g}"
+
+
+def results_table(summary: dict) -> str:
+    """The README's results table, from a reproduction's ``summary.json``.
+
+    Args:
+        summary: the parsed ``summary.json`` of ``snakemj reproduce``.
+
+    Returns:
+        A Markdown table, one column for each friction case and one for the report's value.
+    """
+    report, cases = summary["report"], summary["cases"]
+
+    def row(label: str, ours, theirs) -> str:
+        cells = [cell for f in CASES for cell in (ours(f, cases[f]), theirs(f))]
+        return "| " + " | ".join([label, *cells]) + " |"
+
+    def spread(c: dict, method: str) -> str:
+        s = c["metrics"][method]["spread"]["mse"]
+        return f"{s['mean']:.3g} +- {s['std']:.2g}"
+
+    def slopes(c: dict) -> str:
+        return " / ".join(f"{v:.3f}" for v in (c["slopes"]["grid"], c["slopes"]["PA"][0], c["slopes"]["AS"][0]))
+
+    def study(c: dict) -> str:
+        return f"{c['study']['pop_size']} x {c['study']['n_gen']}"
+
+    def counts(c: dict) -> str:
+        return f"{c['evaluations']['grid']} / {c['evaluations']['AS_per_seed'][0]}"
+
+    rs, rn = report["study"], report["evaluations"]
+    lines = [
+        "| | sliding | report | rolling | report |",
+        "|---|---|---|---|---|",
+        row("known (grid) front points", lambda f, c: str(c["known_front_points"]), lambda f: "-"),
+        row("Table 1, PA seed 0: MSE (W) / DI / S",
+            lambda f, c: _metrics(c["metrics"]["PA"]["table1"]),
+            lambda f: _reported(report["table1"][f]["PA"])),
+        row("Table 1, AS seed 0: MSE (W) / DI / S",
+            lambda f, c: _metrics(c["metrics"]["AS"]["table1"]),
+            lambda f: _reported(report["table1"][f]["AS"])),
+        row("MSE over seeds (W), PA / AS",
+            lambda f, c: f"{spread(c, 'PA')} / {spread(c, 'AS')}", lambda f: "-"),
+        row("slope d(omega)/d(v_x): grid / PA / AS, seed 0", lambda f, c: slopes(c),
+            lambda f: f"- / {report['slope']['PA'][f]:g} / {report['slope']['AS'][f]:g}"),
+        row("parametrization study stops at", lambda f, c: study(c),
+            lambda f: f"{rs['pop_size']} x {rs['n_gen']}"),
+        row("simulated gaits: grid / AS per seed", lambda f, c: counts(c),
+            lambda f: f"{rn['grid']} / {rn['AS']}"),
+    ]
+    return "\n".join(lines)
+
+
+def _readme_table(text: str) -> tuple[int, int]:
+    """Line span (start, end) of the table between the README's markers."""
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(TABLE_START)) + 1
+    end = lines.index(TABLE_END)
+    return start, end
+
+
+def test_readme_results_table_is_current() -> None:
+    """The README's results table equals the one generated from renders/paper/summary.json."""
+    fresh = results_table(json.loads(SUMMARY.read_text()))
+    lines = README.read_text().splitlines()
+    start, end = _readme_table(README.read_text())
+    assert "\n".join(lines[start:end]) == fresh, (
+        "README's results table is stale; run `python tests/test_docs.py --write`. Fresh table:\n"
+        + fresh
+    )
+
+
+def test_results_table_reads_each_case() -> None:
+    """The generator puts each case's own numbers in its column (a swapped case would show)."""
+    summary = json.loads(SUMMARY.read_text())
+    table = results_table(summary).splitlines()
+    points = table[2].split(" | ")
+    assert points[1] == str(summary["cases"]["sliding"]["known_front_points"])
+    assert points[3] == str(summary["cases"]["rolling"]["known_front_points"])
+
+
+def _write_readme_table() -> None:
+    text = README.read_text()
+    lines = text.splitlines()
+    start, end = _readme_table(text)
+    fresh = results_table(json.loads(SUMMARY.read_text())).splitlines()
+    README.write_text("\n".join(lines[:start] + fresh + lines[end:]) + "\n")
+
+
+if __name__ == "__main__":
+    if "--write" in sys.argv[1:]:
+        _write_readme_table()
+    else:
+        print(results_table(json.loads(SUMMARY.read_text())))
