@@ -108,7 +108,7 @@ def live_gait(G: np.ndarray, robot, controller, *, ground: str):
     import mujoco
 
     from snakemj import integrate, mujoco_backend
-    from snakemj.gait import joint_reference
+    from snakemj.gait import reference_slopes
 
     G = np.asarray(G, dtype=float)[None, :]
     base = mujoco_backend.compiled_model(robot, ground, controller, "RK4")
@@ -119,14 +119,13 @@ def live_gait(G: np.ndarray, robot, controller, *, ground: str):
     mujoco.mj_setState(model, data, state0, mujoco_backend.STATE_SPEC)
     mujoco.mj_forward(model, data)
     lay = mujoco_backend.Layout(model, robot.n_links)
+    count = [0]  # steps taken: the reference is exact at t_k = k dt
 
     def step() -> None:
-        dt = model.opt.timestep
-        t = np.array([[data.time, data.time + dt]])
-        phi_r, phi_r_dot, _ = joint_reference(G, t, robot.n_links)
-        data.ctrl[:] = 0.0
-        data.ctrl[lay.kp_ctrl] = (phi_r[0, 1] - phi_r[0, 0]) / dt
-        data.ctrl[lay.kd_ctrl] = (phi_r_dot[0, 1] - phi_r_dot[0, 0]) / dt
+        _, slope, slope_dot = reference_slopes(G, model.opt.timestep, first=count[0], steps=1,
+                                               n_links=robot.n_links)
+        data.ctrl[:] = lay.controls(slope[0, 0], slope_dot[0, 0])
         mujoco.mj_step(model, data)
+        count[0] += 1
 
     return model, data, step
