@@ -77,7 +77,7 @@ def _cited_paths(text: str) -> set[str]:
     found = set()
     for span in re.findall(r"`([^`\s]+)`", text):
         span = span.rstrip(".,:;")
-        if re.match(r"(snakemj|scripts|tests|models|renders|docs|\.ci)/", span) and not re.search(
+        if re.match(r"(snakemj|scripts|tests|examples|models|renders|docs|\.ci)/", span) and not re.search(
             r"[<>*{}]|\.\.", span
         ):
             found.add(span.split("::")[0])
