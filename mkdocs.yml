@@ -3,7 +3,8 @@ site_description: Energy-optimal serpenoid gaits of a planar n-link snake robot,
 docs_dir: docs
 theme:
   name: readthedocs
-  # The theme's default web fonts and search index need nothing from the network to build.
+  # highlight.js would be fetched from a CDN when a page is viewed; plain code blocks keep
+  # the built site readable offline.
   highlightjs: false
 markdown_extensions:
   - tables
