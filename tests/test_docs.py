@@ -19,6 +19,7 @@ import importlib.util
 import json
 import os
 import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -70,6 +71,36 @@ def test_readme_links_resolve() -> None:
     assert local, "the README links nothing"
     missing = [t for t in local if not (ROOT / t).exists()]
     assert not missing, f"README links to missing files: {missing}"
+
+
+def _code_blocks(text: str, language: str) -> list[str]:
+    return re.findall(rf"```{language}\n(.*?)```", text, flags=re.DOTALL)
+
+
+def test_readme_commands_parse_with_the_current_command_line() -> None:
+    """Every ``snakemj ...`` line of the README's shell blocks is accepted by the parser."""
+    from snakemj.cli import build_parser
+
+    lines = [ln.split("#")[0].strip() for block in _code_blocks(README.read_text(), "bash")
+             for ln in block.splitlines()]
+    commands = [shlex.split(ln)[1:] for ln in lines if ln.startswith("snakemj ")]
+    assert len(commands) >= 4, "the README shows the everyday commands"
+    for argv in commands:
+        try:
+            build_parser().parse_args(argv)
+        except SystemExit as exc:  # argparse reports a bad option by exiting with status 2
+            pytest.fail(f"README command rejected by the parser: snakemj {' '.join(argv)} ({exc})")
+
+
+def test_readme_python_snippet_runs_and_scores_its_gaits() -> None:
+    """The README's Python example runs as printed and scores both of its gaits."""
+    (snippet,) = _code_blocks(README.read_text(), "python")
+    scope: dict = {}
+    exec(compile(snippet, "README.md", "exec"), scope)  # noqa: S102 - the README's own code
+    out = scope["out"]
+    assert list(out.status) == ["ok", "ok"]
+    assert all(p > 0 for p in out.power) and all(v > 0 for v in out.speed)
+    assert out.record(0)["power"] == out.power[0]
 
 
 def _cited_paths(text: str) -> set[str]:
