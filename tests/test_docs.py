@@ -7,6 +7,8 @@
   fresh table, and ``python tests/test_docs.py --write`` puts it in place.
 * Paths and dotted names that README and docs cite must exist, so a file moved or renamed
   elsewhere shows up here rather than as a dead reference.
+* The README's commands parse with the current command line, its Python example runs, and its
+  test command is the one ``.ci/run`` runs.
 
 Run as a script, ``python tests/test_docs.py`` prints the results table and ``--write``
 replaces the README's copy.
