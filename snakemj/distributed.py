@@ -38,7 +38,7 @@ import numpy as np
 from snakemj.evaluate import Evaluation, Progress, check_backend, evaluate
 from snakemj.gait import as_gait_array
 from snakemj.mjcf_model import check_ground
-from snakemj.params import Gait, ParameterError, Robot
+from snakemj.params import Gait, ParameterError, Robot, require_int
 
 SCHEDULER_ENV = "SNAKEMJ_SCHEDULER"
 PROTOCOLS: tuple[str, ...] = ("tcp", "tls")
@@ -166,45 +166,61 @@ def evaluate_distributed(
     if address is None:
         raise ParameterError(f"scheduler must be an address tcp://HOST:PORT, got {scheduler!r}")
     _check_options(evaluate_options)
-    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise ParameterError(f"chunk must be an integer >= 1, got {chunk!r}")
-    if isinstance(retries, bool) or not isinstance(retries, (int, np.integer)) or retries < 0:
-        raise ParameterError(f"retries must be an integer >= 0, got {retries!r}")
+    chunk = require_int("chunk", chunk, minimum=1)
+    retries = require_int("retries", retries, minimum=0)
     if not connect_timeout > 0:
         raise ParameterError(f"connect_timeout must be > 0 s, got {connect_timeout!r}")
     if len(G) == 0:
         return evaluate(G, robot, nthread=1, **evaluate_options)
-
-    # Imported here so that a purely local run never pays for importing Dask.
-    from distributed import Client, as_completed
-
-    try:
-        client = Client(address, timeout=connect_timeout, set_as_default=False)
-    except (OSError, TimeoutError) as exc:
-        raise ParameterError(
-            f"cannot reach the Dask scheduler at {address} within {connect_timeout:g} s ({exc}); "
-            f"start one with `dask scheduler` or unset {SCHEDULER_ENV} to run locally"
-        ) from None
-    chunks = chunk_indices(G, int(chunk))
-    with client:
-        # Pure tasks: identical chunks share one key and are computed once.
-        unique: dict[Any, Any] = {}
-        where: dict[Any, list[int]] = {}
-        for j, idx in enumerate(chunks):
-            future = client.submit(evaluate, G[idx], robot, nthread=1, batch_size=int(chunk),
-                                   **evaluate_options, pure=True, retries=int(retries))
-            unique.setdefault(future.key, future)
-            where.setdefault(future.key, []).append(j)
-        parts: list[Evaluation] = [None] * len(chunks)  # type: ignore[list-item]
-        for future, result in as_completed(list(unique.values()), with_results=True,
-                                           loop=client.loop):
-            for j in where[future.key]:
-                parts[j] = result
-                if progress is not None:
-                    progress(len(chunks[j]))
+    chunks = chunk_indices(G, chunk)
+    with _connect(address, connect_timeout) as client:
+        parts = _run_chunks(client, G, chunks, robot, chunk=chunk, retries=retries,
+                            progress=progress, evaluate_options=evaluate_options)
     inverse = np.empty(len(G), dtype=np.int64)
     inverse[np.concatenate(chunks)] = np.arange(len(G))
     return Evaluation.concatenate(parts).take(inverse)
+
+
+def _connect(address: str, timeout: float) -> Any:
+    """A Dask client of the scheduler at ``address``.
+
+    Raises:
+        ParameterError: if the scheduler cannot be reached within ``timeout`` s.
+    """
+    # Imported here so that a purely local run never pays for importing Dask.
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise ParameterError(
+            f"cannot reach the Dask scheduler at {address} within {timeout:g} s ({exc}); "
+            f"start one with `dask scheduler` or unset {SCHEDULER_ENV} to run locally"
+        ) from None
+
+
+def _run_chunks(client: Any, G: np.ndarray, chunks: list[np.ndarray], robot: Robot, *,
+                chunk: int, retries: int, progress: Progress | None,
+                evaluate_options: Mapping[str, Any]) -> list[Evaluation]:
+    """One task per chunk; returns the chunks' evaluations in the order of ``chunks``."""
+    from distributed import as_completed
+
+    # Pure tasks: identical chunks share one key and are computed once.
+    unique: dict[Any, Any] = {}
+    where: dict[Any, list[int]] = {}
+    for j, idx in enumerate(chunks):
+        future = client.submit(evaluate, G[idx], robot, nthread=1, batch_size=chunk,
+                               **evaluate_options, pure=True, retries=retries)
+        unique.setdefault(future.key, future)
+        where.setdefault(future.key, []).append(j)
+    parts: list[Evaluation] = [None] * len(chunks)  # type: ignore[list-item]
+    for future, result in as_completed(list(unique.values()), with_results=True,
+                                       loop=client.loop):
+        for j in where[future.key]:
+            parts[j] = result
+            if progress is not None:
+                progress(len(chunks[j]))
+    return parts
 
 
 def _check_options(options: Mapping[str, Any]) -> None:

@@ -276,46 +276,15 @@ class CycleMeter:
             ``steady`` bool, ``cycles`` (measured
             whole cycles, float), ``failed`` bool.
         """
-        B = self.settle.shape[0]
-        rows = np.arange(B)
-        n_half = self.half
-        T = 2 * n_half * self.dt
-        nan = np.full(B, np.nan)
+        rows = np.arange(self.settle.shape[0])
+        T = 2 * self.half * self.dt
         if self.window == "half":
-            h1 = np.maximum(self.halves_done - 1, 0)
-            power = self.power[rows, h1] / n_half
-            dissipated = self.dissipated[rows, h1] / n_half
-            axis = self._axis(rows, h1)
-            along = self._along(rows, h1)
-            disp = 2.0 * along[:, None] * axis  # the cycle's, by the mirror symmetry
-            # The cycle's circular mean heading is the axis, or its opposite where the
-            # heading swings more than 90 deg off it (sum of cos(psi - a) < 0).
-            facing = (axis[:, 0] * self.heading_cos[rows, h1]
-                      + axis[:, 1] * self.heading_sin[rows, h1])
-            speed = np.where(facing >= 0, 2.0, -2.0) * along / T
-            lateral = heading_rate = drift = nan
+            power, dissipated, disp, motion = self._last_half(rows, T)
             enough = 1
         else:
-            h1 = np.maximum(self.halves_done - 1, 1)
-            h0 = h1 - 1
-            power = (self.power[rows, h0] + self.power[rows, h1]) / (2 * n_half)
-            dissipated = (self.dissipated[rows, h0] + self.dissipated[rows, h1]) / (2 * n_half)
-            disp = self.com[rows, h1 + 1] - self.com[rows, h0]
-            # Mean body heading: circular mean of the mean link angle over the cycle. On a
-            # mirror-symmetric orbit it lies along the mirror axis, the axis of travel; the
-            # heading at one instant can be far off it (a curled body at small beta).
-            hx = self.heading_cos[rows, h0] + self.heading_cos[rows, h1]
-            hy = self.heading_sin[rows, h0] + self.heading_sin[rows, h1]
-            norm = np.maximum(np.hypot(hx, hy), 1e-300)
-            axis = np.stack([hx / norm, hy / norm], axis=1)
-            along = (disp * axis).sum(1)
-            across = axis[:, 0] * disp[:, 1] - axis[:, 1] * disp[:, 0]
-            dist = np.hypot(disp[:, 0], disp[:, 1])
-            speed = np.where(along >= 0, dist, -dist) / T
-            lateral = across / T
-            heading_rate = (self.heading[rows, h1 + 1] - self.heading[rows, h0]) / T
-            drift = np.arctan2(across, along)
+            power, dissipated, disp, motion = self._last_cycle(rows, T)
             enough = 2
+        speed, lateral, heading_rate, drift = motion
         failed = self.failed | (self.halves_done < enough)
         out = {
             "power": power,
@@ -337,3 +306,54 @@ class CycleMeter:
                     "heading_rate", "drift_angle"):
             out[key] = np.where(failed, np.nan, out[key])
         return out
+
+    def _last_half(self, rows: np.ndarray, T: np.ndarray) -> tuple:
+        """Means over the last measured half of each gait (the ``half`` window).
+
+        Returns:
+            power W (B,), dissipated W (B,), the cycle's displacement (B, 2) m, and
+            (speed m/s, then NaN lateral speed, heading rate and drift angle: not
+            measured on the mirror-symmetric orbit).
+        """
+        n_half = self.half
+        nan = np.full(rows.size, np.nan)
+        h1 = np.maximum(self.halves_done - 1, 0)
+        power = self.power[rows, h1] / n_half
+        dissipated = self.dissipated[rows, h1] / n_half
+        axis = self._axis(rows, h1)
+        along = self._along(rows, h1)
+        disp = 2.0 * along[:, None] * axis  # the cycle's, by the mirror symmetry
+        # The cycle's circular mean heading is the axis, or its opposite where the
+        # heading swings more than 90 deg off it (sum of cos(psi - a) < 0).
+        facing = (axis[:, 0] * self.heading_cos[rows, h1]
+                  + axis[:, 1] * self.heading_sin[rows, h1])
+        speed = np.where(facing >= 0, 2.0, -2.0) * along / T
+        return power, dissipated, disp, (speed, nan, nan, nan)
+
+    def _last_cycle(self, rows: np.ndarray, T: np.ndarray) -> tuple:
+        """Means over the last two measured halves of each gait (the ``cycle`` window).
+
+        Returns:
+            power W (B,), dissipated W (B,), displacement (B, 2) m, and (speed m/s,
+            lateral speed m/s, heading rate rad/s, drift angle rad), each (B,).
+        """
+        n_half = self.half
+        h1 = np.maximum(self.halves_done - 1, 1)
+        h0 = h1 - 1
+        power = (self.power[rows, h0] + self.power[rows, h1]) / (2 * n_half)
+        dissipated = (self.dissipated[rows, h0] + self.dissipated[rows, h1]) / (2 * n_half)
+        disp = self.com[rows, h1 + 1] - self.com[rows, h0]
+        # Mean body heading: circular mean of the mean link angle over the cycle. On a
+        # mirror-symmetric orbit it lies along the mirror axis, the axis of travel; the
+        # heading at one instant can be far off it (a curled body at small beta).
+        hx = self.heading_cos[rows, h0] + self.heading_cos[rows, h1]
+        hy = self.heading_sin[rows, h0] + self.heading_sin[rows, h1]
+        norm = np.maximum(np.hypot(hx, hy), 1e-300)
+        axis = np.stack([hx / norm, hy / norm], axis=1)
+        along = (disp * axis).sum(1)
+        across = axis[:, 0] * disp[:, 1] - axis[:, 1] * disp[:, 0]
+        dist = np.hypot(disp[:, 0], disp[:, 1])
+        speed = np.where(along >= 0, dist, -dist) / T
+        heading_rate = (self.heading[rows, h1 + 1] - self.heading[rows, h0]) / T
+        return power, dissipated, disp, (speed, across / T, heading_rate,
+                                         np.arctan2(across, along))

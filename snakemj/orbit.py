@@ -323,24 +323,12 @@ def periodic_orbit(
         if not group.size:
             continue
         used[group] = M_group
-        g, T = gaits[group], period[group]
-        ref = shape = joint_reference(g, t_s[ok], n)
-        x, torque = xi0[group], None
-        for p in range(passes + 1):
-            if p:  # the shape the PD loop actually follows, for the torque the last one needed
-                e = joint_lag(torque, g[:, 2], controller)
-                shape = tuple(r - d for r, d in zip(ref, e))
-                A_s, b_s = coefficients(g, robot, t_s[ok], shape)
-                s0 = -apply(ch.T, shape[0][:, 0]).mean(axis=1)
-                lag[group], lag_rate[group] = e[0][:, 0], e[1][:, 0]
-            else:
-                s0 = start[group]
-            # A pass that only feeds the next one its torques needs no tight closure.
-            x, res, theta_s, w_s, xi_s = _solve(g, T, A_s, b_s, x, M_group, max_dt, min_steps,
-                                                tol if p == passes else max(tol, LAG_PASS_TOL),
-                                                iterations)
-            measured, torque = _measure(g, robot, T, theta_s + s0[:, None],
-                                        _rotate(w_s, s0[:, None]), xi_s, M_group, shape)
+        x, res, s0, measured, lags = _orbit_group(
+            gaits[group], period[group], t_s[ok], A_s, b_s, xi0[group], start[group], robot,
+            controller=controller, passes=passes, samples=M_group, max_dt=max_dt,
+            min_steps=min_steps, tol=tol, iterations=iterations)
+        if lags is not None:
+            lag[group], lag_rate[group] = lags
         xi0[group], residual[group] = x, res
         start[group] = s0
         for key, value in measured.items():
@@ -348,6 +336,57 @@ def periodic_orbit(
     z0 = _reduced_state(start, np.zeros((B, 2)), xi0)
     return {"z0": z0, "lag": lag, "lag_rate": lag_rate, "residual": residual, "samples": used,
             **results}
+
+
+def _orbit_group(
+    g: np.ndarray,
+    T: np.ndarray,
+    t_s: np.ndarray,
+    A_s: np.ndarray,
+    b_s: np.ndarray,
+    x: np.ndarray,
+    start: np.ndarray,
+    robot: Robot,
+    *,
+    controller: Controller | None,
+    passes: int,
+    samples: int,
+    max_dt: float,
+    min_steps: int,
+    tol: float,
+    iterations: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict, tuple[np.ndarray, np.ndarray] | None]:
+    """The orbits of a group of G gaits sampled ``samples`` times per cycle, lag passes included.
+
+    Args:
+        g: (G, 3) gaits. T: (G,) periods, s. t_s: (G, M) sample times, s.
+        A_s, b_s: the reference shape's coefficients at t_s (see :func:`coefficients`).
+        x: (G, 3) first guess of xi(0). start: (G,) rad, rotation that zeroes the mean
+            link angle of the reference at t = 0.
+        passes: lag passes after the first solve (0 without a controller).
+
+    Returns:
+        xi(0) (G, 3), residual (G,), the rotation used (G,), the measurements on the
+        orbit, and the lag e and e' (each (G, n-1)) at t = 0 of the last pass (None
+        without passes).
+    """
+    ch = chain_matrices(robot)
+    ref = shape = joint_reference(g, t_s, robot.n_links)
+    torque, lags, s0 = None, None, start
+    for p in range(passes + 1):
+        if p:  # the shape the PD loop actually follows, for the torque the last one needed
+            e = joint_lag(torque, g[:, 2], controller)
+            shape = tuple(r - d for r, d in zip(ref, e))
+            A_s, b_s = coefficients(g, robot, t_s, shape)
+            s0 = -apply(ch.T, shape[0][:, 0]).mean(axis=1)
+            lags = (e[0][:, 0], e[1][:, 0])
+        # A pass that only feeds the next one its torques needs no tight closure.
+        x, res, theta_s, w_s, xi_s = _solve(g, T, A_s, b_s, x, samples, max_dt, min_steps,
+                                            tol if p == passes else max(tol, LAG_PASS_TOL),
+                                            iterations)
+        measured, torque = _measure(g, robot, T, theta_s + s0[:, None],
+                                    _rotate(w_s, s0[:, None]), xi_s, samples, shape)
+    return x, res, s0, measured, lags
 
 
 def _measure(gaits, robot, period, theta, w, xi, samples, shape):
