@@ -2,7 +2,9 @@ import numpy as np
 import pytest
 
 from snakemj.analytic import chain_matrices
-from snakemj.gait import as_gait_array, centred_positions, joint_reference, link_angles
+from snakemj.gait import (
+    as_gait_array, centred_positions, joint_reference, link_angles, reference_slopes,
+)
 from snakemj.params import Gait, ParameterError, Robot
 
 
@@ -18,6 +20,28 @@ def test_reference_matches_eq_20_and_its_derivatives():
     np.testing.assert_allclose(phi_dot, fd, rtol=1e-7, atol=1e-9)
     fd2 = (joint_reference(G, t + h, 5)[1] - joint_reference(G, t - h, 5)[1]) / (2 * h)
     np.testing.assert_allclose(phi_ddot, fd2, rtol=1e-6, atol=1e-7)
+
+
+def test_reference_slopes_integrate_back_to_the_reference():
+    """An integrator fed the slopes from phi_r(t_first) lands on phi_r at every step."""
+    G = np.array([[0.4, 1.1, 2.5], [0.2, -0.5, 0.7]])
+    dt = np.array([1e-3, 2.5e-3])
+    phi_r, slope, slope_dot = reference_slopes(G, dt, first=-1, steps=40, n_links=5)
+    assert phi_r.shape == (2, 41, 4) and slope.shape == slope_dot.shape == (2, 40, 4)
+    t = (np.arange(-1, 40))[None, :] * dt[:, None]
+    ref, ref_dot, _ = joint_reference(G, t, 5)
+    np.testing.assert_array_equal(phi_r, ref)
+    rebuilt = ref[:, :1] + np.cumsum(slope * dt[:, None, None], axis=1)
+    np.testing.assert_allclose(rebuilt, ref[:, 1:], atol=1e-14)
+    rebuilt_dot = ref_dot[:, :1] + np.cumsum(slope_dot * dt[:, None, None], axis=1)
+    np.testing.assert_allclose(rebuilt_dot, ref_dot[:, 1:], atol=1e-13)
+    # The slope over a short step approaches the derivative at its midpoint.
+    mid_dot = joint_reference(G, t[:, :-1] + 0.5 * dt[:, None], 5)[1]
+    np.testing.assert_allclose(slope, mid_dot, atol=1e-5 * np.abs(mid_dot).max())
+    # A scalar step is the same as that step for every gait.
+    one = reference_slopes(G[:1], 1e-3, first=-1, steps=40, n_links=5)
+    for a, b in zip(one, (phi_r[:1], slope[:1], slope_dot[:1])):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("n", [3, 6, 10])

@@ -249,7 +249,7 @@ def test_viscous_trajectories_match_analytic_link_angles_and_com(friction):
 
     from snakemj import integrate, mujoco_backend
     from snakemj.analytic import closed_loop_rhs, rk4_step, split_state
-    from snakemj.gait import joint_reference
+    from snakemj.gait import reference_slopes
     from snakemj.params import Controller
 
     robot, controller, dt, steps = Robot(friction=friction), Controller(), 1e-3, 2000
@@ -260,11 +260,8 @@ def test_viscous_trajectories_match_analytic_link_angles_and_com(friction):
     model.opt.timestep = dt
     lay = mujoco_backend.Layout(model, robot.n_links)
     state = mujoco_backend.initial_mujoco_state(model, y, G, robot)
-    t = np.arange(steps + 1)[None, :] * dt
-    phi_r, phi_r_dot, _ = joint_reference(G, t, robot.n_links)
-    ctrl = np.zeros((1, steps, model.nu))
-    ctrl[:, :, lay.kp_ctrl] = np.diff(phi_r, axis=1) / dt
-    ctrl[:, :, lay.kd_ctrl] = np.diff(phi_r_dot, axis=1) / dt
+    _, slope, slope_dot = reference_slopes(G, dt, first=0, steps=steps, n_links=robot.n_links)
+    ctrl = lay.controls(slope, slope_dot)
     _, sd = rollout.rollout(model, mujoco.MjData(model), state, ctrl)
     theta_mj = sd[0, :, lay.yaw][:, None] + np.concatenate(
         [np.zeros((steps, 1)), np.cumsum(sd[0][:, lay.phi], axis=1)], axis=1)

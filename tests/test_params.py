@@ -3,7 +3,11 @@ import math
 
 import pytest
 
-from snakemj.params import Controller, Gait, ParameterError, Robot, SearchSpace, Simulation
+import numpy as np
+
+from snakemj.params import (
+    Controller, Gait, ParameterError, Robot, SearchSpace, Simulation, require_int,
+)
 
 
 def test_robot_defaults_are_the_report_values():
@@ -30,6 +34,19 @@ def test_robot_defaults_are_the_report_values():
 def test_robot_rejects_bad_values(kwargs, message):
     with pytest.raises(ParameterError, match=message):
         Robot(**kwargs)
+
+
+def test_require_int_accepts_integers_in_range_only():
+    assert require_int("k", np.int64(3), minimum=1) == 3
+    assert type(require_int("k", np.int64(3), minimum=1)) is int
+    assert require_int("k", 64, minimum=1, maximum=64) == 64
+    for value, message in ((True, "k must be an integer, got True"),
+                           (2.0, "k must be an integer, got 2.0"),
+                           ("3", "k must be an integer"),
+                           (0, "k must be >= 1, got 0"),
+                           (65, "k must be 1-64, got 65")):
+        with pytest.raises(ParameterError, match=message):
+            require_int("k", value, minimum=1, maximum=None if value == 0 else 64)
 
 
 def test_gait_from_degrees_and_period():
