@@ -200,3 +200,34 @@ def test_scheduler_without_dask_names_the_extra(monkeypatch, capsys):
                  "--scheduler", "tcp://127.0.0.1:8786"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == 'snakemj: error: --scheduler needs distributed: pip install "snakemj[dask]"'
+
+
+def test_reproduce_full_disk_says_the_stages_are_cached(tmp_path, monkeypatch, capsys):
+    import snakemj.report_writer
+    import snakemj.reproduce
+
+    monkeypatch.setattr(snakemj.reproduce, "reproduce", lambda *a, **k: object())
+
+    def full_disk(result, out):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(out / "fronts" / "x.csv"))
+
+    monkeypatch.setattr(snakemj.report_writer, "write_report", full_disk)
+    assert main(["reproduce", "--quick", "--out", str(tmp_path), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "No space left on device" in err
+    assert f"kept in {tmp_path / 'cache'}" in err and "run the same command again" in err
+
+
+def test_reproduce_refuses_an_output_folder_that_is_a_file(tmp_path, capsys):
+    (tmp_path / "f").write_text("")
+    assert main(["reproduce", "--quick", "--out", str(tmp_path / "f" / "out")]) == 2
+    assert "is not a folder" in capsys.readouterr().err
+
+
+def test_render_checks_every_output_path_before_simulating(tmp_path, capsys):
+    out = tmp_path / "no" / "x.gif"
+    assert main(["render", "--alpha", "30", "--beta", "60", "--omega", "2", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"the folder {out.parent} does not exist")
+    assert main(["render", "--alpha", "30", "--beta", "60", "--omega", "2",
+                 "--out", str(tmp_path / "x.gif"), "--strip", str(tmp_path / "no" / "s.png")]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -158,3 +158,33 @@ def test_mujoco_grid_chunks_match_one_batch(tmp_path) -> None:
     front = known_front(data)
     assert np.all(front.power > 0) and np.all(np.isfinite(front.speed))
     assert data.metadata["settings"]["ground"] == "contact"
+
+
+def _report_grid_settings() -> dict:
+    from snakemj.params import Controller
+
+    return grid_module.settings_dict(GridSpec(), Robot(), backend="mujoco", ground="contact",
+                                     controller=Controller(), sim=Simulation())
+
+
+def test_compiled_kernel_keeps_the_stored_key(monkeypatch) -> None:
+    """Results of the compiled kernel keep their key; the numpy kernel's differ in the last bits.
+
+    9114789e2569 is the key of the report's sliding grid (MuJoCo, contact ground, default
+    robot, controller and simulation) under which the stored reproductions were computed
+    with the compiled kernel; any change of the settings dict would orphan them.
+    """
+    monkeypatch.setattr(grid_module.native, "kernel_form", lambda: "compiled")
+    compiled = _report_grid_settings()
+    assert "kernel" not in compiled
+    assert grid_module.settings_key(compiled) == "9114789e2569"
+    monkeypatch.setattr(grid_module.native, "kernel_form", lambda: "numpy")
+    numpy_form = _report_grid_settings()
+    assert numpy_form == {**compiled, "kernel": "numpy"}
+    assert grid_module.settings_key(numpy_form) != "9114789e2569"
+
+
+def test_grid_metadata_records_the_kernel_form(tmp_path) -> None:
+    data = compute_grid(TINY, cache_dir=tmp_path, backend="kinematic")
+    meta = json.loads(data.path.with_suffix(".json").read_text())
+    assert meta["kernel"] == grid_module.native.kernel_form()

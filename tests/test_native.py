@@ -90,3 +90,14 @@ def test_an_unwritable_cache_falls_back_to_a_private_temporary_folder(tmp_path, 
     lib.parent.chmod(0o777)
     with pytest.raises(native.NativeUnavailable, match="not ours alone"):
         native.build()
+
+
+def test_kernel_form_says_which_kernel_runs(monkeypatch):
+    assert native.kernel_form() == ("compiled" if native.available() else "numpy")
+    monkeypatch.setenv("SNAKEMJ_NATIVE", "0")
+    native._library.cache_clear()
+    try:
+        assert native.kernel_form() == "numpy"
+    finally:
+        monkeypatch.delenv("SNAKEMJ_NATIVE")
+        native._library.cache_clear()

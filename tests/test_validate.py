@@ -31,3 +31,23 @@ def test_validate_command_over_the_whole_bounds(capsys):
     viscous = float(lines[0].split("power ")[1].split(",")[0])
     contact = float(lines[1].split("power ")[1].split(",")[0])
     assert viscous < 1e-4 and contact < 1e-2
+
+
+def test_validate_json_is_strict(monkeypatch, capsys):
+    """A value that is undefined (NaN) prints as null, and the output parses as strict JSON."""
+    import dataclasses
+    import json
+
+    import snakemj.validate as validate
+
+    real = validate.cross_validation
+
+    def one_gait(robot, **options):
+        rows = real(robot, gaits_deg=((30.0, 60.0, 3.0),), sim=FAST, **options)
+        return [dataclasses.replace(rows[0], balance=float("nan"))] + rows[1:]
+
+    monkeypatch.setattr(validate, "cross_validation", one_gait)
+    assert main(["validate", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
+    assert rows[0]["balance"] is None and rows[1]["balance"] < 5e-4
+    assert set(rows[0]["power"]) == set(LABELS)

@@ -1,0 +1,79 @@
+"""The package as a user installs it: no import-time side effects, package data, metadata."""
+
+import json
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import mujoco
+import pytest
+
+import snakemj
+from snakemj import gl
+from snakemj.mjcf_model import BASE_XML, MODELS_DIR
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_PROBE = """
+import json, os, sys
+before = dict(os.environ)
+import snakemj, snakemj.mjcf_model, snakemj.evaluate, snakemj.cli, snakemj.render
+print(json.dumps({"same": dict(os.environ) == before, "gl": os.environ.get("MUJOCO_GL")}))
+"""
+
+
+@pytest.mark.parametrize("mujoco_gl", [None, "egl"])
+def test_import_leaves_the_environment_alone(mujoco_gl):
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    if mujoco_gl:
+        env["MUJOCO_GL"] = mujoco_gl
+    proc = subprocess.run([sys.executable, "-W", "error::UserWarning", "-c", _PROBE], env=env,
+                          capture_output=True, text=True, check=True)
+    out = json.loads(proc.stdout)
+    assert out["same"] and out["gl"] == mujoco_gl
+    assert "DISPLAY" not in proc.stderr  # dm_control's GLFW probe is held off
+
+
+def test_models_are_package_data():
+    assert MODELS_DIR.parent == Path(snakemj.__file__).parent
+    assert BASE_XML.is_file()
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "models/*.xml" in config["tool"]["setuptools"]["package-data"]["snakemj"]
+
+
+@pytest.mark.parametrize("path", sorted(MODELS_DIR.glob("snake6_*.xml")), ids=lambda p: p.stem)
+def test_committed_models_hold_the_bent_keyframe(path):
+    """The exported files show a bent snake whose PD loop holds the pose (not a stick)."""
+    model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("bent").id)
+    phi0 = data.qpos[3:].copy()
+    assert abs(phi0).max() > 0.4
+    for _ in range(250):
+        mujoco.mj_step(model, data)
+    assert abs(data.qpos[3:] - phi0).max() < 1e-3
+    assert all(w.number == 0 for w in data.warning)
+
+
+def test_declared_dependencies_cover_the_imports():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    declared = " ".join(config["project"]["dependencies"]).lower()
+    for name in ("mujoco", "dm-control", "numpy", "scipy", "pymoo", "imageio", "pillow",
+                 "matplotlib", "tqdm"):
+        assert name in declared, name
+    assert "dask" not in declared  # an extra
+    assert config["project"]["optional-dependencies"]["dask"][0].startswith("dask[distributed]")
+    assert any(d.startswith("mkdocs") for d in config["project"]["optional-dependencies"]["test"])
+
+
+def test_macos_probes_cgl_and_mujoco_gl_cgl_is_accepted():
+    tried = []
+    assert gl.choose_backend(environ={}, probe=lambda b: tried.append(b), platform="darwin") == "cgl"
+    assert tried == ["cgl"]
+    assert gl.choose_backend(environ={"MUJOCO_GL": "cgl"}, probe=None) == "cgl"
+
+
+def test_license_is_there():
+    assert "MIT License" in (ROOT / "LICENSE").read_text()
