@@ -4,7 +4,7 @@ State of one gait: ``y = (theta (n), w (2), theta_dot (n), w_dot (2))`` with
 ``theta`` the absolute link angles (rad) and ``w`` the centre of mass (m).
 Arrays carry a leading batch axis B.
 
-Corrections to the report (see ``shared/NOTES.md``):
+Corrections to the report:
 
 * eq. 4's centre-of-mass rows use the total mass ``M = n m`` (eq. 8), not ``m``;
 * joint torques: ``u_j`` does positive work on ``phi_j = theta_{j+1} - theta_j``

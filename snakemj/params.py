@@ -61,6 +61,17 @@ def require_int(name: str, value: object, *, minimum: int, maximum: int | None =
     return int(value)
 
 
+def require_choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
+    """Return ``value`` if it is one of ``allowed``.
+
+    Raises:
+        ParameterError: naming the parameter and listing the allowed values.
+    """
+    if value not in allowed:
+        raise ParameterError(f"{name} must be one of {', '.join(allowed)}, got {value!r}")
+    return value
+
+
 @dataclasses.dataclass(frozen=True)
 class Robot:
     """The planar n-link snake of the report's section 2.
@@ -83,10 +94,7 @@ class Robot:
             object.__setattr__(self, name, _require_positive(name, getattr(self, name)))
         for name in ("c_t", "c_n"):
             object.__setattr__(self, name, _require_non_negative(name, getattr(self, name)))
-        if self.friction not in FRICTION_CASES:
-            raise ParameterError(
-                f"friction must be one of {', '.join(FRICTION_CASES)}, got {self.friction!r}"
-            )
+        require_choice("friction", self.friction, FRICTION_CASES)
 
     @property
     def inertia(self) -> float:
@@ -192,7 +200,8 @@ class Controller:
     """Joint PD controller with reference velocity: u = kp (phi_r - phi) + kd (phi_r' - phi').
 
     The report used a PID "following the reference very closely" without gains;
-    NOTES.md measured these to track within about 0.05 deg up to omega = 5 rad/s.
+    these track within about 0.05 deg up to omega = 5 rad/s, and the power is within
+    0.4 % of the perfect-tracking limit (see ``tests/test_analytic.py``).
     """
 
     kp: float = 1.0e5  # N m/rad
@@ -239,12 +248,8 @@ class Simulation:
         object.__setattr__(self, "steady_rtol", _require_positive("steady_rtol", self.steady_rtol))
         object.__setattr__(self, "power_rtol", _require_non_negative("power_rtol", self.power_rtol))
         object.__setattr__(self, "min_timestep", _require_positive("min_timestep", self.min_timestep))
-        if self.integrator not in INTEGRATORS:
-            raise ParameterError(
-                f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
-            )
-        if self.window not in ("half", "cycle"):
-            raise ParameterError(f"window must be half or cycle, got {self.window!r}")
+        require_choice("integrator", self.integrator, INTEGRATORS)
+        require_choice("window", self.window, ("half", "cycle"))
         least = 0.5 if self.window == "half" else 1.0
         for name in ("min_cycles", "max_cycles"):
             value = _require_positive(name, getattr(self, name))

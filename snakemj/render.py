@@ -37,7 +37,9 @@ from snakemj.evaluate import Evaluation, evaluate
 from snakemj.gait import reference_slopes
 from snakemj.mjcf_model import check_ground
 from snakemj.mujoco_backend import STATE_SPEC
-from snakemj.params import Controller, Gait, ParameterError, Robot, require_int
+from snakemj.params import (
+    Controller, Gait, ParameterError, Robot, require_choice, require_int,
+)
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -149,9 +151,7 @@ def check_view(view: str) -> str:
     Raises:
         ParameterError: listing the allowed views.
     """
-    if view not in VIEWS:
-        raise ParameterError(f"view must be one of {', '.join(VIEWS)}, got {view!r}")
-    return view
+    return require_choice("view", view, VIEWS)
 
 
 def simulate_frames(
@@ -334,7 +334,7 @@ class FrameRenderer:
             self._context = None
 
     def _add_trail(self, trail: np.ndarray) -> None:
-        # Lines, not capsules: a capsule per segment halved the frame rate under llvmpipe.
+        # Lines, not capsules: a capsule per segment halves the frame rate under llvmpipe.
         scene = self._scene
         trail = trail[-MAX_TRAIL - 1:]
         points = np.column_stack([trail, np.full(len(trail), 0.01)])

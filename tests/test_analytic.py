@@ -128,7 +128,7 @@ def test_closed_loop_approaches_perfect_tracking_as_gains_grow():
                        sim=dataclasses.replace(FAST, timestep=1e-3))
         errors.append(abs(out.power[0] / kin.power[0] - 1))
     assert errors[0] > errors[1] > errors[2]
-    assert errors[2] < 4e-3  # NOTES.md: within 0.4 % at kp = 1e5
+    assert errors[2] < 4e-3  # within 0.4 % of perfect tracking at kp = 1e5
 
 
 def test_closed_loop_rhs_power_is_u_dot_phi_dot():
