@@ -31,6 +31,22 @@ EXIT_INTERRUPTED = 130
 COMMANDS: tuple[str, ...] = ("evaluate", "validate", "render", "view", "reproduce")
 
 
+class MissingExtra(ImportError):
+    """An optional dependency is not installed; the message names the extra to install."""
+
+
+def require_extra(module: str, extra: str, feature: str) -> None:
+    """Import ``module`` or raise :class:`MissingExtra` naming ``pip install "snakemj[extra]"``.
+
+    Raises:
+        MissingExtra: if ``module`` cannot be imported.
+    """
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        raise MissingExtra(f"{feature} needs {module}: pip install \"snakemj[{extra}]\"") from None
+
+
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
     """Shows each option's default, except where there is none to show."""
 
@@ -73,22 +89,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(str(exc), EXIT_BAD_INPUT)
     except KeyboardInterrupt:
         return _fail("interrupted", EXIT_INTERRUPTED)
-
-
-class MissingExtra(ImportError):
-    """An optional dependency is not installed; the message names the extra to install."""
-
-
-def require_extra(module: str, extra: str, feature: str) -> None:
-    """Import ``module`` or raise :class:`MissingExtra` naming ``pip install "snakemj[extra]"``.
-
-    Raises:
-        MissingExtra: if ``module`` cannot be imported.
-    """
-    try:
-        importlib.import_module(module)
-    except ImportError:
-        raise MissingExtra(f"{feature} needs {module}: pip install \"snakemj[{extra}]\"") from None
 
 
 def _fail(message: str, status: int) -> int:

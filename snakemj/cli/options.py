@@ -44,11 +44,11 @@ def positive_int(text: str) -> int:
 def add_gait_options(p: argparse.ArgumentParser, *, required: bool) -> None:
     """``--alpha``, ``--beta``, ``--omega`` (deg, deg, rad/s), within the report's bounds."""
     s = _SPACE
-    p.add_argument("--alpha", type=finite_number, required=required,
+    p.add_argument("--alpha", type=finite_number, required=required, metavar="DEG",
                    help=f"amplitude, deg ({s.alpha_deg[0]:g}-{s.alpha_deg[1]:g})")
-    p.add_argument("--beta", type=finite_number, required=required,
+    p.add_argument("--beta", type=finite_number, required=required, metavar="DEG",
                    help=f"phase lag, deg ({s.beta_deg[0]:g}-{s.beta_deg[1]:g})")
-    p.add_argument("--omega", type=finite_number, required=required,
+    p.add_argument("--omega", type=finite_number, required=required, metavar="RAD_S",
                    help=f"frequency, rad/s ({s.omega[0]:g}-{s.omega[1]:g})")
 
 
@@ -76,7 +76,8 @@ def add_robot_options(p: argparse.ArgumentParser, *, friction: bool = True) -> N
     if friction:
         g.add_argument("--friction", choices=FRICTION_CASES, default=_ROBOT.friction,
                        help="sliding (eq. 5 torque) or rolling (wheels, no torque)")
-    g.add_argument("--links", type=int, default=_ROBOT.n_links, help="number of links n, >= 2")
+    g.add_argument("--links", type=int, default=_ROBOT.n_links, metavar="N",
+                   help="number of links n, >= 2")
     g.add_argument("--ct", type=finite_number, default=_ROBOT.c_t,
                    help="tangential friction c_t per link, N s/m, > 0")
     g.add_argument("--cn", type=finite_number, default=_ROBOT.c_n,
