@@ -34,7 +34,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quick", action="store_true",
                    help="coarse 5x5x4 grid (omega 2-5 rad/s), small populations, 1-2 seeds "
-                        "(about 30 s on two cores)")
+                        "(about a minute on two cores, videos included)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT,
                    help="output folder; caches go to OUT/cache")
     p.add_argument("--ground", choices=GROUNDS, default="contact", help="MuJoCo ground model")
