@@ -28,3 +28,4 @@ nav:
   - Validation: validation.md
   - Reproducing the report: reproduction.md
   - Performance: performance.md
+  - Command line: cli.md
