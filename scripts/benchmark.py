@@ -28,7 +28,8 @@ at TIGHT for the others (``--quick`` uses MuJoCo viscous at TIGHT for those; the
 exact viscous MJCF agrees with it to ~1e-7). Every first call (model compilation
 and calibration) is made before timing.
 
-Usage: ``python scripts/benchmark.py [--quick] [--json [PATH]] [--seed S]``.
+Usage: ``python scripts/benchmark.py [--quick] [--seed S] [--out DIR]``; the results go to
+``renders/benchmarks/benchmark.{md,json}`` unless ``--out`` names another folder.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import mujoco
@@ -55,7 +57,7 @@ import scipy
 
 from snakemj import integrate, measure, mujoco_backend, orbit
 from snakemj.evaluate import Evaluation, evaluate
-from snakemj.gait import joint_reference
+from snakemj.gait import reference_slopes
 from snakemj.machine import MachineMeter
 from snakemj.mjcf_model import MODELS_DIR
 from snakemj.params import TIGHT, Controller, Robot, Simulation
@@ -66,6 +68,7 @@ PROBE_DEG = (30.0, 60.0)  # alpha, beta of the probes, deg
 GRID_POINTS = 9000
 IVP_RTOL, IVP_ATOL = 1e-6, 1e-9
 FAST_SPEED = 0.1  # m/s; relative speed errors are quoted only for gaits at least this fast
+BENCHMARKS_DIR = Path(__file__).resolve().parents[1] / "renders" / "benchmarks"
 CHUNK_STEPS = inspect.signature(mujoco_backend.simulate).parameters["chunk_steps"].default
 
 
@@ -237,9 +240,9 @@ def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int, ha
     power, ends = 0.0, {}
     clock = Clock()
     for k in range(steps):
-        phi_r, phi_r_dot, _ = joint_reference(g, np.array([[k * dt, (k + 1) * dt]]), n)
-        data.ctrl[lay.kp_ctrl] = (phi_r[0, 1] - phi_r[0, 0]) / dt
-        data.ctrl[lay.kd_ctrl] = (phi_r_dot[0, 1] - phi_r_dot[0, 0]) / dt
+        # The reference and its slope every step, as a Python controller would.
+        _, slope, slope_dot = reference_slopes(g, dt, first=k, steps=1, n_links=n)
+        data.ctrl[:] = lay.controls(slope[0, 0], slope_dot[0, 0])
         mujoco.mj_step(model, data)
         s = data.sensordata  # consistent with the start of the step (time k dt)
         if k_start <= k < measured_end:
@@ -328,16 +331,14 @@ def instrumented(sw: Stopwatch) -> Iterator[None]:
         (mujoco_backend, "simulate", sw.wrap("backend total", mujoco_backend.simulate)),
         (mujoco_backend, "initial_mujoco_state",
          sw.wrap("initial MuJoCo states", mujoco_backend.initial_mujoco_state)),
-        (mujoco_backend, "joint_reference",
-         sw.wrap("reference + ctrl arrays", mujoco_backend.joint_reference)),
+        (mujoco_backend, "reference_slopes",
+         sw.wrap("reference + ctrl arrays", mujoco_backend.reference_slopes)),
         (mujoco_backend, "_pool", lambda nthread: _CountingPool(real_pool(nthread), sw)),
         (measure.CycleMeter, "add_sums", sw.wrap("CycleMeter.add_sums",
                                                  measure.CycleMeter.add_sums)),
         (measure.CycleMeter, "add_boundaries", sw.wrap("CycleMeter.add_boundaries",
                                                        measure.CycleMeter.add_boundaries)),
     ]
-    # Only what exists: the engine is refactored while this script is kept.
-    patches = [(obj, name, new) for obj, name, new in patches if hasattr(obj, name)]
     saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
     try:
         for obj, name, new in patches:
@@ -430,63 +431,87 @@ def _fast_rel(v: np.ndarray, ref: np.ndarray) -> float | None:
     return float(np.nanmax(rel_err(v[fast], ref[fast]))) if fast.any() else None
 
 
-def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
-    """Run every measurement; returns a JSON-ready dict (see :func:`markdown`)."""
-    robot, sim = Robot(), Simulation()
-    probes = np.array([[math.radians(PROBE_DEG[0]), math.radians(PROBE_DEG[1]), w]
-                       for w in OMEGAS])
-    grid = report_grid()
-    sample = grid[np.random.default_rng(seed).choice(len(grid), plan.sample, replace=False)]
-    ep = list(plan.error_probes)
-    # Error sets: the chosen probes, then the first gaits of the sample.
-    err_sets = {"mujoco": np.concatenate([probes[ep], sample[:plan.error_sample]]),
-                "analytic": np.concatenate([probes[ep], sample[:plan.analytic_error_sample]])}
-    load_start = os.getloadavg()
-    log("machine ceiling: the bare step loop in one and in two processes")
-    ceiling = [_ceilings(plan)]
+@dataclasses.dataclass(frozen=True)
+class Gaits:
+    """The gaits of a run: probes, the grid, its sample and the sets checked against TIGHT."""
 
-    log("warm-up (compile and calibrate each model)")
+    probes: np.ndarray  # (3, 3) alpha, beta at PROBE_DEG and each of OMEGAS
+    grid: np.ndarray  # (9000, 3) the report's grid
+    sample: np.ndarray  # (plan.sample, 3) seeded draw from the grid
+    error_sets: dict[str, np.ndarray]  # 'mujoco' | 'analytic' -> gaits compared with TIGHT
+    error_probes: list[int]  # indices into OMEGAS of the probes in the error sets
+
+    @classmethod
+    def draw(cls, plan: Plan, seed: int) -> "Gaits":
+        probes = np.array([[math.radians(PROBE_DEG[0]), math.radians(PROBE_DEG[1]), w]
+                           for w in OMEGAS])
+        grid = report_grid()
+        sample = grid[np.random.default_rng(seed).choice(len(grid), plan.sample, replace=False)]
+        ep = list(plan.error_probes)
+        # Error sets: the chosen probes, then the first gaits of the sample.
+        sets = {"mujoco": np.concatenate([probes[ep], sample[:plan.error_sample]]),
+                "analytic": np.concatenate([probes[ep], sample[:plan.analytic_error_sample]])}
+        return cls(probes, grid, sample, sets, ep)
+
+
+def warm_up(probes: np.ndarray) -> None:
+    """Compile and calibrate every model before anything is timed."""
     cheap = Simulation(settle_time=0.0, max_cycles=1)
     for ground in GROUNDS:
         evaluate(probes[2:], backend="mujoco", ground=ground, sim=cheap, nthread=1)
     evaluate(probes[2:], backend="analytic", sim=cheap)
     evaluate(probes[2:], backend="kinematic")
 
+
+def tight_references(gaits: Gaits, plan: Plan, log: Callable[[str], None]) -> dict:
+    """The TIGHT references of the error sets, their cost and the cross-check between them.
+
+    Returns:
+        ``ref`` (key -> Evaluation: each ground, and 'analytic'), ``seconds`` (key -> wall
+        s), ``note`` (what the analytic rows are compared with) and ``cross`` (MuJoCo
+        viscous against the analytic model at TIGHT, or None under ``--quick``).
+    """
     ref: dict[str, Evaluation] = {}
-    ref_seconds: dict[str, float] = {}
+    seconds: dict[str, float] = {}
 
-    def reference(key: str, gaits: np.ndarray, **options: Any) -> None:
-        log(f"  {key} at TIGHT on {len(gaits)} gaits")
+    def reference(key: str, G: np.ndarray, **options: Any) -> None:
+        log(f"  {key} at TIGHT on {len(G)} gaits")
         clock = Clock()
-        ref[key] = evaluate(gaits, sim=TIGHT, **options)
-        ref_seconds[key] = clock.read()[0]
-        log(f"  ... {ref_seconds[key]:.1f} s wall")
+        ref[key] = evaluate(G, sim=TIGHT, **options)
+        seconds[key] = clock.read()[0]
+        log(f"  ... {seconds[key]:.1f} s wall")
 
-    log("tight references")
+    sets = gaits.error_sets
     for ground in GROUNDS:
-        reference(ground, err_sets["mujoco"], backend="mujoco", ground=ground, nthread=2)
-    if plan.analytic_tight:
-        reference("analytic", err_sets["analytic"], backend="analytic")
-        ref_note = "analytic model at TIGHT"
-        k = len(err_sets["analytic"])
-        v = ref["viscous"].take(np.arange(k))
-        cross = {"power": float(np.nanmax(rel_err(v.power, ref["analytic"].power))),
-                 "speed": float(np.nanmax(rel_err(v.speed, ref["analytic"].speed))), "gaits": k}
-    else:
-        ref["analytic"] = ref["viscous"].take(np.arange(len(err_sets["analytic"])))
-        ref_note = "MuJoCo viscous at TIGHT (stand-in for the analytic model at TIGHT, --quick)"
-        cross = None
-    references = {k: {"gaits_deg": _deg(v.gaits), "power": v.power.tolist(),
-                      "speed": v.speed.tolist(), "cycles": v.cycles.tolist(),
-                      "status": v.status.tolist()} for k, v in ref.items()}
+        reference(ground, sets["mujoco"], backend="mujoco", ground=ground, nthread=2)
+    k = len(sets["analytic"])
+    if not plan.analytic_tight:
+        ref["analytic"] = ref["viscous"].take(np.arange(k))
+        return {"ref": ref, "seconds": seconds, "cross": None, "note":
+                "MuJoCo viscous at TIGHT (stand-in for the analytic model at TIGHT, --quick)"}
+    reference("analytic", sets["analytic"], backend="analytic")
+    v = ref["viscous"].take(np.arange(k))
+    cross = {"power": float(np.nanmax(rel_err(v.power, ref["analytic"].power))),
+             "speed": float(np.nanmax(rel_err(v.speed, ref["analytic"].speed))), "gaits": k}
+    return {"ref": ref, "seconds": seconds, "cross": cross, "note": "analytic model at TIGHT"}
 
-    rows: list[dict] = []
 
-    def add_row(method: str, ground: str, probe: np.ndarray, sample_s: np.ndarray | None,
-                n_sample: int, values: tuple | None, ref_key: str,
-                steps_sample: float | None = None, status: Evaluation | None = None) -> dict:
-        """probe: (3, 2) wall, CPU s per probe gait; sample_s: (2,) wall, CPU s per gait;
-        values: (probe power (3,), probe speed (3,), sample power, sample speed) or None."""
+class Rows:
+    """The result table: one row per method and ground, errors against the references."""
+
+    def __init__(self, ref: dict[str, Evaluation], error_probes: list[int]) -> None:
+        self.ref, self.ep, self.rows = ref, error_probes, []
+
+    def add(self, method: str, ground: str, probe: np.ndarray, sample_s: np.ndarray | None,
+            n_sample: int, values: tuple | None, ref_key: str,
+            steps_sample: float | None = None, status: Evaluation | None = None) -> dict:
+        """Add a row.
+
+        Args:
+            probe: (3, 2) wall, CPU s per probe gait. sample_s: (2,) wall, CPU s per gait.
+            values: (probe power (3,), probe speed (3,), sample power, sample speed) or None.
+            ref_key: the reference the values are compared with.
+        """
         row = {
             "method": method, "ground": ground,
             "wall_s_probe": [float(x) for x in probe[:, 0]],
@@ -503,141 +528,186 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
             {str(k): int(c) for k, c in zip(*np.unique(status.status, return_counts=True))},
         }
         if values is not None:
-            r = ref[ref_key]
-            probe_p, probe_v, sample_p, sample_v = (np.asarray(x, float) for x in values)
-            n_s = min(len(sample_p), len(r) - len(ep))
-            p = np.concatenate([probe_p[ep], sample_p[:n_s]])
-            v = np.concatenate([probe_v[ep], sample_v[:n_s]])
-            pe = rel_err(p, r.power[:len(p)])
-            se = np.abs(v - r.speed[:len(v)])  # m/s: some gaits barely move, so not relative
-            for j, i in enumerate(ep):
-                row["power_err_probe"][i], row["speed_err_probe"][i] = float(pe[j]), float(se[j])
-            row.update(power_err_max=float(np.nanmax(pe)), speed_err_max=float(np.nanmax(se)),
-                       n_err=len(pe), power=p.tolist(), speed=v.tolist(),
-                       speed_rel_err_max_fast=_fast_rel(v, r.speed[:len(v)]))
-        rows.append(row)
+            row.update(self._errors(values, self.ref[ref_key], row))
+        self.rows.append(row)
         return row
 
-    def probe_runs(fn: Callable[[int], Any]) -> tuple[np.ndarray, list]:
-        times, outs = np.empty((len(OMEGAS), 2)), []
-        for i in range(len(OMEGAS)):
-            wall, cpu, out = timed(lambda: fn(i), plan)
-            times[i] = wall, cpu
-            outs.append(out)
-        return times, outs
+    def _errors(self, values: tuple, r: Evaluation, row: dict) -> dict:
+        ep = self.ep
+        probe_p, probe_v, sample_p, sample_v = (np.asarray(x, float) for x in values)
+        n_s = min(len(sample_p), len(r) - len(ep))
+        p = np.concatenate([probe_p[ep], sample_p[:n_s]])
+        v = np.concatenate([probe_v[ep], sample_v[:n_s]])
+        pe = rel_err(p, r.power[:len(p)])
+        se = np.abs(v - r.speed[:len(v)])  # m/s: some gaits barely move, so not relative
+        for j, i in enumerate(ep):
+            row["power_err_probe"][i], row["speed_err_probe"][i] = float(pe[j]), float(se[j])
+        return dict(power_err_max=float(np.nanmax(pe)), speed_err_max=float(np.nanmax(se)),
+                    n_err=len(pe), power=p.tolist(), speed=v.tolist(),
+                    speed_rel_err_max_fast=_fast_rel(v, r.speed[:len(v)]))
 
-    def sample_run(fn: Callable[[], Any]) -> tuple[np.ndarray, Any]:
-        clock = Clock()
-        out = fn()
-        return np.array(clock.read()) / len(sample), out
 
+def probe_runs(fn: Callable[[int], Any], plan: Plan) -> tuple[np.ndarray, list]:
+    """(3, 2) median wall and CPU s of fn(i) for each probe i, and the results."""
+    times, outs = np.empty((len(OMEGAS), 2)), []
+    for i in range(len(OMEGAS)):
+        wall, cpu, out = timed(lambda: fn(i), plan)
+        times[i] = wall, cpu
+        outs.append(out)
+    return times, outs
+
+
+def sample_run(fn: Callable[[], Any], n: int) -> tuple[np.ndarray, Any]:
+    """(2,) wall and CPU s per gait of one call fn() on n gaits, and its result."""
+    clock = Clock()
+    out = fn()
+    return np.array(clock.read()) / n, out
+
+
+def engine_rows(ground: str, gaits: Gaits, plan: Plan, rows: Rows) -> dict:
+    """The engine's rows on one ground, 1 and 2 threads; returns what the floor rows need."""
+    probes, sample = gaits.probes, gaits.sample
+    eng = {}
+    for nthread in (1, 2):
+        def run(G, nthread=nthread):
+            return recorded_evaluate(G, ground=ground, nthread=nthread)
+        probe_t, probe_out = probe_runs(lambda i: run(probes[i:i + 1]), plan)
+        sample_t, sample_out = sample_run(lambda: run(sample), len(sample))
+        eng[nthread] = (probe_t, probe_out, sample_t, sample_out)
+    probe_ev = Evaluation.concatenate([ev for ev, _ in eng[1][1]])
+    sev, splan = eng[1][3]
+    steps_sample = splan.steps(sev)
+    values = (probe_ev.power, probe_ev.speed, sev.power, sev.speed)
+    for nthread in (1, 2):
+        probe_t, _, sample_t, _ = eng[nthread]
+        rows.add(f"engine {nthread} thread{'s' if nthread > 1 else ''}", ground, probe_t,
+                 sample_t, len(sample), values, ground, float(steps_sample.mean()), sev)
+    return {
+        "probe_ev": probe_ev, "probe_plans": [p for _, p in eng[1][1]], "sample_plan": splan,
+        "steps_probe": np.concatenate([p.steps(ev) for ev, p in eng[1][1]]),
+        "steps_sample": steps_sample,
+        "speedup": {"sample": float(eng[1][2][0] / eng[2][2][0]),
+                    "probes": (eng[1][0][:, 0] / eng[2][0][:, 0]).tolist()},
+    }
+
+
+def floor_rows(ground: str, eng: dict, gaits: Gaits, plan: Plan, rows: Rows,
+               robot: Robot, sim: Simulation) -> dict:
+    """The bare mj_step and Python-loop rows on one ground; returns the step figures."""
+    probe_plans, splan = eng["probe_plans"], eng["sample_plan"]
+    steps_probe, steps_sample, probe_ev = eng["steps_probe"], eng["steps_sample"], eng["probe_ev"]
+    bare_probe = np.array([repeat_inner(lambda: (bare_steps(
+        ground, probe_plans[i], steps_probe[i:i + 1], robot)[0], None), plan)[0]
+        for i in range(len(OMEGAS))])
+    bare_sample = bare_steps(ground, splan, steps_sample, robot)
+    bare_us = 1e6 * bare_sample[:, 1].sum() / steps_sample.sum()
+    rows.add("bare mj_step (floor)", ground, bare_probe, bare_sample.mean(axis=0),
+             len(gaits.sample), None, ground, float(steps_sample.mean()))
+    loop = []
+    for i, p in enumerate(probe_plans):
+        halves = int(round(2 * probe_ev.cycles[i]))
+        end = int(p.settle[0] + halves * p.half[0])
+        window = 1 if sim.window == "half" else 2
+        loop.append(repeat_inner(lambda: python_loop(ground, p, int(steps_probe[i]), end,
+                                                     window, robot), plan))
+    loop_t = np.array([t for t, _ in loop])
+    loop_us = 1e6 * loop_t[:, 1] / steps_probe
+    # The loop runs single gaits only; its sample figure is its CPU cost per step
+    # times the engine's steps on the sample.
+    est = float(np.median(loop_us)) * 1e-6 * steps_sample.mean()
+    rows.add("python loop (sample est.)", ground, loop_t, np.array([math.nan, est]), 0,
+             ([o[0] for _, o in loop], [o[1] for _, o in loop], [], []), ground,
+             float(steps_sample.mean()))
+    for r in rows.rows:
+        if r["ground"] == ground:
+            per_step = r["cpu_s_per_gait_sample"] * 1e6 / r["steps_per_gait_sample"]
+            r["cpu_us_per_step_sample"] = per_step
+            r["overhead_vs_bare"] = per_step / bare_us
+    return {
+        "bare_us_per_step": bare_us, "python_loop_us_per_step": loop_us.tolist(),
+        "engine_steps_probe": steps_probe.tolist(),
+        "engine_dt_probe": [float(p.dt[0]) for p in probe_plans],
+        "engine_dt_sample": {"min": float(splan.dt.min()), "median": float(np.median(splan.dt)),
+                             "max": float(splan.dt.max())},
+        "rollout_steps_sample": splan.rollout_steps,
+        "estimated_steps_sample": int(steps_sample.sum()),
+    }
+
+
+def analytic_rows(gaits: Gaits, plan: Plan, rows: Rows, robot: Robot, sim: Simulation) -> None:
+    """The solve_ivp, analytic and kinematic rows (all against the analytic reference)."""
+    probes, sample = gaits.probes, gaits.sample
+    ivp_set = np.concatenate([probes, sample[:plan.ivp_sample]])
+    ivp_t, ivp_p, ivp_v = run_ivp(ivp_set, robot, sim)
+    k = len(OMEGAS)
+    rows.add(f"solve_ivp DOP853 rtol {IVP_RTOL:g}", "-", ivp_t[:k],
+             ivp_t[k:].mean(axis=0) if plan.ivp_sample else None, plan.ivp_sample,
+             (ivp_p[:k], ivp_v[:k], ivp_p[k:], ivp_v[k:]), "analytic")
+    for backend in ("analytic", "kinematic"):
+        probe_t, probe_ev = probe_runs(lambda i: evaluate(probes[i:i + 1], backend=backend),
+                                       plan)
+        probe_ev = Evaluation.concatenate(probe_ev)
+        sample_t, sev = sample_run(lambda: evaluate(sample, backend=backend), len(sample))
+        rows.add(f"{backend} backend", "-", probe_t, sample_t, len(sample),
+                 (probe_ev.power, probe_ev.speed, sev.power, sev.speed), "analytic", status=sev)
+
+
+def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
+    """Run every measurement; returns a JSON-ready dict (see :func:`markdown`)."""
+    robot, sim = Robot(), Simulation()
+    gaits = Gaits.draw(plan, seed)
+    load_start = os.getloadavg()
+    log("machine ceiling: the bare step loop in one and in two processes")
+    ceiling = [_ceilings(plan)]
+    log("warm-up (compile and calibrate each model)")
+    warm_up(gaits.probes)
+    log("tight references")
+    refs = tight_references(gaits, plan, log)
+    rows = Rows(refs["ref"], gaits.error_probes)
     speedup: dict[str, dict] = {}
     steps_info: dict[str, dict] = {}
     for ground in GROUNDS:
         log(f"mujoco {ground}: engine")
-        eng = {}
-        for nthread in (1, 2):
-            def run(G, nthread=nthread):
-                return recorded_evaluate(G, ground=ground, nthread=nthread)
-            probe_t, probe_out = probe_runs(lambda i: run(probes[i:i + 1]))
-            sample_t, sample_out = sample_run(lambda: run(sample))
-            eng[nthread] = (probe_t, probe_out, sample_t, sample_out)
-        probe_ev = Evaluation.concatenate([ev for ev, _ in eng[1][1]])
-        probe_plans = [p for _, p in eng[1][1]]
-        sev, splan = eng[1][3]
-        steps_probe = np.concatenate([p.steps(ev) for ev, p in eng[1][1]])
-        steps_sample = splan.steps(sev)
-        values = (probe_ev.power, probe_ev.speed, sev.power, sev.speed)
-        for nthread in (1, 2):
-            probe_t, _, sample_t, _ = eng[nthread]
-            add_row(f"engine {nthread} thread{'s' if nthread > 1 else ''}", ground, probe_t,
-                    sample_t, len(sample), values, ground, float(steps_sample.mean()), sev)
-        speedup[ground] = {"sample": float(eng[1][2][0] / eng[2][2][0]),
-                           "probes": (eng[1][0][:, 0] / eng[2][0][:, 0]).tolist()}
-
+        eng = engine_rows(ground, gaits, plan, rows)
+        speedup[ground] = eng["speedup"]
         log(f"mujoco {ground}: bare mj_step and python loop")
-        bare_probe = np.array([repeat_inner(lambda: (bare_steps(
-            ground, probe_plans[i], steps_probe[i:i + 1], robot)[0], None), plan)[0]
-            for i in range(len(OMEGAS))])
-        bare_sample = bare_steps(ground, splan, steps_sample, robot)
-        bare_us = 1e6 * bare_sample[:, 1].sum() / steps_sample.sum()
-        add_row("bare mj_step (floor)", ground, bare_probe, bare_sample.mean(axis=0), len(sample),
-                None, ground, float(steps_sample.mean()))
-        loop = []
-        for i, p in enumerate(probe_plans):
-            halves = int(round(2 * probe_ev.cycles[i]))
-            end = int(p.settle[0] + halves * p.half[0])
-            window = 1 if sim.window == "half" else 2
-            loop.append(repeat_inner(lambda: python_loop(ground, p, int(steps_probe[i]), end,
-                                                         window, robot), plan))
-        loop_t = np.array([t for t, _ in loop])
-        loop_us = 1e6 * loop_t[:, 1] / steps_probe
-        # The loop runs single gaits only; its sample figure is its CPU cost per step
-        # times the engine's steps on the sample.
-        est = float(np.median(loop_us)) * 1e-6 * steps_sample.mean()
-        add_row("python loop (sample est.)", ground, loop_t, np.array([math.nan, est]), 0,
-                ([o[0] for _, o in loop], [o[1] for _, o in loop], [], []), ground,
-                float(steps_sample.mean()))
-        steps_info[ground] = {
-            "bare_us_per_step": bare_us, "python_loop_us_per_step": loop_us.tolist(),
-            "engine_steps_probe": steps_probe.tolist(),
-            "engine_dt_probe": [float(p.dt[0]) for p in probe_plans],
-            "engine_dt_sample": {"min": float(splan.dt.min()), "median": float(np.median(splan.dt)),
-                                 "max": float(splan.dt.max())},
-            "rollout_steps_sample": splan.rollout_steps,
-            "estimated_steps_sample": int(steps_sample.sum()),
-        }
-        for r in rows:
-            if r["ground"] == ground:
-                per_step = r["cpu_s_per_gait_sample"] * 1e6 / r["steps_per_gait_sample"]
-                r["cpu_us_per_step_sample"] = per_step
-                r["overhead_vs_bare"] = per_step / bare_us
-
-    log("analytic: solve_ivp")
-    ivp_set = np.concatenate([probes, sample[:plan.ivp_sample]])
-    ivp_t, ivp_p, ivp_v = run_ivp(ivp_set, robot, sim)
-    k = len(OMEGAS)
-    add_row(f"solve_ivp DOP853 rtol {IVP_RTOL:g}", "-", ivp_t[:k],
-            ivp_t[k:].mean(axis=0) if plan.ivp_sample else None, plan.ivp_sample,
-            (ivp_p[:k], ivp_v[:k], ivp_p[k:], ivp_v[k:]), "analytic")
-
-    for backend in ("analytic", "kinematic"):
-        log(f"{backend} backend")
-        probe_t, probe_ev = probe_runs(lambda i: evaluate(probes[i:i + 1], backend=backend))
-        probe_ev = Evaluation.concatenate(probe_ev)
-        sample_t, sev = sample_run(lambda: evaluate(sample, backend=backend))
-        add_row(f"{backend} backend", "-", probe_t, sample_t, len(sample),
-                (probe_ev.power, probe_ev.speed, sev.power, sev.speed), "analytic", status=sev)
-
-    log(f"kinematic backend on the whole {len(grid)}-gait grid (measured, not extrapolated)")
+        steps_info[ground] = floor_rows(ground, eng, gaits, plan, rows, robot, sim)
+    log("analytic: solve_ivp, analytic and kinematic backends")
+    analytic_rows(gaits, plan, rows, robot, sim)
+    log(f"kinematic backend on the whole {len(gaits.grid)}-gait grid (measured, not extrapolated)")
     clock = Clock()
-    kin_grid = evaluate(grid, backend="kinematic")
+    kin_grid = evaluate(gaits.grid, backend="kinematic")
     wall, cpu = clock.read()
-    full_grid = {"kinematic": {"gaits": len(grid), "wall_s": wall, "cpu_s": cpu,
+    full_grid = {"kinematic": {"gaits": len(gaits.grid), "wall_s": wall, "cpu_s": cpu,
                                "ok": int((kin_grid.status == "ok").sum())}}
-
     log("breakdown of evaluate on the sample")
-    stages = {f"mujoco {g}": breakdown(sample, backend="mujoco", ground=g, nthread=1)
+    stages = {f"mujoco {g}": breakdown(gaits.sample, backend="mujoco", ground=g, nthread=1)
               for g in GROUNDS}
-    stages["analytic"] = breakdown(sample, backend="analytic")
-    stages["kinematic"] = breakdown(sample, backend="kinematic")
+    stages["analytic"] = breakdown(gaits.sample, backend="analytic")
+    stages["kinematic"] = breakdown(gaits.sample, backend="kinematic")
     log("machine ceiling again")
     ceiling.append(_ceilings(plan))
-
+    references = {k: {"gaits_deg": _deg(v.gaits), "power": v.power.tolist(),
+                      "speed": v.speed.tolist(), "cycles": v.cycles.tolist(),
+                      "status": v.status.tolist()} for k, v in refs["ref"].items()}
     return {
-        "machine": {
-            "cpus": os.cpu_count(), "cpu": _cpu_name(), "python": platform.python_version(),
-            "mujoco": mujoco.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
-            "loadavg_start": list(load_start), "loadavg_end": list(os.getloadavg()),
-        },
+        "machine": _machine(load_start),
         "plan": dataclasses.asdict(plan), "seed": seed,
         "simulation": dataclasses.asdict(sim), "tight": dataclasses.asdict(TIGHT),
-        "probes_deg": _deg(probes), "sample_deg": _deg(sample),
-        "reference": ref_note, "reference_wall_s": ref_seconds, "references": references,
-        "tight_cross_check": cross,
-        "rows": rows, "thread_speedup_wall": speedup, "machine_ceiling": ceiling,
+        "probes_deg": _deg(gaits.probes), "sample_deg": _deg(gaits.sample),
+        "reference": refs["note"], "reference_wall_s": refs["seconds"],
+        "references": references, "tight_cross_check": refs["cross"],
+        "rows": rows.rows, "thread_speedup_wall": speedup, "machine_ceiling": ceiling,
         "steps": steps_info,
         "breakdown_cpu_s": stages, "full_grid_measured": full_grid,
+    }
+
+
+def _machine(load_start: tuple[float, float, float]) -> dict:
+    return {
+        "cpus": os.cpu_count(), "cpu": _cpu_name(), "python": platform.python_version(),
+        "mujoco": mujoco.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
+        "loadavg_start": list(load_start), "loadavg_end": list(os.getloadavg()),
     }
 
 
@@ -664,25 +734,36 @@ def _fmt(x: float | None, spec: str = ".3g") -> str:
 
 def markdown(result: dict) -> str:
     """The results as markdown: the main table, speed-ups, step costs and the breakdown."""
-    m = result["machine"]
+    return "\n".join(_preamble(result) + _main_table(result) + [""] + _notes(result)
+                     + ["", "Where the time goes (one evaluate call on the sample, nthread=1, "
+                        "CPU s):", ""] + _breakdown_table(result))
+
+
+def _preamble(result: dict) -> list[str]:
+    m, plan = result["machine"], result["plan"]
     la0, la1 = m["loadavg_start"][0], m["loadavg_end"][0]
-    lines = [
+    return [
         f"Machine: {m['cpus']} cores, {m['cpu']}; Python {m['python']}, MuJoCo {m['mujoco']}, "
         f"numpy {m['numpy']}, scipy {m['scipy']}. 1-min load average {la0:.1f} at start, "
         f"{la1:.1f} at end (above {m['cpus']} means other processes shared the cores: CPU "
         "times are much less affected than wall times and the 2-thread speed-up).",
         f"Probes: alpha {PROBE_DEG[0]:g} deg, beta {PROBE_DEG[1]:g} deg, omega "
         f"{', '.join(f'{w:g}' for w in OMEGAS)} rad/s, each a batch of one (CPU s, median of up "
-        f"to {result['plan']['repeats']} runs when a run takes < {result['plan']['cheap_s']:g} s). "
-        f"Sample: {result['plan']['sample']} grid gaits (seed {result['seed']}) as one batch; "
+        f"to {plan['repeats']} runs when a run takes < {plan['cheap_s']:g} s). "
+        f"Sample: {plan['sample']} grid gaits (seed {result['seed']}) as one batch; "
         f"full grid = sample CPU s per gait x {GRID_POINTS} (extrapolated, core-hours).",
         "Errors: max relative error against TIGHT over the probes at omega "
-        f"{', '.join(f'{OMEGAS[i]:g}' for i in result['plan']['error_probes'])} rad/s plus the "
-        f"first sample gaits: {result['plan']['error_sample']} for the MuJoCo rows (MuJoCo at "
-        f"TIGHT on the same ground), {result['plan']['analytic_error_sample']} for the others "
-        f"({result['reference']}; solve_ivp: at most {result['plan']['ivp_sample']}); n in the "
+        f"{', '.join(f'{OMEGAS[i]:g}' for i in plan['error_probes'])} rad/s plus the "
+        f"first sample gaits: {plan['error_sample']} for the MuJoCo rows (MuJoCo at "
+        f"TIGHT on the same ground), {plan['analytic_error_sample']} for the others "
+        f"({result['reference']}; solve_ivp: at most {plan['ivp_sample']}); n in the "
         "last column.",
         "",
+    ]
+
+
+def _main_table(result: dict) -> list[str]:
+    lines = [
         "| method | ground | CPU s/gait w=0.5 | w=2 | w=5 | CPU s/gait sample | wall s/gait sample "
         "| full grid (core-h, est.) | steps/gait | CPU us/step | overhead vs bare "
         "| power rel err | speed err (m/s) | speed rel err (v > 0.1 m/s) | n |",
@@ -701,7 +782,11 @@ def markdown(result: dict) -> str:
             f"| {_fmt(r['speed_err_max'] if has_err else None, '.1e')} "
             f"| {_fmt(r.get('speed_rel_err_max_fast'), '.1e')} | {r['n_err']} |"
         )
-    lines.append("")
+    return lines
+
+
+def _notes(result: dict) -> list[str]:
+    lines = []
     ceiling = result.get("machine_ceiling", [])
     for g in ("viscous", "contact"):
         if ceiling and g in ceiling[0]:
@@ -714,15 +799,7 @@ def markdown(result: dict) -> str:
         lines.append(f"2-thread speed-up (wall), mujoco {g}: {s['sample']:.2f}x on the sample "
                      f"(single-gait probes: {', '.join(f'{x:.2f}' for x in s['probes'])}).")
     for g, s in result["steps"].items():
-        lines.append(f"mujoco {g}: bare mj_step {s['bare_us_per_step']:.1f} CPU us/step; python "
-                     f"loop {', '.join(f'{x:.1f}' for x in s['python_loop_us_per_step'])} "
-                     f"CPU us/step (probes); engine steps on the probes "
-                     f"{', '.join(str(x) for x in s['engine_steps_probe'])} at dt "
-                     f"{', '.join(f'{x * 1e3:.3g}' for x in s['engine_dt_probe'])} ms; sample dt "
-                     f"{s['engine_dt_sample']['min'] * 1e3:.3g}-"
-                     f"{s['engine_dt_sample']['max'] * 1e3:.3g}"
-                     f" ms; sample steps {s['estimated_steps_sample']} (rollouts counted "
-                     f"{s['rollout_steps_sample']}).")
+        lines.append(_steps_note(g, s))
     for name, g in result.get("full_grid_measured", {}).items():
         lines.append(f"{name} backend on the whole {g['gaits']}-gait grid in one call: "
                      f"{g['wall_s']:.1f} s wall, {g['cpu_s']:.1f} CPU s ({g['ok']} gaits ok).")
@@ -735,16 +812,29 @@ def markdown(result: dict) -> str:
                      f"{c['power']:.1e} (power), {c['speed']:.1e} (speed) on {c['gaits']} gaits.")
     lines.append("Tight reference cost (wall): " + ", ".join(
         f"{k} {v:.0f} s" for k, v in result["reference_wall_s"].items()))
-    lines += ["", "Where the time goes (one evaluate call on the sample, nthread=1, CPU s):", ""]
+    return lines
+
+
+def _steps_note(ground: str, s: dict) -> str:
+    dt = s["engine_dt_sample"]
+    return (f"mujoco {ground}: bare mj_step {s['bare_us_per_step']:.1f} CPU us/step; python "
+            f"loop {', '.join(f'{x:.1f}' for x in s['python_loop_us_per_step'])} "
+            f"CPU us/step (probes); engine steps on the probes "
+            f"{', '.join(str(x) for x in s['engine_steps_probe'])} at dt "
+            f"{', '.join(f'{x * 1e3:.3g}' for x in s['engine_dt_probe'])} ms; sample dt "
+            f"{dt['min'] * 1e3:.3g}-{dt['max'] * 1e3:.3g} ms; sample steps "
+            f"{s['estimated_steps_sample']} (rollouts counted {s['rollout_steps_sample']}).")
+
+
+def _breakdown_table(result: dict) -> list[str]:
     stages = result["breakdown_cpu_s"]
     names = sorted({k for v in stages.values() for k in v}, key=_stage_order)
-    lines.append("| stage | " + " | ".join(stages) + " |")
-    lines.append("|---|" + "---|" * len(stages))
+    lines = ["| stage | " + " | ".join(stages) + " |", "|---|" + "---|" * len(stages)]
     for name in names:
         lines.append(f"| {name} | " + " | ".join(
             _fmt(v.get(name), ".3g" if name != "rollout calls" else ".0f") for v in stages.values())
             + " |")
-    return "\n".join(lines)
+    return lines
 
 
 def _stage_order(name: str) -> int:
@@ -761,29 +851,42 @@ def stamped_log(t0: float) -> Callable[[str], None]:
                              flush=True)
 
 
-def dump_json(result: dict, dest: str | None) -> None:
-    """Write ``result`` as JSON to the file ``dest``, to stdout for "-", nowhere for None."""
-    if dest == "-":
-        print(json.dumps(result, indent=1))
-    elif dest:
-        with open(dest, "w") as f:
-            json.dump(result, f, indent=1)
+def write_outputs(name: str, text: str, result: dict, out: str) -> None:
+    """Print ``text`` and write ``<out>/<name>.md`` and ``<out>/<name>.json``.
+
+    Args:
+        out: the folder (created), or "-" to print only.
+    """
+    print(text)
+    if out == "-":
+        return
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{name}.md").write_text(text + "\n")
+    with open(folder / f"{name}.json", "w") as f:
+        json.dump(result, f, indent=1)
+    print(f"wrote {folder / name}.md and .json", file=sys.stderr)
+
+
+def add_out_option(parser: argparse.ArgumentParser) -> None:
+    """The ``--out`` option every benchmark script shares."""
+    parser.add_argument("--out", default=str(BENCHMARKS_DIR), metavar="DIR",
+                        help="folder for the .md and .json results, '-' for none "
+                             "(default: %(default)s)")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sample, < 3 minutes")
-    parser.add_argument("--json", nargs="?", const="-", metavar="PATH",
-                        help="also write the results as JSON (to PATH, or stdout)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the grid sample")
+    add_out_option(parser)
     args = parser.parse_args(argv)
     plan = QUICK if args.quick else FULL
     t0 = time.perf_counter()
     result = measure_all(plan, args.seed, stamped_log(t0))
     result["wall_s"] = time.perf_counter() - t0
-    print(markdown(result))
-    print(f"\n(benchmark wall time {result['wall_s']:.0f} s)")
-    dump_json(result, args.json)
+    text = markdown(result) + f"\n\n(benchmark wall time {result['wall_s']:.0f} s)"
+    write_outputs("benchmark", text, result, args.out)
     return 0
 
 

@@ -1,28 +1,32 @@
 """Per-gait cost of the MuJoCo engine in batches of gaits at one frequency, one thread.
 
-Issue 2's speed target is per gait at omega = 2 rad/s on one core; a batch of gaits is
+The speed target is per gait at omega = 2 rad/s on one core; a batch of gaits is
 the normal case (the warm start's fixed cost, ~0.2 s for a batch of one, is shared out).
 For each omega in 0.5, 2 and 5 rad/s this draws ``--gaits`` gaits of the report's grid
 at that omega (seeded), evaluates them as one batch with ``nthread=1`` on each ground,
 repeats, and reports the median CPU seconds per gait, the steps per gait and, on the
 first ``--check`` gaits, the error against the tight reference (``snakemj.params.TIGHT``).
 
-Usage: ``python scripts/benchmark_omega.py [--gaits 64] [--repeats 3] [--check 4] [--json PATH]``.
+Usage: ``python scripts/benchmark_omega.py [--gaits 64] [--repeats 3] [--check 4] [--out DIR]``;
+the results go to ``renders/benchmarks/benchmark_omega.{md,json}`` by default.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from snakemj.evaluate import evaluate
-from snakemj.grid import GridSpec
-from snakemj.params import TIGHT, Robot
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchmark as bm  # noqa: E402  (the shared output options)
+
+from snakemj.evaluate import evaluate  # noqa: E402
+from snakemj.grid import GridSpec  # noqa: E402
+from snakemj.params import TIGHT, Robot  # noqa: E402
 
 OMEGAS = (0.5, 2.0, 5.0)
 
@@ -80,15 +84,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--check", type=int, default=4, help="gaits compared with TIGHT")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
+    bm.add_out_option(p)
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     rows = measure(args.gaits, args.repeats, args.check, args.seed)
-    print(markdown(rows, args.gaits, args.repeats))
-    print(f"\n(wall time {time.perf_counter() - t0:.0f} s)")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"rows": rows, "robot": str(Robot())}, f, indent=1)
+    text = (markdown(rows, args.gaits, args.repeats)
+            + f"\n\n(wall time {time.perf_counter() - t0:.0f} s)")
+    bm.write_outputs("benchmark_omega", text, {"rows": rows, "robot": str(Robot())}, args.out)
     return 0
 
 

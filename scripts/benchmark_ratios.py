@@ -1,4 +1,4 @@
-"""Issue 3's two ratio targets as medians of interleaved repeats, on each ground.
+"""The engine's two ratio targets as medians of interleaved repeats, on each ground.
 
 On a shared virtual machine the cost of a step drifts by 10-20 % from one minute to
 the next, so a ratio of two figures measured minutes apart (as in the long
@@ -16,16 +16,15 @@ and forms the ratios within the repeat: overhead = engine CPU / bare CPU (target
 <= 1.15), speed-up = 1-thread wall / 2-thread wall (target >= 1.8), and the ceiling.
 The medians over repeats are reported, with the hypervisor's steal share, and the
 median speed-up over the repeats whose ceiling reached 1.9x: in an hour when this
-host's two vCPUs do not get two cores' worth (ceilings of 1.4-1.6x were measured), no
+host's two vCPUs do not get two cores' worth (ceilings of 1.4-1.6x happen here), no
 program reaches 1.8x, so those repeats say more about the host than the engine.
 
 Why a pinned 1-thread figure too: ``nthread=1`` runs the whole call in the caller's
-thread (:mod:`snakemj.overlap`; until 2026-12-14 it overlapped its Python side with
-the rollouts on a second thread, so "1 thread" used a little of both cores and the
-2-thread speed-up over it was at most 2 / (1 + python share)). The child pinned to
-one CPU checks that it now takes one core: pinned and unpinned walls agree.
+thread (:mod:`snakemj.overlap`), so "1 thread" should take one core and no more. The
+child pinned to one CPU checks it: pinned and unpinned walls agree.
 
-Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--ground G] [--json PATH]``.
+Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--ground G] [--out DIR]``;
+the results go to ``renders/benchmarks/benchmark_ratios.{md,json}`` by default.
 """
 
 from __future__ import annotations
@@ -155,14 +154,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--ground", choices=GROUNDS, help="one ground only (default: both)")
-    p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    bm.add_out_option(p)
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     result = measure(args.gaits, args.repeats, args.seed, bm.stamped_log(t0),
                      (args.ground,) if args.ground else GROUNDS)
-    print(markdown(result, args.gaits, args.repeats))
-    print(f"\n(wall time {time.perf_counter() - t0:.0f} s)")
-    bm.dump_json(result, args.json)
+    text = (markdown(result, args.gaits, args.repeats)
+            + f"\n\n(wall time {time.perf_counter() - t0:.0f} s)")
+    bm.write_outputs("benchmark_ratios", text, result, args.out)
     return 0
 
 
