@@ -18,7 +18,7 @@
         <joint type="hinge" axis="0 0 1" limited="false" armature="0" damping="0"/>
         <geom type="capsule" contype="0" conaffinity="0" group="1"/>
         <site type="sphere" group="4" size="0.02" rgba="1 1 1 0.59999999999999998"/>
-        <general ctrllimited="false" forcelimited="false" actlimited="false"/>
+        <general ctrllimited="false" forcelimited="false"/>
       </default>
       <default class="contact">
         <geom type="capsule" contype="0" conaffinity="0" group="3" rgba="0.90000000000000002 0.20000000000000001 0.20000000000000001 0.29999999999999999"/>

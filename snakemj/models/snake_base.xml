@@ -28,7 +28,8 @@
       <joint type="hinge" axis="0 0 1" damping="0" armature="0" limited="false"/>
       <geom type="capsule" contype="0" conaffinity="0" group="1"/>
       <site type="sphere" size="0.02" rgba="1 1 1 0.6" group="4"/>
-      <general ctrllimited="false" forcelimited="false" actlimited="false"/>
+      <!-- No ctrlrange, forcerange or actrange anywhere: nothing is limited. -->
+      <general ctrllimited="false" forcelimited="false"/>
     </default>
     <default class="contact">
       <!-- Collision capsules: invisible, collide only through explicit pairs. -->
