@@ -269,7 +269,7 @@ class ChunkReducer:
         steps: K, steps per rollout call.
     """
 
-    def __init__(self, gaits: np.ndarray, dt: np.ndarray, lay: "Layout", meter: CycleMeter,
+    def __init__(self, gaits: np.ndarray, dt: np.ndarray, lay: Layout, meter: CycleMeter,
                  controller: Controller, *, steps: int) -> None:
         self.gaits, self.dt, self.lay, self.meter = gaits, dt, lay, meter
         self.controller, self.K = controller, steps
@@ -282,8 +282,10 @@ class ChunkReducer:
             "kp_torque", "kd_torque", "phi_dot", "friction_frc", "friction_vel")}
 
     def inputs(self, k0: int, rows: np.ndarray) -> Chunk:
-        """The chunk of steps k0 .. k0+K-1 for the gaits ``rows``: ctrl of step k is the
-        slope of the reference over [t_k, t_k+1]."""
+        """The chunk of steps k0 .. k0+K-1 for the gaits ``rows`` (b,).
+
+        The ctrl of step k is the slope of the reference over [t_k, t_k+1].
+        """
         phi_r, slope, slope_dot = reference_slopes(self.gaits[rows], self.dt[rows], first=k0 - 1,
                                                    steps=self.K + 1,
                                                    n_links=self.lay.phi.size + 1)
