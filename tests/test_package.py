@@ -12,7 +12,8 @@ import pytest
 
 import snakemj
 from snakemj import gl
-from snakemj.mjcf_model import BASE_XML, MODELS_DIR
+from snakemj.mjcf_model import BASE_XML, MODELS_DIR, model_xml
+from snakemj.params import Robot
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,10 +44,15 @@ def test_models_are_package_data():
     assert "models/*.xml" in config["tool"]["setuptools"]["package-data"]["snakemj"]
 
 
-@pytest.mark.parametrize("path", sorted(MODELS_DIR.glob("snake6_*.xml")), ids=lambda p: p.stem)
-def test_committed_models_hold_the_bent_keyframe(path):
-    """The exported files show a bent snake whose PD loop holds the pose (not a stick)."""
-    model = mujoco.MjModel.from_xml_path(str(path))
+@pytest.mark.parametrize("ground", ["contact", "viscous"])
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+def test_exported_models_hold_the_bent_keyframe(ground, friction):
+    """The exported files show a bent snake whose PD loop holds the pose (not a stick).
+
+    Built with the installed MuJoCo and dm_control, as scripts/export_models.py writes them
+    (tests/test_mujoco_backend.py checks that the committed files are exactly this text).
+    """
+    model = mujoco.MjModel.from_xml_string(model_xml(Robot(friction=friction), ground))
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("bent").id)
     phi0 = data.qpos[3:].copy()
