@@ -14,6 +14,7 @@ import math
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from snakemj.cli import EXIT_BAD_INPUT, EXIT_FAILED_GAITS, EXIT_OK, HelpFormatter, require_extra
@@ -25,7 +26,7 @@ from snakemj.distributed import SCHEDULER_ENV, scheduler_address
 from snakemj.evaluate import BACKENDS, Evaluation, evaluate
 from snakemj.files import OutputError, check_output_path, dumps
 from snakemj.mjcf_model import GROUNDS
-from snakemj.params import ParameterError
+from snakemj.params import Controller, ParameterError, Robot
 from snakemj.tables import FIELD_COLUMNS, read_gait_table, result_rows, write_rows
 
 
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         raise ParameterError("--out goes with --gaits")
     gait = gait_from(args)
-    result = _evaluate(gait, args)
+    result = _evaluate(gait, args, robot_from(args), controller_from(args))
     rec = gait_record(result, 0, echo=(args.alpha, args.beta, args.omega))
     if args.json:
         print(dumps(rec))
@@ -99,8 +100,8 @@ def gait_record(result: Evaluation, i: int, *, echo: tuple[float, float, float])
     return out
 
 
-def _evaluate(gaits, args: argparse.Namespace, progress=None) -> Evaluation:
-    robot, controller = robot_from(args), controller_from(args)
+def _evaluate(gaits, args: argparse.Namespace, robot: Robot, controller: Controller,
+              progress: Callable[[int], None] | None = None) -> Evaluation:
     options = dict(backend=args.backend, ground=args.ground, controller=controller)
     address = scheduler_address(args.scheduler)
     if address is not None:
@@ -114,6 +115,7 @@ def _evaluate(gaits, args: argparse.Namespace, progress=None) -> Evaluation:
 def _run_table(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    robot, controller = robot_from(args), controller_from(args)
     if args.out is not None:
         check_output_path(args.out)
     table = read_gait_table(args.gaits)
@@ -121,10 +123,9 @@ def _run_table(args: argparse.Namespace) -> int:
         print(f"{args.gaits}:{line}: skipped: {reason}", file=sys.stderr)
     result = None
     if len(table.gaits):
-        robot_from(args), controller_from(args)  # a bad option fails before any gait runs
         with tqdm(total=len(table.gaits), unit="gait", file=sys.stderr, disable=None,
                   desc="evaluate") as bar:
-            result = _evaluate(table.gaits, args, progress=bar.update)
+            result = _evaluate(table.gaits, args, robot, controller, progress=bar.update)
     rows = result_rows(table, result)
     _write_or_keep(rows, args.out)
     failed = 0 if result is None else int((result.status == "unstable").sum())
