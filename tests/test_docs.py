@@ -59,10 +59,15 @@ def test_site_builds_strict(tmp_path: Path) -> None:
 
 
 def test_readme_test_command_is_the_ci_command() -> None:
-    """The README's test command is, character for character, the one .ci/run runs."""
+    """The README's test command is, character for character, the one .ci/run runs.
+
+    The default job's command is the script's one top-level (unindented) line that runs
+    pytest; indented lines belong to the shell functions of other jobs.
+    """
     ci = (ROOT / ".ci" / "run").read_text()
-    commands = [ln.strip() for ln in ci.splitlines() if "pytest" in ln and not ln.startswith("#")]
-    assert len(commands) == 1, f".ci/run should run pytest on one line, found {commands}"
+    commands = [ln for ln in ci.splitlines()
+                if "pytest" in ln and not ln.startswith(("#", " ", "\t"))]
+    assert len(commands) == 1, f".ci/run should run pytest on one top-level line, found {commands}"
     assert commands[0] in README.read_text().splitlines()
 
 
