@@ -1,6 +1,8 @@
 site_name: snakemj
 site_description: Energy-optimal serpenoid gaits of a planar n-link snake robot, with MuJoCo and an analytic model
 docs_dir: docs
+# Under build/, which git ignores.
+site_dir: build/site
 theme:
   name: readthedocs
   # highlight.js would be fetched from a CDN when a page is viewed; plain code blocks keep
