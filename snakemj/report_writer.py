@@ -25,9 +25,10 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 
-from snakemj import plots
+from snakemj import plots, plots_reference, report_reference
 from snakemj.grid import atomic_write_bytes, atomic_write_text
 from snakemj.reproduce import REPORT, ReproduceResult
 
@@ -59,13 +60,16 @@ def write_report(result: ReproduceResult, out_dir: str | os.PathLike, *, dpi: in
     t0 = time.perf_counter()
     for stem, fig in plots.all_figures(result.cases,
                                        compare_backend=result.config.compare_backend).items():
-        buffer = io.BytesIO()
-        fig.savefig(buffer, format="png", dpi=dpi)
-        path = out / "figures" / f"{stem}.png"
-        atomic_write_bytes(path, buffer.getvalue())
-        written[stem] = path
+        written[stem] = _save_figure(fig, out / "figures" / f"{stem}.png", dpi)
+    if result.references:
+        for stem, fig in plots_reference.all_figures(result.summary, result.cases,
+                                                     result.references).items():
+            written[stem] = _save_figure(fig, out / "figures" / f"{stem}.png", dpi)
     t_fig = time.perf_counter() - t0
     written.update(_write_fronts(result, out / "fronts"))
+    written.update(_write_grids(result, out / "grids"))
+    if result.references:
+        written.update(report_reference.write_tables(result, out, _write_csv, _front_rows))
     written["table1"] = _write_csv(out / "table1.csv", *_table1_rows(result))
     written["study"] = _write_csv(out / "study.csv", *_study_rows(result))
     summary = dict(result.summary)
@@ -79,6 +83,33 @@ def write_report(result: ReproduceResult, out_dir: str | os.PathLike, *, dpi: in
     atomic_write_text(written["summary"], json.dumps(_finite(summary), indent=1))
     written["report"] = out / "report.md"
     atomic_write_text(written["report"], render_markdown(summary))
+    return written
+
+
+def _save_figure(fig: object, path: Path, dpi: int) -> Path:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)  # type: ignore[attr-defined]
+    plt.close(fig)  # type: ignore[arg-type]
+    atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def _write_grids(result: ReproduceResult, folder: Path) -> dict[str, Path]:
+    """Every node of every full grid of the run, with its status (failed gaits left empty)."""
+    header = ("alpha_deg", "beta_deg", "omega_rad_s", "power_W", "speed_m_s", "status")
+    written = {}
+    for f, case in result.cases.items():
+        grids = [(result.config.backend, case.grid)]
+        if case.compare_grid is not None:
+            grids.append((result.config.compare_backend, case.compare_grid))
+        for backend, grid in grids:
+            X = grid.spec.gaits()
+            P, v = grid.power.ravel(), grid.speed.ravel()
+            rows = [[float(np.degrees(x[0])), float(np.degrees(x[1])), float(x[2]),
+                     float(p) if np.isfinite(p) else None, float(u) if np.isfinite(u) else None,
+                     str(st)] for x, p, u, st in zip(X, P, v, grid.status.ravel(), strict=True)]
+            written[f"grid_{f}_{backend}"] = _write_csv(folder / f"{f}_grid_{backend}.csv",
+                                                        header, rows)
     return written
 
 
@@ -191,14 +222,15 @@ def render_markdown(summary: Mapping[str, object]) -> str:
         f"v_max = {cfg['v_max']} m/s.",
         "Versions: " + ", ".join(f"{k} {v}" for k, v in summary["versions"].items()) + ".",
         "",
-        "The 'known' front here is the non-dominated set of our own grid (the report's "
-        "graphical method, section 4.3), whereas the report compared with fronts taken from "
-        "its literature [8, 10]. Differences in absolute power therefore come from the model "
-        "(the report does not give n, the controller gains or the transient handling; we use "
-        "n = 6, a stiff PD and a steady-state test), and MSE, DI and S measure how well each "
-        "optimiser recovers our grid's front.",
+        "The 'known' front of the first Table 1 is the non-dominated set of our own grid (the "
+        "report's graphical method, section 4.3); the report compared with fronts taken from "
+        "its literature [8, 10], which we do not have. That table repeats the report's "
+        "procedure. A grid front is not converged, and MSE, DI and S are unsigned, so they "
+        "count a front *better* than the grid's as error: the sections on the reference front "
+        "score every front, the grid's included, against a converged front of the same model.",
         "",
     ]
+    lines += report_reference.headline(summary)
     lines += _table1_md(cases)
     lines += _slopes_md(cases, cfg["grid"]["space"]["omega"])
     lines += _ranges_md(cases)
@@ -207,6 +239,7 @@ def render_markdown(summary: Mapping[str, object]) -> str:
     lines += _spread_md(cases)
     lines += _drift_md(cases)
     lines += _compare_md(cases, cfg)
+    lines += report_reference.markdown(summary)
     lines += _timing_md(summary.get("wall_time_s", {}), summary.get("machine"),
                         summary.get("machine_when_computed"))
     outputs = summary.get("outputs", {})
@@ -236,11 +269,11 @@ def _table1_md(cases) -> list[str]:
                              f"{ref[0]} W ({100 * r:+.0f} %).")
     out.append("")
     if notes:
-        out += ["Where MSE differs: " + " ".join(notes) + " MSE is in watts and scales with the "
-                "power of the model and with the known front it is measured against (ours: our "
-                "grid; the report's: a literature front); an AS front that lies *below* the "
-                "grid front (better gaits between nodes) also counts as error. S follows eq. 29 "
-                "as written (d-bar with a square root, divided by N), so it shrinks with the "
+        out += ["Where MSE differs: " + " ".join(notes) + " MSE is unsigned: points of a "
+                "front that lie *below* the grid front (better gaits between its nodes) count as "
+                "error too; how many do, and by how much, is in the reference sections below "
+                "(share of points below the reference, power excess). S follows eq. 29 as "
+                "written (d-bar with a square root, divided by N), so it shrinks with the "
                 "number of front points N and is not comparable across different N.", ""]
     return out
 
@@ -266,7 +299,8 @@ def _slopes_md(cases, omega_bounds: Sequence[float]) -> list[str]:
                 notes.append(f"{f} {name} {_fmt(ours)} vs {theirs} ({100 * r:+.1f} %)")
     out.append("")
     out.append("The slope is d(omega)/d(v_x), (rad/s)/(m/s), fitted by least squares with v_x "
-               "as the abscissa (NOTES.md). 'Interior' leaves out the front points that sit on "
+               "as the abscissa, as the report's 0.85 is. 'Interior' leaves out the front "
+               "points that sit on "
                f"omega's bounds ({lo:g} or {hi:g} rad/s): beyond the speed reached at omega = "
                f"{hi:g} rad/s the front goes on by raising alpha at the bound, and below that "
                f"at {lo:g} rad/s by lowering it, which flattens a fit over the whole front. "
@@ -276,11 +310,11 @@ def _slopes_md(cases, omega_bounds: Sequence[float]) -> list[str]:
                                        c["slopes"].get("points_on_omega_bounds", {}).items())
                    for f, c in cases.items()) + ".")
     if notes:
-        out.append("Slopes differing by more than 5 %: " + "; ".join(notes) + ". The slope is "
-                   "the inverse of the distance travelled per radian of gait phase at the "
-                   "optimal alpha and beta, so it moves with the optimal shape and with the "
-                   "speed scale of the model (n = 6 links assumed; the report does not state "
-                   "n); a front with few points or a narrow omega range also gives a noisy fit.")
+        out.append("Slopes differing by more than 5 %: " + "; ".join(notes) + ". How well a "
+                   "slope is determined at all is measured in the section on the optimal omega "
+                   "(the range of omega within 1 % and 2 % of the least power at each speed, and "
+                   "a bootstrap interval of the slope on the reference front); its dependence on "
+                   "the number of links is in the section on the robot.")
     out.append("")
     return out
 
@@ -313,12 +347,11 @@ def _ranges_md(cases) -> list[str]:
     out.append("'low' and 'high' omega are medians over the quarter of the front's omega "
                "range at each end; the report reads its ranges off figs. 5 and 6.")
     if notes:
-        out.append("Differences over 5 deg: " + "; ".join(notes) + ". The optimal shape depends "
-                   "on the number of links (the wave must fit about one body length: beta ~ "
-                   "360/(n-1) deg is one wavelength), which the report does not state, and the "
-                   "power-optimal amplitude near the low-speed end of a front is poorly "
-                   "determined (flat objective), so grid steps and seeds move it by several "
-                   "degrees.")
+        out.append("Differences over 5 deg: " + "; ".join(notes) + ". The medians weight the "
+                   "low-speed end, where the grid's front has most of its points; the optimal "
+                   "shape at fixed speeds and its dependence on the number of links (which the "
+                   "report does not state) are measured in the sections on the reference front "
+                   "and on the robot.")
     out.append("")
     return out
 
@@ -338,9 +371,8 @@ def _study_md(cases) -> list[str]:
     out.append("")
     if notes:
         out.append("Where the study stops elsewhere: " + "; ".join(notes) + ". The rule "
-                   "compares MSE of consecutive cycles of single NSGA-II runs; MSE of a single "
-                   "seed fluctuates by more than 5 % between runs (see the seed spread), so the "
-                   "stopping cycle is itself random, and it depends on the known front used.")
+                   "compares MSE of consecutive cycles of single NSGA-II runs; the spread of MSE "
+                   "over seeds at each cycle is measured in the study over seeds below.")
         out.append("")
     as_set = next(iter(cases.values()))["as_settings"]
     out.append(f"NSGA-II on the simulation used population {as_set['pop_size']} and "

@@ -38,12 +38,22 @@ from pathlib import Path
 
 import numpy as np
 
+from snakemj.cache import (
+    EvaluationStore,
+    Progress,
+    StageTiming,
+    cached_stage,
+    cycle_from_dict,
+    cycle_to_dict,
+    jsonable,
+    result_from_dict,
+    result_to_dict,
+)
 from snakemj.evaluate import BACKENDS, evaluate
 from snakemj.grid import (
     GridData,
     GridFront,
     GridSpec,
-    atomic_savez,
     atomic_write_text,
     compute_grid,
     known_front,
@@ -52,7 +62,7 @@ from snakemj.grid import (
     versions,
 )
 from snakemj.machine import MachineMeter
-from snakemj.metrics import FrontMetrics, default_ref_point, front_metrics
+from snakemj.metrics import default_ref_point, front_metrics
 from snakemj.mjcf_model import check_ground
 from snakemj.optimize import (
     V_MAX,
@@ -70,10 +80,14 @@ from snakemj.params import (
     Simulation,
 )
 from snakemj.pareto import front_indices, front_slope
+from snakemj.reference import ReferenceFront
+from snakemj.reference_study import ReferenceSettings, StageContext
+from snakemj.reference_summary import (
+    CaseReference,
+    reference_stages,
+    summarise_reference,
+)
 from snakemj.surrogate import CubicSurrogate
-
-Progress = Callable[[str, int, int], None]
-"""progress(label, advance, total): ``advance`` more units of a stage of ``total`` done."""
 
 REPORT = {
     "slope": {"PA": {"sliding": 0.8505, "rolling": 0.8551},
@@ -138,6 +152,8 @@ class ReproduceConfig:
     as_from_study: bool = False  # size AS by the study's last cycle (converged or not) instead
     v_max: float = V_MAX  # m/s, eq. 26
     quick: bool = False  # a coarse smoke run; recorded so that it is never mistaken
+    # The reference fronts and the studies scored against them (enabled=False skips them).
+    reference: ReferenceSettings = ReferenceSettings()
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -182,7 +198,8 @@ class ReproduceConfig:
         """
         base = dict(grid=QUICK_GRID, pa_seeds=(0, 1), pa_pop=40, pa_gen=40,
                     study_max_cycles=3, as_seeds=(0,), as_pop=8, as_gen=5,
-                    compare_backend="kinematic", quick=True)
+                    compare_backend="kinematic", quick=True,
+                    reference=ReferenceSettings.quick())
         base.update(overrides)
         return cls(**base)  # type: ignore[arg-type]
 
@@ -192,16 +209,7 @@ class ReproduceConfig:
 
     def as_dict(self) -> dict:
         """All settings as a JSON-ready dict."""
-        return _jsonable(dataclasses.asdict(self))
-
-
-@dataclasses.dataclass(frozen=True)
-class StageTiming:
-    """Wall time of one stage: in this run, and when its result was computed."""
-
-    seconds: float  # s, wall time in this run (reading the cache when cached)
-    computed_seconds: float  # s, wall time of the run that computed the result
-    cached: bool  # True when this run reused a stored result
+        return jsonable(dataclasses.asdict(self))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -229,74 +237,8 @@ class ReproduceResult:
     timings: Mapping[str, StageTiming]  # by stage label, in run order
     summary: Mapping[str, object]  # see :func:`summarise`
     cache_dir: Path
-
-
-class EvaluationStore:
-    """On-disk memo of simulated gaits, keyed by the gait rounded to 1e-12.
-
-    One ``.npz`` per set of simulation settings; :meth:`save` rewrites it atomically.
-    Results do not depend on the batch a gait was simulated in, so a memoised value is
-    the value a fresh simulation would give.
-    """
-
-    _DECIMALS = 12
-
-    def __init__(self, path: str | os.PathLike, settings: Mapping[str, object]) -> None:
-        """Open (or start) the store at ``path`` for these settings.
-
-        A stored file whose settings differ is ignored and overwritten on the next save.
-        """
-        self.path = Path(path)
-        self.settings = _jsonable(settings)
-        self._data: dict[bytes, tuple[float, float, str]] = {}
-        self._dirty = False
-        meta = self.path.with_suffix(".json")
-        if self.path.exists() and meta.exists():
-            try:
-                if json.loads(meta.read_text()).get("settings") == self.settings:
-                    with np.load(self.path, allow_pickle=False) as z:
-                        for g, p, v, s in zip(z["gaits"], z["power"], z["speed"], z["status"],
-                                              strict=True):
-                            self._data[self._key(g)] = (float(p), float(v), str(s))
-            except (OSError, ValueError, KeyError):
-                self._data.clear()
-
-    def __len__(self) -> int:
-        return len(self._data)
-
-    def _key(self, gait: np.ndarray) -> bytes:
-        return np.round(np.asarray(gait, dtype=float), self._DECIMALS).tobytes()
-
-    def lookup(self, G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Memoised power (W), speed (m/s) and a hit mask for gaits G (B, 3); NaN where missed."""
-        power, speed = np.full(len(G), np.nan), np.full(len(G), np.nan)
-        hit = np.zeros(len(G), dtype=bool)
-        for i, g in enumerate(G):
-            found = self._data.get(self._key(g))
-            if found is not None:
-                power[i], speed[i], hit[i] = found[0], found[1], True
-        return power, speed, hit
-
-    def add(self, G: np.ndarray, power: np.ndarray, speed: np.ndarray, status: np.ndarray) -> None:
-        """Memoise results for gaits G (B, 3)."""
-        for g, p, v, s in zip(G, power, speed, status, strict=True):
-            self._data[self._key(g)] = (float(p), float(v), str(s))
-        self._dirty = True
-
-    def save(self) -> None:
-        """Write the store atomically if anything was added."""
-        if not self._dirty:
-            return
-        keys = list(self._data)
-        gaits = np.array([np.frombuffer(k, dtype=float) for k in keys]).reshape(-1, 3)
-        vals = [self._data[k] for k in keys]
-        atomic_savez(self.path, gaits=gaits, power=np.array([v[0] for v in vals]),
-                     speed=np.array([v[1] for v in vals]),
-                     status=np.array([v[2] for v in vals], dtype="<U10"))
-        atomic_write_text(self.path.with_suffix(".json"),
-                          json.dumps({"settings": self.settings, "n": len(keys),
-                                      "versions": versions()}, indent=1))
-        self._dirty = False
+    references: Mapping[str, CaseReference] | None = None  # by friction case, if computed
+    robots: Mapping[str, Mapping[int, ReferenceFront]] | None = None  # friction -> n -> front
 
 
 def simulation_objective(
@@ -397,10 +339,10 @@ def reproduce(
                 res = run_nsga2(objective, pop_size=config.pa_pop, n_gen=config.pa_gen,
                                 seed=seed, v_max=config.v_max, space=space,
                                 callback=lambda alg: report(label, 1, config.pa_gen))
-                return _result_to_dict(res)
+                return result_to_dict(res)
 
-            pa[f].append(_result_from_dict(
-                _stage(cache, "pa", settings, run_pa, timings, label, report, config.pa_gen)))
+            pa[f].append(result_from_dict(
+                cached_stage(cache, "pa", settings, run_pa, timings, label, report, config.pa_gen)))
 
         label = f"study {f}"
         settings = {"stage": "study", "grid": grid_key, "method": config.surrogate_method,
@@ -415,14 +357,15 @@ def reproduce(
                 gen0=config.study_gen0, tol=config.study_tol, seed=config.study_seed,
                 max_cycles=config.study_max_cycles, v_max=config.v_max, space=space,
                 progress=lambda c: report(label, 1, config.study_max_cycles))
-            return {"cycles": [_cycle_to_dict(c) for c in cycles]}
+            return {"cycles": [cycle_to_dict(c) for c in cycles]}
 
-        stored = _stage(cache, "study", settings, run_study, timings, label, report,
+        stored = cached_stage(cache, "study", settings, run_study, timings, label, report,
                         config.study_max_cycles)
-        study[f] = [_cycle_from_dict(c) for c in stored["cycles"]]
+        study[f] = [cycle_from_dict(c) for c in stored["cycles"]]
 
     as_runs: dict[str, list[OptimizationResult]] = {f: [] for f in config.frictions}
     as_simulated: dict[str, int] = {}
+    stores: dict[str, EvaluationStore] = {}
     for f in config.frictions:
         pop, gen = config.as_pop, config.as_gen
         if config.as_from_study:
@@ -441,11 +384,12 @@ def reproduce(
                     on_call=lambda n: report(label, 1, gen))
                 res = run_nsga2(objective, pop_size=pop, n_gen=gen, seed=seed,
                                 v_max=config.v_max, space=space)
-                return _result_to_dict(res)
+                return result_to_dict(res)
 
-            as_runs[f].append(_result_from_dict(
-                _stage(cache, "as", settings, run_as, timings, label, report, gen)))
+            as_runs[f].append(result_from_dict(
+                cached_stage(cache, "as", settings, run_as, timings, label, report, gen)))
         as_simulated[f] = len(store)
+        stores[f] = store
 
     compare: dict[str, GridData | None] = {f: None for f in config.frictions}
     if config.compare_backend is not None:
@@ -461,8 +405,20 @@ def reproduce(
             as_simulated=as_simulated[f], compare_grid=compare[f],
             compare_known=None if compare[f] is None else known_front(compare[f]),
         )
+    references, robots = None, None
+    if config.reference.enabled:
+        ctx = StageContext(config=config, cache=cache, timings=timings, report=report,
+                           nthread=nthread)
+        references, robots = reference_stages(
+            ctx, cases, stores,
+            lambda f: simulation_objective(config, f, stores[f], nthread=nthread))
     t0 = time.perf_counter()
     summary = summarise(config, cases)
+    if references is not None:
+        extra = summarise_reference(config, cases, references, robots)
+        for f, entries in extra["cases"].items():
+            summary["cases"][f].update(entries)
+        summary["robots"] = extra["robots"]
     timings["analysis"] = StageTiming(time.perf_counter() - t0, time.perf_counter() - t0, False)
     timings["total"] = StageTiming(time.perf_counter() - t_start,
                                    sum(t.computed_seconds for t in timings.values()),
@@ -472,7 +428,7 @@ def reproduce(
     summary["machine"] = machine.read()  # this run: CPU used, host's steal share
     summary["machine_when_computed"] = _machine_when_computed(cache, timings, summary["machine"])
     return ReproduceResult(config=config, cases=cases, timings=timings, summary=summary,
-                           cache_dir=cache)
+                           cache_dir=cache, references=references, robots=robots)
 
 
 def _machine_when_computed(cache: Path, timings: Mapping[str, StageTiming],
@@ -518,60 +474,6 @@ def _grid_stage(config: ReproduceConfig, friction: str, backend: str, cache: Pat
     computed = float(data.metadata.get("compute_seconds", seconds))
     timings[label] = StageTiming(seconds, computed, cached=seconds < 0.5 * computed)
     return data
-
-
-def _stage(cache: Path, name: str, settings: dict, compute: Callable[[], dict],
-           timings: dict, label: str, report: Progress, total: int) -> dict:
-    """Return the cached result of a stage with these settings, or compute and store it."""
-    settings = _jsonable(settings)
-    path = cache / f"{name}-{settings_key(settings)}.json"
-    t0 = time.perf_counter()
-    report(label, 0, total)
-    if path.exists():
-        try:
-            stored = json.loads(path.read_text())
-            if stored.get("settings") == settings:
-                timings[label] = StageTiming(time.perf_counter() - t0,
-                                             float(stored["compute_seconds"]), True)
-                report(label, total, total)
-                return stored["result"]
-        except (OSError, ValueError, KeyError):
-            pass  # unreadable: recompute
-    result = compute()
-    seconds = time.perf_counter() - t0
-    atomic_write_text(path, json.dumps({"settings": settings, "compute_seconds": seconds,
-                                        "versions": versions(), "result": _jsonable(result)}))
-    timings[label] = StageTiming(seconds, seconds, False)
-    return result
-
-
-def _result_to_dict(r: OptimizationResult) -> dict:
-    return {"X": r.X.tolist(), "power": r.power.tolist(), "speed": r.speed.tolist(),
-            "n_evaluations": r.n_evaluations, "n_calls": r.n_calls, "n_failed": r.n_failed,
-            "seed": r.seed, "pop_size": r.pop_size, "n_gen": r.n_gen, "v_max": r.v_max}
-
-
-def _result_from_dict(d: Mapping[str, object]) -> OptimizationResult:
-    return OptimizationResult(
-        X=np.asarray(d["X"], dtype=float).reshape(-1, 3), power=np.asarray(d["power"], float),
-        speed=np.asarray(d["speed"], float), n_evaluations=int(d["n_evaluations"]),
-        n_calls=int(d["n_calls"]), n_failed=int(d["n_failed"]), seed=int(d["seed"]),
-        pop_size=int(d["pop_size"]), n_gen=int(d["n_gen"]), v_max=float(d["v_max"]))
-
-
-def _cycle_to_dict(c: StudyCycle) -> dict:
-    return {"cycle": c.cycle, "pop_size": c.pop_size, "n_gen": c.n_gen,
-            "metrics": dataclasses.asdict(c.metrics), "mse_change_percent": c.mse_change_percent,
-            "n_evaluations": c.n_evaluations, "converged": c.converged,
-            "result": _result_to_dict(c.result)}
-
-
-def _cycle_from_dict(d: Mapping[str, object]) -> StudyCycle:
-    return StudyCycle(cycle=int(d["cycle"]), pop_size=int(d["pop_size"]), n_gen=int(d["n_gen"]),
-                      metrics=FrontMetrics(**d["metrics"]),
-                      mse_change_percent=float(d["mse_change_percent"]),
-                      n_evaluations=int(d["n_evaluations"]), converged=bool(d["converged"]),
-                      result=_result_from_dict(d["result"]))
 
 
 def design_ranges(X: np.ndarray) -> dict:
@@ -635,7 +537,7 @@ def summarise(config: ReproduceConfig, cases: Mapping[str, CaseResult]) -> dict:
     Table 1 takes the first seed of each method, as the report shows a single seed, and
     ``spread`` gives mean, standard deviation and range over the seeds.
     """
-    out: dict = {"config": config.as_dict(), "versions": versions(), "report": _jsonable(REPORT),
+    out: dict = {"config": config.as_dict(), "versions": versions(), "report": jsonable(REPORT),
                  "cases": {}}
     for f, case in cases.items():
         known = case.known.front
@@ -750,15 +652,3 @@ def _compare(backend: str | None, case: CaseResult, ref: np.ndarray) -> dict:
         "node_speed_rel_diff": {"median": float(np.median(dv[ok])), "max": float(np.max(dv[ok]))},
         "ranges": design_ranges(case.compare_known.X),
     }
-
-
-def _jsonable(obj: object) -> object:
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
