@@ -277,16 +277,19 @@ def model_reference(ctx: StageContext, friction: str, case: object, store: objec
                     objective: BatchObjective, kinematic: ReferenceFront) -> ReferenceFront:
     """The converged front of the run's model, seeded by every gait the run simulated."""
     pa_fronts = np.vstack([r.X for r in case.pa])  # type: ignore[attr-defined]
+    # The kinematic optimum at each target (not every point of its front, thousands of gaits):
+    # the models agree to about 0.1 %, so these start the searches next to the model's optimum.
+    kinematic_optima = np.array([r.x for r in kinematic.passes[-1]])
 
     def seeds() -> tuple:
-        extra = _simulated(objective, np.vstack([pa_fronts, kinematic.X]))
+        extra = _simulated(objective, np.vstack([pa_fronts, kinematic_optima]))
         return _join(_grid_points(case.grid), store.arrays(), extra)  # type: ignore[attr-defined]
 
     settings = {"stage": "reference", "model": store.settings,  # type: ignore[attr-defined]
                 "grid": case.grid.metadata["settings"],  # type: ignore[attr-defined]
                 "as": [settings_key(jsonable(r.X)) for r in case.as_runs],  # type: ignore[attr-defined]
                 "pa": settings_key(jsonable(pa_fronts)),
-                "kinematic": settings_key(jsonable(kinematic.X))}
+                "kinematic": settings_key(jsonable(kinematic_optima))}
     backend = ctx.config.backend  # type: ignore[attr-defined]
     return _refine_stage(ctx, f"reference {friction} ({backend})", settings, objective, seeds,
                          ctx.settings.refine_model)

@@ -268,6 +268,8 @@ def _omega(cref: CaseReference, rtol: float = 1e-3) -> dict:
 def _shape_at(ref: ReferenceFront, fraction: float) -> dict:
     pts = met_targets(ref)
     top = float(ref.speed.max())
+    if not pts:
+        return {"speed": None, "alpha_deg": None, "beta_deg": None, "omega": None}
     r = min(pts, key=lambda p: abs(p.speed - fraction * top))
     return {"speed": r.speed, "alpha_deg": float(np.degrees(r.x[0])),
             "beta_deg": float(np.degrees(r.x[1])), "omega": float(r.x[2])}
@@ -283,10 +285,11 @@ def _robots(config: object, robots: Mapping) -> dict:
             shapes = {f"{round(100 * q)}pct": _shape_at(ref, q) for q in SHAPE_FRACTIONS}
             sl = slope(ref, bounds)
             mid = shapes["50pct"]
+            found = mid["alpha_deg"] is not None
             checks = {
                 "top_speed": REPORT_SPEED[0] <= top <= REPORT_SPEED[1],
-                "alpha": REPORT_ALPHA[0] <= mid["alpha_deg"] <= REPORT_ALPHA[1],
-                "beta": abs(mid["beta_deg"] - REPORT_BETA[f]) <= BETA_TOL,
+                "alpha": found and REPORT_ALPHA[0] <= mid["alpha_deg"] <= REPORT_ALPHA[1],
+                "beta": found and abs(mid["beta_deg"] - REPORT_BETA[f]) <= BETA_TOL,
                 "slope": bool(sl.get("contains_report", False)),
             }
             rows.append({"n_links": n, "top_speed": top, "shapes": shapes, "slope": sl,
