@@ -16,6 +16,7 @@ from snakemj.evaluate import evaluate
 from snakemj.grid import GridSpec
 from snakemj.params import ParameterError, Robot, SearchSpace, Simulation
 from snakemj.report_writer import SUMMARY_KEYS, render_markdown, write_report
+from snakemj.reference_study import ReferenceSettings
 from snakemj.reproduce import EvaluationStore, ReproduceConfig, reproduce, simulation_objective
 
 TINY = GridSpec(alpha_step_deg=29.0, beta_step_deg=58.0, omega_step=0.25,
@@ -23,8 +24,9 @@ TINY = GridSpec(alpha_step_deg=29.0, beta_step_deg=58.0, omega_step=0.25,
 WIRING = ReproduceConfig(
     grid=TINY, backend="kinematic", compare_backend="kinematic", pa_seeds=(0, 1), pa_pop=12,
     pa_gen=6, study_pop0=6, study_gen0=4, study_max_cycles=2, as_seeds=(0, 1), as_pop=6,
-    as_gen=4,
+    as_gen=4, reference=ReferenceSettings.quick(),
 )
+NO_REFERENCE = ReferenceSettings(enabled=False)  # for the tests of the report's own stages
 
 
 
@@ -82,6 +84,35 @@ def test_pipeline_end_to_end_writes_every_output(wiring_run) -> None:
     assert (out / "cache").is_dir() and not list((out / "cache").glob(".*.tmp"))
 
 
+def test_reference_stages_write_their_outputs(wiring_run) -> None:
+    out, result = wiring_run
+    write_report(result, out)
+    summary = json.loads((out / "summary.json").read_text())
+    for f in ("sliding", "rolling"):
+        case = summary["cases"][f]
+        assert {"reference", "table1_reference", "budget", "study_reference", "omega"} <= set(case)
+        assert {"value", "ci"} <= set(case["reference"]["slope"])
+        budget = case["budget"]
+        assert budget["metric"] == "igd_plus" and "as_to_match_grid9000" in budget
+        for point in budget["grid"] + budget["as"]:
+            assert {"evaluations", "seeds", "median", "q25", "q75"} <= set(point)
+        assert [p["evaluations"] for p in budget["grid"]] == [64, 100, 144]
+        assert budget["as"][-1]["evaluations"] == 8 * 6 and budget["as"][-1]["seeds"] == 3
+        # The grid front against the reference it seeded: never below it.
+        assert case["table1_reference"]["grid"]["share_below"] == 0.0
+        ref = (out / "fronts" / f"{f}_reference.csv").read_text().splitlines()
+        assert ref[0] == "alpha_deg,beta_deg,omega_rad_s,power_W,speed_m_s" and len(ref) > 3
+        speeds = [float(line.split(",")[4]) for line in ref[1:]]
+        assert speeds == sorted(speeds)
+        grid = (out / "grids" / f"{f}_grid_kinematic.csv").read_text().splitlines()
+        assert len(grid) == 1 + 64
+    assert {r["n_links"] for r in summary["robots"]["sliding"]} == {3, 6}
+    for name in ("table1_reference.csv", "budget.csv", "omega_profile.csv", "robots.csv",
+                 "figures/budget.png", "figures/reference_fronts.png"):
+        assert (out / name).exists(), name
+    assert "The report's question" in (out / "report.md").read_text()
+
+
 def test_second_run_reuses_every_stage(wiring_run, monkeypatch) -> None:
     out, first = wiring_run
     monkeypatch.setattr(grid_module, "evaluate_batches", _forbid)
@@ -107,7 +138,8 @@ def test_second_run_reuses_every_stage(wiring_run, monkeypatch) -> None:
 
 def test_same_seed_gives_same_front_and_seeds_differ(wiring_run, tmp_path) -> None:
     _, first = wiring_run
-    config = dataclasses.replace(WIRING, frictions=("sliding",), compare_backend=None)
+    config = dataclasses.replace(WIRING, frictions=("sliding",), compare_backend=None,
+                                 reference=NO_REFERENCE)
     fresh = reproduce(config, tmp_path)
     a, b = first.cases["sliding"], fresh.cases["sliding"]
     for r1, r2 in zip(a.pa + a.as_runs, b.pa + b.as_runs, strict=True):
@@ -117,7 +149,8 @@ def test_same_seed_gives_same_front_and_seeds_differ(wiring_run, tmp_path) -> No
 
 
 def test_changed_setting_recomputes_only_its_stages(wiring_run, tmp_path, monkeypatch) -> None:
-    config = dataclasses.replace(WIRING, frictions=("sliding",), compare_backend=None)
+    config = dataclasses.replace(WIRING, frictions=("sliding",), compare_backend=None,
+                                 reference=NO_REFERENCE)
     reproduce(config, tmp_path)
     counter = CountingEvaluate()
     monkeypatch.setattr(reproduce_module, "evaluate", counter)
@@ -133,7 +166,7 @@ def test_changed_setting_recomputes_only_its_stages(wiring_run, tmp_path, monkey
 
 def test_interrupted_simulation_optimisation_resumes(tmp_path, monkeypatch) -> None:
     config = dataclasses.replace(WIRING, frictions=("sliding",), compare_backend=None,
-                                 as_seeds=(0,), as_gen=5)
+                                 as_seeds=(0,), as_gen=5, reference=NO_REFERENCE)
 
     def interrupt_after_two(label: str, advance: int, total: int) -> None:
         if label == "AS sliding seed 0" and advance:
@@ -159,7 +192,8 @@ def test_interrupted_simulation_optimisation_resumes(tmp_path, monkeypatch) -> N
 def test_as_sizes_from_study(tmp_path) -> None:
     config = dataclasses.replace(WIRING, frictions=("sliding",), compare_backend=None,
                                  pa_seeds=(0,), as_seeds=(0,), study_pop0=4, study_gen0=2,
-                                 study_max_cycles=1, as_from_study=True)
+                                 study_max_cycles=1, as_from_study=True,
+                                 reference=NO_REFERENCE)
     result = reproduce(config, tmp_path)
     run = result.cases["sliding"].as_runs[0]
     assert (run.pop_size, run.n_gen, run.n_evaluations) == (4, 2, 8)
