@@ -31,6 +31,7 @@ import numpy as np
 from snakemj import plots, plots_reference, report_reference
 from snakemj.grid import atomic_write_bytes, atomic_write_text
 from snakemj.reproduce import REPORT, ReproduceResult
+from snakemj.tables import write_grid_csv
 
 SLOPE_RTOL = 0.05  # relative difference of a slope counted as agreement
 ANGLE_TOL_DEG = 5.0  # alpha and beta within this many degrees count as agreement
@@ -95,21 +96,15 @@ def _save_figure(fig: object, path: Path, dpi: int) -> Path:
 
 
 def _write_grids(result: ReproduceResult, folder: Path) -> dict[str, Path]:
-    """Every node of every full grid of the run, with its status (failed gaits left empty)."""
-    header = ("alpha_deg", "beta_deg", "omega_rad_s", "power_W", "speed_m_s", "status")
+    """Every node of every full grid of the run, in the columns of ``snakemj evaluate``."""
+    folder.mkdir(parents=True, exist_ok=True)
     written = {}
     for f, case in result.cases.items():
         grids = [(result.config.backend, case.grid)]
         if case.compare_grid is not None:
             grids.append((result.config.compare_backend, case.compare_grid))
         for backend, grid in grids:
-            X = grid.spec.gaits()
-            P, v = grid.power.ravel(), grid.speed.ravel()
-            rows = [[float(np.degrees(x[0])), float(np.degrees(x[1])), float(x[2]),
-                     float(p) if np.isfinite(p) else None, float(u) if np.isfinite(u) else None,
-                     str(st)] for x, p, u, st in zip(X, P, v, grid.status.ravel(), strict=True)]
-            written[f"grid_{f}_{backend}"] = _write_csv(folder / f"{f}_grid_{backend}.csv",
-                                                        header, rows)
+            written[f"grid_{f}_{backend}"] = write_grid_csv(grid, folder / f"{f}_grid_{backend}.csv")
     return written
 
 

@@ -64,6 +64,7 @@ from snakemj.grid import (
 from snakemj.machine import MachineMeter
 from snakemj.metrics import default_ref_point, front_metrics
 from snakemj.mjcf_model import check_ground
+from snakemj.native import kernel_form
 from snakemj.optimize import (
     V_MAX,
     OptimizationResult,
@@ -424,6 +425,7 @@ def reproduce(
                                    sum(t.computed_seconds for t in timings.values()),
                                    all(t.cached for t in timings.values()))
     summary = dict(summary)
+    summary["orbit_kernel"] = kernel_form()  # compiled or numpy: they differ in the last bits
     summary["wall_time_s"] = {k: dataclasses.asdict(v) for k, v in timings.items()}
     summary["machine"] = machine.read()  # this run: CPU used, host's steal share
     summary["machine_when_computed"] = _machine_when_computed(cache, timings, summary["machine"])

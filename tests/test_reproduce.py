@@ -7,17 +7,22 @@ import json
 
 import numpy as np
 import pytest
+from conftest import CountingEvaluate
 
 import snakemj.grid as grid_module
 import snakemj.reproduce as reproduce_module
 from snakemj.cli import build_parser
-from conftest import CountingEvaluate
 from snakemj.evaluate import evaluate
 from snakemj.grid import GridSpec
 from snakemj.params import ParameterError, Robot, SearchSpace, Simulation
-from snakemj.report_writer import SUMMARY_KEYS, render_markdown, write_report
 from snakemj.reference_study import ReferenceSettings
-from snakemj.reproduce import EvaluationStore, ReproduceConfig, reproduce, simulation_objective
+from snakemj.report_writer import SUMMARY_KEYS, render_markdown, write_report
+from snakemj.reproduce import (
+    EvaluationStore,
+    ReproduceConfig,
+    reproduce,
+    simulation_objective,
+)
 
 TINY = GridSpec(alpha_step_deg=29.0, beta_step_deg=58.0, omega_step=0.25,
                 space=SearchSpace(omega=(4.25, 5.0)))  # 4 x 4 x 4
@@ -105,7 +110,7 @@ def test_reference_stages_write_their_outputs(wiring_run) -> None:
         speeds = [float(line.split(",")[4]) for line in ref[1:]]
         assert speeds == sorted(speeds)
         grid = (out / "grids" / f"{f}_grid_kinematic.csv").read_text().splitlines()
-        assert len(grid) == 1 + 64
+        assert len(grid) == 1 + 64 and grid[0].startswith("alpha_deg,beta_deg,omega_rad_s")
     assert {r["n_links"] for r in summary["robots"]["sliding"]} == {3, 6}
     for name in ("table1_reference.csv", "budget.csv", "omega_profile.csv", "robots.csv",
                  "figures/budget.png", "figures/reference_fronts.png"):
@@ -239,7 +244,7 @@ def test_quick_config_and_validation() -> None:
 def test_reproduce_command_is_registered(tmp_path) -> None:
     args = build_parser().parse_args(["reproduce", "--quick", "--out", str(tmp_path),
                                       "--ground", "viscous", "--seeds", "3", "--threads", "1"])
-    from snakemj.commands import reproduce as command
+    from snakemj.cli import reproduce as command
 
     assert args.func is command.run and args.quick and args.seeds == 3
     default = build_parser().parse_args(["reproduce"])
