@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from snakemj.grid import atomic_savez, atomic_write_text, settings_key, versions
+from snakemj.files import atomic_savez, atomic_write_text, jsonable
+from snakemj.grid import settings_key, versions
 from snakemj.metrics import FrontMetrics
 from snakemj.optimize import OptimizationResult, StudyCycle
 
@@ -162,16 +163,3 @@ def cycle_from_dict(d: Mapping[str, object]) -> StudyCycle:
                       mse_change_percent=float(d["mse_change_percent"]),
                       n_evaluations=int(d["n_evaluations"]), converged=bool(d["converged"]),
                       result=result_from_dict(d["result"]))
-
-
-def jsonable(obj: object) -> object:
-    """Mappings, sequences, arrays and numpy scalars as plain JSON-ready Python values."""
-    if isinstance(obj, Mapping):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj

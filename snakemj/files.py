@@ -73,6 +73,24 @@ def atomic_savez(path: str | os.PathLike, **arrays: np.ndarray) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
+def jsonable(obj: object) -> object:
+    """Mappings, sequences, arrays and numpy scalars as plain JSON-ready Python values.
+
+    Keys become strings, tuples and arrays lists; floats are kept as they are (NaN too),
+    so that settings hash the same before and after a round trip (see :func:`strict` for
+    output files).
+    """
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
 def strict(obj: object) -> object:
     """``obj`` with every value JSON can hold: NaN and infinities as None, numpy as Python.
 

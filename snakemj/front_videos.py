@@ -15,8 +15,17 @@ import numpy as np
 from snakemj.grid import GridFront
 from snakemj.params import Gait, ParameterError, Robot
 from snakemj.render import (
-    FrameRenderer, RenderInfo, annotate, caption, check_video, frame_count, mean_scores,
-    render_gait, simulate_frames, travel_heading, write_gif,
+    FrameRenderer,
+    RenderInfo,
+    annotate,
+    caption,
+    check_video,
+    frame_count,
+    mean_scores,
+    render_gait,
+    simulate_frames,
+    travel_heading,
+    write_gif,
 )
 
 SPEED_FRACTIONS: tuple[tuple[str, float], ...] = (("low", 0.2), ("middle", 0.5), ("high", 0.85))

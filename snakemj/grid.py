@@ -35,8 +35,15 @@ import numpy as np
 
 from snakemj import native
 from snakemj.evaluate import FIELDS, RESULTS_REVISION, check_backend, evaluate_batches
+
 # atomic_write_bytes and atomic_write_text are also imported from here by other modules.
-from snakemj.files import atomic_savez, atomic_write_bytes, atomic_write_text, dumps  # noqa: F401
+from snakemj.files import (  # noqa: F401 (atomic_write_bytes, dumps: imported from here)
+    atomic_savez,
+    atomic_write_bytes,
+    atomic_write_text,
+    dumps,
+    jsonable,
+)
 from snakemj.mjcf_model import check_ground
 from snakemj.params import Controller, ParameterError, Robot, SearchSpace, Simulation
 from snakemj.pareto import front_indices
@@ -242,7 +249,7 @@ def settings_dict(
 
 def settings_key(settings: Mapping[str, object]) -> str:
     """A short stable hash (12 hex digits) of a JSON-ready settings dict."""
-    text = json.dumps(_jsonable(settings), sort_keys=True, separators=(",", ":"))
+    text = json.dumps(jsonable(settings), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
@@ -396,7 +403,7 @@ def _load_matching(path: Path, settings: Mapping[str, object]) -> GridData | Non
         data = load_grid(path)
     except (ParameterError, KeyError, TypeError):
         return None  # unreadable: recompute rather than fail
-    if _jsonable(data.metadata.get("settings")) != _jsonable(settings):
+    if jsonable(data.metadata.get("settings")) != jsonable(settings):
         return None
     return data
 
@@ -406,7 +413,7 @@ def _empty(spec: GridSpec, settings: Mapping[str, object], path: Path) -> GridDa
     fields = {k: np.full(shape, np.nan) for k in FIELDS}
     status = np.full(shape, STATUS_PENDING, dtype="<U10")
     done = np.zeros(shape, dtype=bool)
-    meta = {"settings": _jsonable(settings), "versions": versions(),
+    meta = {"settings": jsonable(settings), "versions": versions(),
             "kernel": native.kernel_form(), "compute_seconds": 0.0}
     return GridData(spec=spec, fields=fields, status=status, done=done, metadata=meta, path=path)
 
@@ -421,7 +428,7 @@ def _store(path, spec, settings, fields, status, done, computed_s) -> GridData:
     )
     names, counts = np.unique(status, return_counts=True)
     meta = {
-        "settings": _jsonable(settings),
+        "settings": jsonable(settings),
         "versions": versions(),
         "kernel": native.kernel_form(),
         "shape": list(shape),
@@ -439,15 +446,4 @@ def _store(path, spec, settings, fields, status, done, computed_s) -> GridData:
     atomic_write_text(path.with_suffix(".json"), dumps(meta, indent=1, sort_keys=True))
     return GridData(spec=spec, fields=arrays, status=status.reshape(shape),
                     done=done.reshape(shape), metadata=meta, path=path)
-
-
-def _jsonable(obj: object) -> object:
-    """Normalise tuples to lists and numpy scalars to Python ones, recursively."""
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
 

@@ -32,7 +32,6 @@ from snakemj.measure import CycleMeter, body_velocity
 from snakemj.params import Controller, Robot, Simulation
 
 
-
 def cold_start(gaits: np.ndarray, robot: Robot) -> np.ndarray:
     """Full state at t = 0 on the reference, with zero mean link angle and rate, CoM at rest at 0.
 

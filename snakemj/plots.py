@@ -15,8 +15,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from snakemj.pareto import front_slope
 from snakemj.params import ParameterError
+from snakemj.pareto import front_slope
 
 if TYPE_CHECKING:
     from snakemj.reproduce import CaseResult

@@ -83,6 +83,12 @@ def budget(summary_cases: Mapping) -> Figure:
         ax.errorbar([p["evaluations"] for p in pa], [p["median"] for p in pa],
                     yerr=[[p["median"] - p["q25"] for p in pa], [p["q75"] - p["median"] for p in pa]],
                     fmt="s", color="C1", ms=4, label="PA (surrogate of each grid)")
+        t = c.get("table1_reference")
+        if t:  # the check on the run's own model, against its own reference
+            e = c["evaluations"]
+            ax.plot([e["grid"]] + [e["AS_per_seed"][0]] * len(t["AS"]),
+                    [t["grid"]["igd_plus"]] + [m["igd_plus"] for m in t["AS"]], "kx", ms=7,
+                    label="grid and NSGA-II on the run's model")
         for x, name in ((3840, "3840"), (9000, "9000")):
             ax.axvline(x, color="0.6", lw=0.8, ls="--")
             ax.text(x, 1.0, name, transform=ax.get_xaxis_transform(), fontsize=7,

@@ -30,8 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from snakemj import budget as budget_mod
-from snakemj.cache import Progress, StageTiming, cached_stage, jsonable
+from snakemj.cache import Progress, StageTiming, cached_stage
 from snakemj.evaluate import evaluate
+from snakemj.files import jsonable
 from snakemj.grid import (
     GridData,
     compute_grid,

@@ -23,7 +23,9 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import io
 import math
+import os
 import pathlib
 from typing import TYPE_CHECKING, Callable, Iterable, Sequence
 
@@ -34,11 +36,17 @@ import numpy as np
 
 from snakemj import gl, integrate, mujoco_backend
 from snakemj.evaluate import Evaluation, evaluate
+from snakemj.files import atomic_write_bytes
 from snakemj.gait import reference_slopes
 from snakemj.mjcf_model import check_ground
 from snakemj.mujoco_backend import STATE_SPEC
 from snakemj.params import (
-    Controller, Gait, ParameterError, Robot, require_choice, require_int,
+    Controller,
+    Gait,
+    ParameterError,
+    Robot,
+    require_choice,
+    require_int,
 )
 
 if TYPE_CHECKING:
@@ -473,8 +481,10 @@ def write_gif(out: pathlib.Path, images: list[np.ndarray], *, fps: float) -> Non
     palette = Image.fromarray(sample).quantize(256, method=Image.Quantize.MEDIANCUT)
     frames = [Image.fromarray(im).quantize(palette=palette, dither=Image.Dither.NONE)
               for im in images]
-    frames[0].save(out, format="GIF", save_all=True, append_images=frames[1:],
+    buffer = io.BytesIO()
+    frames[0].save(buffer, format="GIF", save_all=True, append_images=frames[1:],
                    duration=round(1000.0 / fps), loop=0)
+    atomic_write_bytes(out, buffer.getvalue())
 
 
 def render_gait(
@@ -543,21 +553,32 @@ def write_video(out: pathlib.Path, images: Iterable[np.ndarray], *, fps: float,
     """
     mp4 = out.suffix.lower() == ".mp4"
     writer = None
+    # The MP4 streams into a temporary file beside ``out``, renamed once complete, so that an
+    # interrupted or failed write never leaves a truncated video under the final name.
+    partial = out.with_name(f".{out.stem}.partial{out.suffix}")
     if mp4:
-        writer = imageio_v2.get_writer(out, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                       pixelformat="yuv420p", quality=7, macro_block_size=1)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        writer = imageio_v2.get_writer(partial, format="FFMPEG", mode="I", fps=fps,
+                                       codec="libx264", pixelformat="yuv420p", quality=7,
+                                       macro_block_size=1)
     kept = []
     try:
-        for image in images:
+        try:
+            for image in images:
+                if writer is not None:
+                    writer.append_data(image)
+                else:
+                    kept.append(image)
+                if progress is not None:
+                    progress(1)
+        finally:
             if writer is not None:
-                writer.append_data(image)
-            else:
-                kept.append(image)
-            if progress is not None:
-                progress(1)
+                writer.close()
+        if mp4:
+            os.replace(partial, out)
     finally:
-        if writer is not None:
-            writer.close()
+        if partial.exists():
+            partial.unlink()
     if not mp4:
         write_gif(out, kept, fps=fps)
 
@@ -614,8 +635,7 @@ def contact_sheet(
             r, c = divmod(k, columns)
             sheet[r * (height + gap):r * (height + gap) + height,
                   c * (width + gap):c * (width + gap) + width] = image
-    out.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(out, sheet)
+    atomic_write_bytes(out, iio.imwrite("<bytes>", sheet, extension=out.suffix or ".png"))
     return RenderInfo(path=out, frames=n_frames, size=(sheet.shape[1], sheet.shape[0]),
                       fps=n_frames / gait.period, gl_backend=renderer.backend, speed=speed,
                       power=power)
@@ -699,11 +719,12 @@ def body_strip(
         f"{speed:.4g} m/s, {power:.4g} W (cycle means)", fontsize=10,
     )
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
     try:
-        fig.savefig(out)
+        fig.savefig(buffer, format=out.suffix.lstrip(".").lower() or "png")
     except ValueError as exc:
         raise ParameterError(f"cannot write {out.name!r}: {exc}") from None
+    atomic_write_bytes(out, buffer.getvalue())
     return RenderInfo(path=out, frames=n_shapes, size=(width, height),
                       fps=(n_shapes - 1) / seconds, gl_backend="none", speed=speed, power=power)
 

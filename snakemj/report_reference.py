@@ -22,7 +22,8 @@ METRIC_COLUMNS = ("mse", "di", "s", "igd_plus", "epsilon", "hv_ratio", "excess_m
                   "excess_p95_pct", "share_below", "share_above", "n_inside")
 
 
-def _fmt(v: object, digits: int = 4) -> str:
+def fmt(v: object, digits: int = 4) -> str:
+    """A number for report.md: 4 significant digits, 'n/a' for None and non-finite values."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "n/a"
     if isinstance(v, float):
@@ -32,6 +33,17 @@ def _fmt(v: object, digits: int = 4) -> str:
 
 def _pct(v: object) -> str:
     return "n/a" if v is None else f"{100 * float(v):.0f} %"
+
+
+def _pc(v: object) -> str:
+    """A value already in %, to 0.01 %."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return f"{float(v):.2f} %"
+
+
+def _cycle(k: object) -> str:
+    return "never" if k is None else f"cycle {k}"
 
 
 def write_tables(result: object, out: Path, write_csv: Callable, front_rows: Callable
@@ -45,11 +57,11 @@ def write_tables(result: object, out: Path, write_csv: Callable, front_rows: Cal
                                                  front_rows(front.X, front.power, front.speed))
     cases = result.summary["cases"]  # type: ignore[attr-defined]
     written["table1_reference"] = write_csv(out / "table1_reference.csv", *_table1_rows(cases))
-    written["budget"] = write_csv(out / "budget.csv", *_budget_rows(cases))
-    written["omega_profile"] = write_csv(out / "omega_profile.csv", *_omega_rows(cases))
+    written["budget_csv"] = write_csv(out / "budget.csv", *_budget_rows(cases))
+    written["omega_profile_csv"] = write_csv(out / "omega_profile.csv", *_omega_rows(cases))
     robots = result.summary.get("robots") or {}  # type: ignore[attr-defined]
     if robots:
-        written["robots"] = write_csv(out / "robots.csv", *_robot_rows(robots))
+        written["robots_csv"] = write_csv(out / "robots.csv", *_robot_rows(robots))
     return written
 
 
@@ -132,16 +144,16 @@ def answer_md(cases: Mapping, backend: str) -> list[str]:
             lo, hi = match["ci"]
             need = (f"NSGA-II (population {b['nsga2']['pop_size']}) needs about "
                     f"{match['evaluations']} simulations (95 % interval over seeds "
-                    f"{_fmt(lo)}-{'beyond the largest budget' if hi is None else _fmt(hi)}) "
+                    f"{fmt(lo)}-{'beyond the largest budget' if hi is None else fmt(hi)}) "
                     "to match the front error of the report's 9000-gait grid")
         else:
             need = ("NSGA-II (median over seeds) never reaches the front error of the report's "
                     "9000-gait grid within the budgets run")
         if at and grid.get("igd_plus") is not None:
             enough = at["median"] <= grid["igd_plus"]
-            three = (f"at 3840 simulations its median IGD+ is {_fmt(at['median'], 3)} "
-                     f"(interquartile {_fmt(at['q25'], 3)}-{_fmt(at['q75'], 3)}, {seeds} seeds) "
-                     f"against the grid's {_fmt(grid['igd_plus'], 3)}, so 3840 is "
+            three = (f"at 3840 simulations its median IGD+ is {fmt(at['median'], 3)} "
+                     f"(interquartile {fmt(at['q25'], 3)}-{fmt(at['q75'], 3)}, {seeds} seeds) "
+                     f"against the grid's {fmt(grid['igd_plus'], 3)}, so 3840 is "
                      f"{'enough' if enough else 'not enough'}")
         else:
             three = "no run reached 3840 simulations"
@@ -149,10 +161,11 @@ def answer_md(cases: Mapping, backend: str) -> list[str]:
                    f"{need}; {three}.")
         t = c.get("table1_reference") or {}
         if t:
-            as_igd = ", ".join(_fmt(m["igd_plus"], 3) for m in t["AS"])
+            e = c["evaluations"]
+            as_igd = ", ".join(fmt(m["igd_plus"], 3) for m in t["AS"])
             out.append(f"  On the run's model (`{backend}`), against its own reference: the "
-                       f"9000-gait grid's IGD+ is {_fmt(t['grid']['igd_plus'], 3)}, the NSGA-II "
-                       f"runs' at 3840 simulations {as_igd}.")
+                       f"{e['grid']}-gait grid's IGD+ is {fmt(t['grid']['igd_plus'], 3)}, the "
+                       f"NSGA-II runs' ({e['AS_per_seed'][0]} simulations each) {as_igd}.")
     out.append("")
     return out
 
@@ -174,16 +187,16 @@ def reference_md(cases: Mapping) -> list[str]:
             move = m["moves"][-1] if m["moves"] else None
             out.append(f"| {f} | {name} | {m['points']} | {m['targets_met']} of {m['targets']} "
                        f"| {m['passes']} | {_pct_small(move)} | {m['converged']} | "
-                       f"{m['n_simulated']} | {_fmt(m['top_speed'])} |")
+                       f"{m['n_simulated']} | {fmt(m['top_speed'])} |")
     out.append("")
     for f, c in cases.items():
         r = c.get("reference")
         if r:
             k = r["kinematic_vs_model"]
             out.append(f"- {f}: the kinematic reference against the model's: median power "
-                       f"excess {_fmt(k['excess_median_pct'], 3)} %, 95th percentile "
-                       f"{_fmt(k['excess_p95_pct'], 3)} %, top speed ratio "
-                       f"{_fmt(k['top_speed_ratio'], 4)}.")
+                       f"excess {_pc(k['excess_median_pct'])}, 95th percentile "
+                       f"{_pc(k['excess_p95_pct'])}, top speed ratio "
+                       f"{fmt(k['top_speed_ratio'], 4)}.")
     out.append("")
     return out
 
@@ -211,10 +224,10 @@ def table1_md(cases: Mapping) -> list[str]:
         rows += [(f"PA seed {i} (re-simulated)", m) for i, m in enumerate(t["PA_resimulated"][:1])]
         rows += [(f"AS seed {i}", m) for i, m in enumerate(t["AS"])]
         for name, m in rows:
-            out.append(f"| {f} | {name} | {_fmt(m.get('mse'))} | {_fmt(m.get('di'))} | "
-                       f"{_fmt(m.get('s'))} | {_fmt(m['igd_plus'], 3)} | {_fmt(m['epsilon'])} | "
-                       f"{_fmt(m['hv_ratio'])} | {_fmt(m['excess_median_pct'], 3)} % | "
-                       f"{_fmt(m['excess_p95_pct'], 3)} % | {_pct(m['share_below'])} / "
+            out.append(f"| {f} | {name} | {fmt(m.get('mse'))} | {fmt(m.get('di'))} | "
+                       f"{fmt(m.get('s'))} | {fmt(m['igd_plus'], 3)} | {fmt(m['epsilon'])} | "
+                       f"{fmt(m['hv_ratio'])} | {_pc(m['excess_median_pct'])} | "
+                       f"{_pc(m['excess_p95_pct'])} | {_pct(m['share_below'])} / "
                        f"{_pct(m['share_above'])} |")
     out.append("")
     return out
@@ -232,11 +245,11 @@ def budget_md(cases: Mapping) -> list[str]:
         for g in b["grid"]:
             n = g["evaluations"]
             a = _at(b["as"], n)
-            a_txt = (f"{_fmt(a['median'], 3)} ({_fmt(a['q25'], 3)}-{_fmt(a['q75'], 3)}) at {a['evaluations']}"
+            a_txt = (f"{fmt(a['median'], 3)} ({fmt(a['q25'], 3)}-{fmt(a['q75'], 3)}) at {a['evaluations']}"
                      if a else "n/a")
             p = pa.get(n)
-            out.append(f"| {f} | {n} | {_fmt(g['median'], 3)} | {a_txt} | "
-                       f"{_fmt(p['median'], 3) if p else 'n/a'} |")
+            out.append(f"| {f} | {n} | {fmt(g['median'], 3)} | {a_txt} | "
+                       f"{fmt(p['median'], 3) if p else 'n/a'} |")
     out.append("")
     out.append("NSGA-II is read at the last generation within each grid's budget; its full "
                "curve, and HV ratio, power excess and epsilon for every method, are in "
@@ -256,13 +269,14 @@ def study_md(cases: Mapping) -> list[str]:
             continue
         for r in s["cycles"]:
             out.append(f"| {f} | {r['cycle']} | {r['pop_size']} x {r['n_gen']} | "
-                       f"{_fmt(r['mse_grid_median'], 3)} ({_fmt(r['mse_grid_q25'], 3)}-"
-                       f"{_fmt(r['mse_grid_q75'], 3)}) | {_fmt(r['igd_plus_median'], 3)} "
-                       f"({_fmt(r['igd_plus_q25'], 3)}-{_fmt(r['igd_plus_q75'], 3)}) |")
+                       f"{fmt(r['mse_grid_median'], 3)} ({fmt(r['mse_grid_q25'], 3)}-"
+                       f"{fmt(r['mse_grid_q75'], 3)}) | {fmt(r['igd_plus_median'], 3)} "
+                       f"({fmt(r['igd_plus_q25'], 3)}-{fmt(r['igd_plus_q75'], 3)}) |")
         notes.append(f"{f} ({len(s['seeds'])} seeds): the 5 % rule on the median MSE to the grid "
-                     f"stops at cycle {s['stop_median_mse_grid']}, on the median IGD+ at cycle "
-                     f"{s['stop_median_igd_plus']}; the median IGD+ first falls inside the last "
-                     f"cycle's interquartile range at cycle {s['first_cycle_within_final_iqr']}, "
+                     f"stops at {_cycle(s['stop_median_mse_grid'])}, on the median IGD+ at "
+                     f"{_cycle(s['stop_median_igd_plus'])}; the median IGD+ first falls inside "
+                     f"the last cycle's interquartile range at "
+                     f"{_cycle(s['first_cycle_within_final_iqr'])}, "
                      f"so the report's 48 x 80 (cycle 4) is "
                      f"{'supported' if s['report_cycle_supported'] else 'not supported'}.")
     out += [""] + [f"- {n}" for n in notes] + [""]
@@ -281,8 +295,8 @@ def omega_md(cases: Mapping) -> list[str]:
             if "omega_opt" not in r:
                 continue
             w1, w2 = r["omega_within_1pct"], r["omega_within_2pct"]
-            out.append(f"| {f} | {_fmt(r['speed'], 3)} | {_fmt(r['omega_opt'], 3)} | "
-                       f"{_fmt(w1[0], 3)}-{_fmt(w1[1], 3)} | {_fmt(w2[0], 3)}-{_fmt(w2[1], 3)} |")
+            out.append(f"| {f} | {fmt(r['speed'], 3)} | {fmt(r['omega_opt'], 3)} | "
+                       f"{fmt(w1[0], 3)}-{fmt(w1[1], 3)} | {fmt(w2[0], 3)}-{fmt(w2[1], 3)} |")
     out.append("")
     for f, c in cases.items():
         r = c.get("reference")
@@ -293,10 +307,10 @@ def omega_md(cases: Mapping) -> list[str]:
             out.append(f"- {f}: too few interior points for a slope ({s['n_points']}).")
             continue
         out.append(f"- {f}: slope d(omega)/d(v_x) on the reference ({s['interior']}, "
-                   f"{s['n_points']} points, v_x {_fmt(s['speed_range'][0], 3)}-"
-                   f"{_fmt(s['speed_range'][1], 3)} m/s; {s['n_on_bounds']} targets on a bound) "
-                   f"= {_fmt(s['value'], 3)}, 95 % bootstrap interval {_fmt(s['ci'][0], 3)}-"
-                   f"{_fmt(s['ci'][1], 3)}: 0.85 is "
+                   f"{s['n_points']} points, v_x {fmt(s['speed_range'][0], 3)}-"
+                   f"{fmt(s['speed_range'][1], 3)} m/s; {s['n_on_bounds']} targets on a bound) "
+                   f"= {fmt(s['value'], 3)}, 95 % bootstrap interval {fmt(s['ci'][0], 3)}-"
+                   f"{fmt(s['ci'][1], 3)}: 0.85 is "
                    f"{'inside' if s.get('contains_report') else 'outside'} it.")
     out.append("")
     return out
@@ -317,10 +331,10 @@ def robots_md(robots: Mapping) -> list[str]:
             m, s = r["shapes"]["50pct"], r["slope"]
             ci = s.get("ci") or [None, None]
             flags = ", ".join(k for k, v in r["consistent"].items() if v) or "none"
-            out.append(f"| {f} | {r['n_links']} | {_fmt(r['top_speed'], 3)} | "
-                       f"{_fmt(m['alpha_deg'], 3)} | {_fmt(m['beta_deg'], 3)} | "
-                       f"{_fmt(m['omega'], 3)} | {_fmt(s.get('value'), 3)} ({_fmt(ci[0], 3)}-"
-                       f"{_fmt(ci[1], 3)}) | {flags} |")
+            out.append(f"| {f} | {r['n_links']} | {fmt(r['top_speed'], 3)} | "
+                       f"{fmt(m['alpha_deg'], 3)} | {fmt(m['beta_deg'], 3)} | "
+                       f"{fmt(m['omega'], 3)} | {fmt(s.get('value'), 3)} ({fmt(ci[0], 3)}-"
+                       f"{fmt(ci[1], 3)}) | {flags} |")
             if r["all_consistent"]:
                 matches.setdefault(f, []).append(r["n_links"])
     out.append("")

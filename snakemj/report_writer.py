@@ -30,6 +30,7 @@ import numpy as np
 
 from snakemj import plots, plots_reference, report_reference
 from snakemj.grid import atomic_write_bytes, atomic_write_text
+from snakemj.report_reference import fmt as _fmt
 from snakemj.reproduce import REPORT, ReproduceResult
 from snakemj.tables import write_grid_csv
 
@@ -179,14 +180,6 @@ def _finite(obj: object) -> object:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
-
-
-def _fmt(v: object, digits: int = 4) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
-    if isinstance(v, float):
-        return f"{v:.{digits}g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.3e}"
-    return str(v)
 
 
 def _rel(ours: float | None, theirs: float) -> float | None:

@@ -45,11 +45,11 @@ from snakemj.cache import (
     cached_stage,
     cycle_from_dict,
     cycle_to_dict,
-    jsonable,
     result_from_dict,
     result_to_dict,
 )
 from snakemj.evaluate import BACKENDS, evaluate
+from snakemj.files import jsonable
 from snakemj.grid import (
     GridData,
     GridFront,

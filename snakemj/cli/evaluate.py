@@ -17,10 +17,21 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from snakemj.cli import EXIT_BAD_INPUT, EXIT_FAILED_GAITS, EXIT_OK, HelpFormatter, require_extra
+from snakemj.cli import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED_GAITS,
+    EXIT_OK,
+    HelpFormatter,
+    require_extra,
+)
 from snakemj.cli.options import (
-    add_controller_options, add_gait_options, add_robot_options, add_threads_option,
-    controller_from, gait_from, robot_from,
+    add_controller_options,
+    add_gait_options,
+    add_robot_options,
+    add_threads_option,
+    controller_from,
+    gait_from,
+    robot_from,
 )
 from snakemj.distributed import SCHEDULER_ENV, scheduler_address
 from snakemj.evaluate import BACKENDS, Evaluation, evaluate

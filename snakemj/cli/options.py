@@ -12,7 +12,14 @@ from __future__ import annotations
 import argparse
 import math
 
-from snakemj.params import FRICTION_CASES, Controller, Gait, ParameterError, Robot, SearchSpace
+from snakemj.params import (
+    FRICTION_CASES,
+    Controller,
+    Gait,
+    ParameterError,
+    Robot,
+    SearchSpace,
+)
 
 _ROBOT = Robot()
 _CONTROLLER = Controller()

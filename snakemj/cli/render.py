@@ -16,7 +16,11 @@ import time
 
 from snakemj.cli import EXIT_OK, HelpFormatter
 from snakemj.cli.options import (
-    add_gait_options, add_robot_options, finite_number, gait_from, robot_from,
+    add_gait_options,
+    add_robot_options,
+    finite_number,
+    gait_from,
+    robot_from,
 )
 from snakemj.files import OutputError, check_output_path
 from snakemj.mjcf_model import GROUNDS

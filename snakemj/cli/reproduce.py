@@ -15,7 +15,11 @@ from pathlib import Path
 
 from snakemj.cli import EXIT_INTERRUPTED, EXIT_OK, HelpFormatter
 from snakemj.cli.options import (
-    add_controller_options, add_robot_options, add_threads_option, controller_from, positive_int,
+    add_controller_options,
+    add_robot_options,
+    add_threads_option,
+    controller_from,
+    positive_int,
     robot_from,
 )
 from snakemj.evaluate import BACKENDS
@@ -128,8 +132,8 @@ def run(args: argparse.Namespace) -> int:
         ParameterError: on invalid settings or an output folder that cannot be written.
         OutputError: if an output could not be written (the computed stages stay cached).
     """
-    from snakemj.reproduce import reproduce
     from snakemj.report_writer import write_report
+    from snakemj.reproduce import reproduce
 
     config = config_from(args)
     check_output_folder(args.out)

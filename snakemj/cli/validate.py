@@ -11,7 +11,11 @@ import argparse
 
 from snakemj.cli import EXIT_OK, HelpFormatter
 from snakemj.cli.options import (
-    add_controller_options, add_robot_options, add_threads_option, controller_from, robot_from,
+    add_controller_options,
+    add_robot_options,
+    add_threads_option,
+    controller_from,
+    robot_from,
 )
 
 

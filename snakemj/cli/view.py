@@ -16,8 +16,13 @@ import numpy as np
 
 from snakemj.cli import EXIT_OK, HelpFormatter
 from snakemj.cli.options import (
-    add_controller_options, add_gait_options, add_robot_options, controller_from,
-    finite_number, gait_from, robot_from,
+    add_controller_options,
+    add_gait_options,
+    add_robot_options,
+    controller_from,
+    finite_number,
+    gait_from,
+    robot_from,
 )
 from snakemj.gl import RenderBackendError
 from snakemj.mjcf_model import GROUNDS
