@@ -201,6 +201,31 @@ def results_table(summary: dict) -> str:
     def counts(c: dict) -> str:
         return f"{c['evaluations']['grid']} / {c['evaluations']['AS_per_seed'][0]}"
 
+    def reference(f: str, c: dict) -> str:
+        m = c["reference"]["model"]
+        return f"{m['points']} / {m['top_speed']:.3g}"
+
+    def igd(f: str, c: dict) -> str:
+        t = c["table1_reference"]
+        return f"{t['grid']['igd_plus']:.3g} / {t['AS'][0]['igd_plus']:.3g}"
+
+    def excess(f: str, c: dict) -> str:
+        t = c["table1_reference"]
+        return f"{t['grid']['excess_median_pct']:.2f} % / {t['AS'][0]['excess_median_pct']:.2f} %"
+
+    def match(f: str, c: dict) -> str:
+        m = c["budget"]["as_to_match_grid9000"]
+        if not m or m["evaluations"] is None:
+            return "not reached"
+        lo, hi = m["ci"]
+        return f"{m['evaluations']} ({lo}-{'beyond' if hi is None else hi})"
+
+    def slope(f: str, c: dict) -> str:
+        s = c["reference"]["slope"]
+        if s["value"] is None:
+            return "n/a"
+        return f"{s['value']:.3f} ({s['ci'][0]:.3f}-{s['ci'][1]:.3f})"
+
     rs, rn = report["study"], report["evaluations"]
     lines = [
         "| | sliding | report | rolling | report |",
@@ -221,6 +246,16 @@ def results_table(summary: dict) -> str:
         row("simulated gaits: grid / AS per seed", lambda f, c: counts(c),
             lambda f: f"{rn['grid']} / {rn['AS']}"),
     ]
+    if all("reference" in cases[f] for f in CASES):
+        lines += [
+            row("reference front: points / top speed (m/s)", reference, lambda f: "-"),
+            row("IGD+ to the reference: grid / AS seed 0", igd, lambda f: "-"),
+            row("median power excess over it: grid / AS seed 0", excess, lambda f: "-"),
+            row("NSGA-II simulations to match the grid's IGD+ (95 % CI)", match,
+                lambda f: "3840 (its claim)"),
+            row("slope on the reference front (95 % CI)", slope,
+                lambda f: f"{report['slope']['PA'][f]:g}"),
+        ]
     return "\n".join(lines)
 
 
