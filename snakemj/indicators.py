@@ -85,6 +85,9 @@ def window_of(reference: np.ndarray, *, low_fraction: float = LOW_FRACTION) -> W
 def _reference(reference: np.ndarray) -> np.ndarray:
     ref = _check_front("reference", reference)
     ref = front_from(*ref[(ref[:, 0] > 0) & (ref[:, 1] > 0)].T)
+    # Speeds a few ulps apart can share a logarithm; the interpolation needs them distinct.
+    log_v = np.log(ref[:, 1])
+    ref = ref[np.concatenate([[True], np.diff(log_v) > 0])]
     if len(ref) < 2:
         raise ParameterError("reference needs at least two points with positive power and speed")
     return ref
