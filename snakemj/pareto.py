@@ -145,7 +145,7 @@ def front_slope(omega: np.ndarray, speed: np.ndarray) -> float:
 
     The report's slopes (0.8505 sliding, 0.8551 rolling) are of omega plotted against
     v_x, i.e. omega = slope * v_x + intercept fitted by ordinary least squares with v_x
-    as the abscissa (NOTES.md), in (rad/s) per (m/s).
+    as the abscissa, in (rad/s) per (m/s).
 
     Args:
         omega: Gait frequency along the front, rad/s, shape (M,).
