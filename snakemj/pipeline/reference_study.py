@@ -86,7 +86,8 @@ class ReferenceSettings:
     budget_grids: tuple[tuple[int, int, int], ...] = budget_mod.BUDGET_GRIDS
     budget_seeds: tuple[int, ...] = tuple(range(10))
     budget_pop: int = 48  # the report's population on the simulation
-    budget_gen: int = 160  # 48 x 160 = 7680 simulations per run
+    # 48 x 521 = 25008 simulations per run: the budget axis reaches the largest grids' cost.
+    budget_gen: int = 521
     budget_pa_seeds: tuple[int, ...] = (0, 1, 2)
     study_seeds: tuple[int, ...] = (0, 1, 2)
     omega_speeds: int = 12  # fixed speeds of the omega profile
