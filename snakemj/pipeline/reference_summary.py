@@ -44,6 +44,7 @@ BAND_FRACTIONS = (0.01, 0.02)  # omega ranges whose best power is within 1 % and
 BOUND_TOL = 0.01  # rad/s: a reference point this close to an omega bound is on it
 BOOTSTRAP = 2000  # resamples of the slope's confidence interval
 REPORT_SLOPE = 0.85
+REPORT_BUDGET = 3840  # simulations of the report's NSGA-II run (48 x 80), always on the curve
 REPORT_SPEED = (7.0, 7.5)  # m/s, the report's top speed
 REPORT_ALPHA = (15.0, 25.0)  # deg
 REPORT_BETA = {"sliding": 60.0, "rolling": 70.0}  # deg
@@ -162,8 +163,12 @@ def _table1(case: object, cref: CaseReference) -> dict:
     return out
 
 
-def _log_generations(n: int, count: int = 80) -> np.ndarray:
-    return np.unique(np.round(np.geomspace(1, n, count)).astype(int)) - 1
+def _log_generations(evaluations: list[int], count: int = 80) -> np.ndarray:
+    """Indices of about ``count`` log-spaced generations, and of the report's budget's."""
+    n = len(evaluations)
+    picks = np.round(np.geomspace(1, n, count)).astype(int) - 1
+    at_report = np.flatnonzero(np.asarray(evaluations) == REPORT_BUDGET)
+    return np.unique(np.concatenate([picks, at_report[:1]]))
 
 
 def _budget(cref: CaseReference) -> dict:
@@ -176,7 +181,7 @@ def _budget(cref: CaseReference) -> dict:
         grids.append({"nodes": g["nodes"], "evaluations": g["evaluations"], "metrics": m,
                       "pa": pa})
     nsga = cref.budget["nsga2"]
-    gens = _log_generations(len(nsga["evaluations"]))
+    gens = _log_generations(nsga["evaluations"])
     evals = np.asarray(nsga["evaluations"])[gens]
     values = {k: np.full((len(nsga["fronts"]), len(gens)), np.nan) for k in metrics}
     for s, history in enumerate(nsga["fronts"]):
