@@ -47,6 +47,8 @@ ORBIT_TOL = 0.1  # orbit solved to ORBIT_TOL * steady_rtol of the body speed
 COARSE_FACTOR = 10.0  # the first solve's v_reg, as a multiple of the model's
 COARSE_STEPS = 64  # RK4 steps per half cycle at least in the first solve
 COARSE_TOL = 1.0e-4  # the first solve's tolerance, relative to the body speed
+GUESS_TOL = 1.0e-2  # orbit_guess's tolerance: the MuJoCo ground's orbit is ~2 % away anyway
+GUESS_HALVES = 4  # orbit_guess's half-cycle maps at most
 
 
 def max_steps(gaits: np.ndarray, robot: Robot, sim: Simulation, v_reg: float = coulomb.V_REG,
@@ -129,6 +131,30 @@ def _half_map(gaits, robot, xi, dt, half, v_reg):
         total[rows] += s["power"]
         peak[rows] = np.maximum(peak[rows], np.abs(s["power"]))
     return _body(z), total / half, peak
+
+
+def orbit_guess(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    """A cheap start for another model's orbit search: the coarse perfect-tracking orbit.
+
+    Broyden's method (:func:`_broyden`) with the law regularised COARSE_FACTOR times more
+    coarsely, at least COARSE_STEPS per half cycle, from :func:`viscous_guess`, to
+    GUESS_TOL in at most GUESS_HALVES maps. MuJoCo's ``coulomb`` ground
+    (:mod:`snakemj.engine.dry_orbit`) starts its own search here, with the inverse
+    Jacobian this search learnt instead of -I.
+
+    Returns:
+        The full state (B, 2n+4) at t = 0: the joints on the reference, the body velocity
+        on that orbit; and the inverse Jacobian (B, 3, 3) of the mirror map in xi scaled
+        by (1, 1, l).
+    """
+    scale = np.array([1.0, 1.0, robot.half_length])
+    coarse = COARSE_FACTOR * coulomb.V_REG
+    dt = np.minimum(coulomb.max_step(robot, coarse), np.pi / gaits[:, 2] / COARSE_STEPS)
+    H = np.broadcast_to(-np.eye(3), (len(gaits), 3, 3)).copy()
+    x, _, _ = _broyden(gaits, robot, viscous_guess(gaits, robot) * scale, H, dt, coarse,
+                       GUESS_TOL, GUESS_HALVES)
+    return full_state_from_kinematic(0.0, reduced_state(gaits, robot, x / scale), gaits,
+                                     robot), H
 
 
 def kinematic_orbit(

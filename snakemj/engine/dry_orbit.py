@@ -20,11 +20,12 @@ that map, each evaluation one MuJoCo half cycle:
   tolerance, or after ``MAX_MAPS`` half cycles; a step is at most ``MAX_STRIDE`` times
   the half cycle's own move (:func:`_safeguarded`).
 
-The first evaluation from the start is a plain half cycle (Broyden's inverse Jacobian
-starts at -I). The measurement then runs from the result as from any start. Measured on
-12 gaits drawn from the report's grid (default robot, mu = 0.11 / 0.20): all 12 steady
-after one measured half cycle, against 4 of 12 for a plain run from rest under the same
-``max_cycles``, in 0.73 times its wall time.
+The search starts from the batch's start and, where given, the inverse Jacobian of
+another model's search; without one the first step is a plain half cycle (H = -I).
+:func:`snakemj.engine.evaluate.evaluate` starts it on the perfect-tracking model's coarse
+orbit with that search's Jacobian (:func:`snakemj.engine.coulomb_backend.orbit_guess`):
+the joints on the reference, the body on that orbit, which lies within a few per cent of
+MuJoCo's. The measurement then runs from the result as from any start.
 """
 
 from __future__ import annotations
@@ -130,7 +131,8 @@ def _safeguarded(step: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def orbit_states(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, half: np.ndarray,
-                 state: np.ndarray, *, rtol: float, lever: float) -> np.ndarray:
+                 state: np.ndarray, *, rtol: float, lever: float,
+                 inverse_jacobian: np.ndarray | None = None) -> np.ndarray:
     """States at t = 0 near MuJoCo's symmetric periodic orbit (see the module docstring).
 
     Args:
@@ -139,6 +141,8 @@ def orbit_states(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, ha
         gaits: (B, 3). dt: (B,) s. half: (B,) steps per half cycle.
         state: (B, nstate) start at t = 0. rtol: the steady test's tolerance.
         lever: m, the rate's weight in the mismatch (the link half-length).
+        inverse_jacobian: (B, 3, 3) Broyden's first inverse Jacobian of the mirror map in
+            xi scaled by (1, 1, lever), or None for -I.
 
     Returns:
         (B, nstate) the states to measure from.
@@ -147,7 +151,8 @@ def orbit_states(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, ha
     model, data = models[0], mujoco.MjData(models[0])
     scale = np.array([1.0, 1.0, lever])
     x = np.array([_xi(model, data, lay, s) for s in state]) * scale
-    H = np.broadcast_to(-np.eye(3), (B, 3, 3)).copy()
+    H = (np.broadcast_to(-np.eye(3), (B, 3, 3)) if inverse_jacobian is None
+         else np.asarray(inverse_jacobian, dtype=float)).copy()
     F, step = np.zeros((B, 3)), np.zeros((B, 3))
     live = np.arange(B)
     for it in range(MAX_MAPS):

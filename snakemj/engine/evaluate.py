@@ -49,6 +49,9 @@ BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 # Bumped whenever evaluate() returns different numbers for the same settings
 # (stored results keyed on settings alone would otherwise be silently stale).
 RESULTS_REVISION = 6
+# Likewise for MuJoCo's coulomb ground alone, whose keys alone carry it (every other
+# stored result keeps its key).
+COULOMB_REVISION = 1
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "mirror_error", "cycles",
@@ -275,12 +278,12 @@ def evaluate_batches(
     with helper as ahead:
         start = ahead.submit(_start, G[batches[0]], robot, backend, ground, controller, sim)
         for i, idx in enumerate(batches):
-            y0, max_dt = start.result()
+            y0, max_dt, jac = start.result()
             if i + 1 < len(batches):
                 start = ahead.submit(_start, G[batches[i + 1]], robot, backend, ground,
                                      controller, sim)
             out = _evaluate_batch(G[idx], y0, max_dt, robot, backend, ground, controller, sim,
-                                  nthread)
+                                  nthread, jac)
             yield idx, _as_evaluation(G[idx], out, backend, ground)
 
 
@@ -301,25 +304,31 @@ def _as_evaluation(G: np.ndarray, out: dict, backend: str, ground: str) -> Evalu
 
 
 def _start(G, robot, backend, ground, controller, sim):
-    """Initial states (B, 2n+4) and largest steps (B,) of a batch (None, None for kinematic)."""
+    """A batch's initial states (B, 2n+4), largest steps (B,) and, on MuJoCo's ``coulomb``
+    ground, its orbit search's first inverse Jacobian (B, 3, 3) (None where not used)."""
     if backend == "kinematic":
-        return None, None
+        return None, None, None
     if ground == "coulomb" and backend == "mujoco":
-        # No viscous orbit fits dry friction: the reference shape at rest (the backend sets
-        # it on the floor at its rest penetration), at the plain step bound.
-        return analytic_backend.cold_start(G, robot), np.full(len(G), sim.timestep)
+        # No viscous orbit fits dry friction: the coarse perfect-tracking orbit of the dry
+        # law, within a few per cent of MuJoCo's, and the Jacobian its search learnt (the
+        # backend sets the chain on the floor at its rest penetration); at the plain step bound.
+        if not sim.warm_start:
+            return analytic_backend.cold_start(G, robot), np.full(len(G), sim.timestep), None
+        y0, jac = coulomb_backend.orbit_guess(G, robot)
+        return y0, np.full(len(G), sim.timestep), jac
     if ground == "coulomb" and backend == "analytic":  # on the dry-friction orbit
         y0, ratio = coulomb_backend.warm_start(G, robot, sim)
         pd_dt = timestep_for(sim, ratio, G[:, 2], robot.friction)
-        return y0, pd_dt if sim.warm_start else np.full(len(G), sim.timestep)
+        return y0, pd_dt if sim.warm_start else np.full(len(G), sim.timestep), None
     if sim.warm_start:
         y0, ratio = analytic_backend.warm_start(G, robot, controller)
-        return y0, timestep_for(sim, ratio, G[:, 2], robot.friction)
+        return y0, timestep_for(sim, ratio, G[:, 2], robot.friction), None
     # No orbit to learn the reactive ratio from: the plain step bound.
-    return analytic_backend.cold_start(G, robot), np.full(len(G), sim.timestep)
+    return analytic_backend.cold_start(G, robot), np.full(len(G), sim.timestep), None
 
 
-def _evaluate_batch(G, y0, max_dt, robot, backend, ground, controller, sim, nthread) -> dict:
+def _evaluate_batch(G, y0, max_dt, robot, backend, ground, controller, sim, nthread,
+                    orbit_jacobian=None) -> dict:
     dry = ground == "coulomb"
     if backend == "kinematic":
         out = (coulomb_backend.simulate_kinematic(G, robot, sim) if dry
@@ -334,7 +343,8 @@ def _evaluate_batch(G, y0, max_dt, robot, backend, ground, controller, sim, nthr
     # More rollout threads than gaits only add pool overhead (measured: a lone viscous gait
     # took 1.2-1.35x as long on 2 threads as on 1).
     out = mujoco_backend.simulate(G, y0, robot, ground=ground, controller=controller, sim=sim,
-                                  nthread=min(nthread, len(G)), max_dt=max_dt)
+                                  nthread=min(nthread, len(G)), max_dt=max_dt,
+                                  orbit_jacobian=orbit_jacobian)
     out["unstable"] = out["unstable"] | out["failed"]
     if ground == "contact":
         out["dissipated"] = np.full(len(G), np.nan)

@@ -10,9 +10,9 @@ Results do not depend on batch composition: chunk boundaries are global step
 indices, each trajectory is integrated independently, and a gait stops being
 measured once it is done.
 
-On the ``coulomb`` ground (dry friction) the chain starts at rest on the floor and, with
-``Simulation.warm_start``, the measurement starts from MuJoCo's own symmetric orbit,
-found half cycle by half cycle (:mod:`snakemj.engine.dry_orbit`); the dissipation is the
+On the ``coulomb`` ground (dry friction) the chain starts on the floor, carrying its weight,
+and, with ``Simulation.warm_start``, the measurement starts from MuJoCo's own symmetric
+orbit, found half cycle by half cycle (:mod:`snakemj.engine.dry_orbit`); the dissipation is the
 contact sensors' friction times the links' slip, and a gait whose link leaves the floor
 is reported unstable.
 """
@@ -213,6 +213,7 @@ def simulate(
     nthread: int = 1,
     chunk_steps: int = 256,
     max_dt: np.ndarray | None = None,
+    orbit_jacobian: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Simulate B gaits in MuJoCo and measure them.
 
@@ -223,6 +224,8 @@ def simulate(
             rollouts and the reduction one after the other (:mod:`snakemj.engine.executors`).
         chunk_steps: steps per rollout call.
         max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
+        orbit_jacobian: (B, 3, 3) the ``coulomb`` ground's first inverse Jacobian of its
+            orbit search (:func:`snakemj.engine.dry_orbit.orbit_states`), or None for -I.
 
     Returns:
         The :meth:`CycleMeter.results` dict, plus ``unstable`` (B,) bool.
@@ -240,7 +243,8 @@ def simulate(
     state = initial_mujoco_state(base, y0, gaits, robot)
     if reducer.lay.contact_found.size and sim.warm_start:  # coulomb: on MuJoCo's own orbit
         state = dry_orbit.orbit_states(models, datas, pool, reducer.lay, gaits, dt, half, state,
-                                       rtol=sim.steady_rtol, lever=robot.half_length)
+                                       rtol=sim.steady_rtol, lever=robot.half_length,
+                                       inverse_jacobian=orbit_jacobian)
     runner = ChunkRunner(models=models, datas=datas, state=state, pool=pool,
                          ahead=INLINE if serial else _rollout_thread())
     runner.run(reducer)

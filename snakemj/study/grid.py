@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from snakemj.engine.evaluate import (
+    COULOMB_REVISION,
     FIELDS,
     RESULTS_REVISION,
     check_backend,
@@ -245,6 +246,7 @@ def settings_dict(
     The orbit kernel's form (:func:`snakemj.physics.native.kernel_form`) changes results in the
     last bits: results of the numpy form carry ``"kernel": "numpy"``, and those of the
     compiled form carry no such field, so their keys are those of every stored result.
+    MuJoCo's ``coulomb`` ground adds its own revision (``coulomb_revision``).
     """
     settings = {
         "model": "snakemj serpenoid snake (report eqs. 4-23)",
@@ -257,6 +259,8 @@ def settings_dict(
         "controller": None if backend == "kinematic" else dataclasses.asdict(controller),
         "simulation": None if backend == "kinematic" else dataclasses.asdict(sim),
     }
+    if backend == "mujoco" and ground == "coulomb":
+        settings["coulomb_revision"] = COULOMB_REVISION
     if native.kernel_form() == "numpy":
         settings["kernel"] = "numpy"
     return settings

@@ -267,6 +267,31 @@ def test_the_orbit_search_starts_the_measurement_on_the_steady_state():
     np.testing.assert_allclose(found.speed, plain.speed, rtol=1e-4)
 
 
+def test_the_perfect_tracking_orbit_shortens_the_search_to_the_same_orbit(monkeypatch):
+    """The coarse orbit of the numpy dry law and its Jacobian against a search from rest."""
+    from snakemj.engine import coulomb_backend, dry_orbit
+
+    robot, sim = Robot(), Simulation()
+    G = gait_array((30, 60, 2.0), (60, 30, 4.0), (15, 90, 1.0))
+    maps = []
+    real = dry_orbit.half_cycle
+    monkeypatch.setattr(dry_orbit, "half_cycle",
+                        lambda *a, **k: maps.append(len(a[4])) or real(*a, **k))
+
+    def run(y0, jac):
+        maps.clear()
+        out = mujoco_backend.simulate(G, y0, robot, ground="coulomb", controller=Controller(),
+                                      sim=sim, orbit_jacobian=jac)
+        return out, sum(maps)
+
+    rest, from_rest = run(analytic_backend.cold_start(G, robot), None)
+    guided, from_guess = run(*coulomb_backend.orbit_guess(G, robot))
+    assert rest["steady"].all() and guided["steady"].all()
+    assert from_guess < from_rest, (from_guess, from_rest)
+    for key in ("power", "speed"):  # one orbit, within the steady test's tolerance
+        np.testing.assert_allclose(guided[key], rest[key], rtol=5 * sim.steady_rtol)
+
+
 def test_an_older_mujoco_is_a_one_line_error():
     """The ground reads MuJoCo's contact sensors, which MuJoCo 3.3.5 introduced."""
     from snakemj.model.dry import check_mujoco
