@@ -3,9 +3,11 @@
 1. **Cost against ``contact``**: one seeded sample of the report's 9000-point grid,
    evaluated on one thread on the ``contact`` ground (its warm start from the viscous
    orbit, its per-gait step from the power error model at ``power_rtol`` 5e-4) and on the
-   ``coulomb`` ground (the orbit search of :mod:`snakemj.engine.dry_orbit`, and, for
-   comparison, a plain run from rest), in that order within each repeat; the ratio of the
-   walls is the cost of a grid gait on coulomb as a multiple of one on contact.
+   ``coulomb`` ground (the orbit search of :mod:`snakemj.engine.dry_orbit` from the
+   perfect-tracking model's coarse orbit, and, for comparison, the same search from rest
+   and a plain run from rest), in that order within each repeat. Cost is the process's
+   CPU time (one thread: the wall time also counts what the host's other jobs take); the
+   median ratio is the cost of a grid gait on coulomb as a multiple of one on contact.
 2. **The same power accuracy**: the sample on coulomb at the default step (1.75 ms at
    most) against the same gaits at a quarter of it: the power and speed errors of the
    default settings, to set beside the contact ground's 5e-4 target.
@@ -21,10 +23,12 @@ Usage: ``python scripts/benchmark_coulomb.py [--gaits 24] [--repeats 1] [--seed 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +36,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import benchmark as bm  # noqa: E402  (the report's grid)
 
+from snakemj.engine import coulomb_backend, dry_orbit  # noqa: E402
+from snakemj.engine.analytic_backend import cold_start  # noqa: E402
 from snakemj.engine.evaluate import Evaluation, evaluate  # noqa: E402
 from snakemj.params import Robot, Simulation  # noqa: E402
 
@@ -45,35 +51,66 @@ def gaits_deg(rows) -> np.ndarray:
     return np.array([[np.radians(a), np.radians(b), w] for a, b, w in rows])
 
 
-def timed(gaits: np.ndarray, robot: Robot, ground: str, sim: Simulation) -> tuple[float, Evaluation]:
+def timed(gaits: np.ndarray, robot: Robot, ground: str, sim: Simulation
+          ) -> tuple[float, Evaluation]:
     """Wall s of one ``evaluate`` call on one thread, and its result."""
     t0 = time.perf_counter()
     ev = evaluate(gaits, robot, ground=ground, sim=sim, nthread=1)
     return time.perf_counter() - t0, ev
 
 
-def _summary(wall: float, ev: Evaluation) -> dict:
+@contextlib.contextmanager
+def counted_search(from_rest: bool) -> Iterator[list[int]]:
+    """Count the orbit search's MuJoCo half cycles (gaits per map); ``from_rest``: start
+    the search at rest with H = -I instead of on the perfect-tracking orbit."""
+    maps: list[int] = []
+    real_half, real_guess = dry_orbit.half_cycle, coulomb_backend.orbit_guess
+
+    def half(*args, **kw):
+        maps.append(len(args[4]))
+        return real_half(*args, **kw)
+
+    dry_orbit.half_cycle = half
+    if from_rest:
+        coulomb_backend.orbit_guess = lambda G, robot: (cold_start(G, robot), None)
+    try:
+        yield maps
+    finally:
+        dry_orbit.half_cycle, coulomb_backend.orbit_guess = real_half, real_guess
+
+
+def _summary(wall: float, cpu: float, ev: Evaluation, maps: list[int]) -> dict:
     status, counts = np.unique(ev.status, return_counts=True)
-    return {"wall_s": wall, "per_gait_s": wall / len(ev), "mean_cycles": float(ev.cycles.mean()),
+    return {"wall_s": wall, "cpu_s": cpu, "per_gait_s": cpu / len(ev),
+            "mean_cycles": float(ev.cycles.mean()), "search_half_cycles": sum(maps) / len(ev),
             "status": {str(s): int(c) for s, c in zip(status, counts)}}
 
 
 def cost(sample: np.ndarray, repeats: int, log) -> dict:
-    """Walls of the sample on contact, coulomb (orbit search) and coulomb from rest."""
-    runs = {"contact": ("contact", Simulation()), "coulomb": ("coulomb", Simulation()),
-            "coulomb_from_rest": ("coulomb", Simulation(warm_start=False))}
-    walls: dict[str, list[float]] = {k: [] for k in runs}
-    last: dict[str, Evaluation] = {}
+    """CPU and wall s of the sample on contact and coulomb (three starts), interleaved."""
+    runs = {"contact": ("contact", Simulation(), False),
+            "coulomb": ("coulomb", Simulation(), False),
+            "coulomb_search_from_rest": ("coulomb", Simulation(), True),
+            "coulomb_from_rest": ("coulomb", Simulation(warm_start=False), False)}
+    cpus: dict[str, list[float]] = {k: [] for k in runs}
+    last: dict[str, dict] = {}
     for r in range(repeats):
-        for name, (ground, sim) in runs.items():
-            wall, last[name] = timed(sample, Robot(), ground, sim)
-            walls[name].append(wall)
-            log(f"repeat {r}: {name} {wall:.1f} s ({wall / len(sample):.2f} s per gait)")
-    out = {name: _summary(float(np.median(w)), last[name]) for name, w in walls.items()}
-    for name in ("coulomb", "coulomb_from_rest"):
-        ratios = [a / b for a, b in zip(walls[name], walls["contact"])]
+        for name, (ground, sim, rest) in runs.items():
+            with counted_search(rest) as maps:
+                c0 = time.process_time()
+                wall, ev = timed(sample, Robot(), ground, sim)
+                cpu = time.process_time() - c0
+            cpus[name].append(cpu)
+            last[name] = {"ev": ev, "wall": wall, "maps": list(maps)}
+            log(f"repeat {r}: {name} {cpu:.1f} CPU s, {wall:.1f} s wall "
+                f"({cpu / len(sample):.2f} CPU s per gait)")
+    out = {name: _summary(last[name]["wall"], float(np.median(c)), last[name]["ev"],
+                          last[name]["maps"]) for name, c in cpus.items()}
+    for name in runs:
+        ratios = [a / b for a, b in zip(cpus[name], cpus["contact"])]
         out[name]["ratio_to_contact"] = float(np.median(ratios))
-    dry = last["coulomb"]
+        out[name]["ratio_range"] = [float(min(ratios)), float(max(ratios))]
+    dry = last["coulomb"]["ev"]
     out["energy_balance_max_rel"] = float(np.nanmax(np.abs(dry.dissipated / dry.power - 1.0)))
     return out
 
@@ -116,13 +153,21 @@ def markdown(result: dict) -> str:
     c, a = result["cost"], result["accuracy"]
     lines = ["# Coulomb ground: cost and step convergence", "",
              f"Sample: {result['sample']} gaits of the report's grid (seed {result['seed']}), "
-             "one thread, default settings.", "",
-             "| run | s per gait | mean measured cycles | status | ratio to contact |",
-             "|---|---|---|---|---|"]
-    for name in ("contact", "coulomb", "coulomb_from_rest"):
+             "one thread, default settings; cost as CPU s (median over "
+             f"{result['repeats']} interleaved repeats; the ratio is the median of the "
+             "per-repeat ratios, its range in brackets).", "",
+             "| run | CPU s per gait | orbit search: MuJoCo half cycles per gait | "
+             "mean measured cycles | status | ratio to contact |",
+             "|---|---|---|---|---|---|"]
+    for name in ("contact", "coulomb", "coulomb_search_from_rest", "coulomb_from_rest"):
         r = c[name]
-        lines.append(f"| {name} | {r['per_gait_s']:.2f} | {r['mean_cycles']:.2f} | "
-                     f"{r['status']} | {r.get('ratio_to_contact', 1.0):.2f} |")
+        lo, hi = r["ratio_range"]
+        lines.append(f"| {name} | {r['per_gait_s']:.2f} | {r['search_half_cycles']:.2f} | "
+                     f"{r['mean_cycles']:.2f} | {r['status']} | "
+                     f"{r['ratio_to_contact']:.2f} [{lo:.2f}, {hi:.2f}] |")
+    lines += ["", "coulomb: the search starts on the perfect-tracking model's coarse orbit with "
+              "its inverse Jacobian; coulomb_search_from_rest: at rest with H = -I; "
+              "coulomb_from_rest: no search (measured from rest)."]
     lines += ["", f"Energy balance on coulomb (|dissipated / power - 1|, max): "
                   f"{c['energy_balance_max_rel']:.1e}.", "",
               f"Default step against a quarter of it ({a['gaits_compared']} gaits): power "

@@ -47,8 +47,13 @@ ORBIT_TOL = 0.1  # orbit solved to ORBIT_TOL * steady_rtol of the body speed
 COARSE_FACTOR = 10.0  # the first solve's v_reg, as a multiple of the model's
 COARSE_STEPS = 64  # RK4 steps per half cycle at least in the first solve
 COARSE_TOL = 1.0e-4  # the first solve's tolerance, relative to the body speed
-GUESS_TOL = 1.0e-2  # orbit_guess's tolerance: the MuJoCo ground's orbit is ~2 % away anyway
-GUESS_HALVES = 4  # orbit_guess's half-cycle maps at most
+# orbit_guess's solve: the MuJoCo ground's orbit lies a few per cent from this model's, so
+# a coarse law and step serve as well as the fine ones (on 24 grid gaits: 4.5 MuJoCo half
+# cycles per gait after it, against 4.5 after the COARSE solve, at 0.4 times its cost).
+GUESS_FACTOR = 30.0  # its v_reg, as a multiple of the model's
+GUESS_STEPS = 32  # RK4 steps per half cycle at least
+GUESS_TOL = 1.0e-2  # its tolerance, relative to the body speed
+GUESS_HALVES = 4  # its half-cycle maps at most
 
 
 def max_steps(gaits: np.ndarray, robot: Robot, sim: Simulation, v_reg: float = coulomb.V_REG,
@@ -136,8 +141,8 @@ def _half_map(gaits, robot, xi, dt, half, v_reg):
 def orbit_guess(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     """A cheap start for another model's orbit search: the coarse perfect-tracking orbit.
 
-    Broyden's method (:func:`_broyden`) with the law regularised COARSE_FACTOR times more
-    coarsely, at least COARSE_STEPS per half cycle, from :func:`viscous_guess`, to
+    Broyden's method (:func:`_broyden`) with the law regularised GUESS_FACTOR times more
+    coarsely, at least GUESS_STEPS per half cycle, from :func:`viscous_guess`, to
     GUESS_TOL in at most GUESS_HALVES maps. MuJoCo's ``coulomb`` ground
     (:mod:`snakemj.engine.dry_orbit`) starts its own search here, with the inverse
     Jacobian this search learnt instead of -I.
@@ -148,8 +153,8 @@ def orbit_guess(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray
         by (1, 1, l).
     """
     scale = np.array([1.0, 1.0, robot.half_length])
-    coarse = COARSE_FACTOR * coulomb.V_REG
-    dt = np.minimum(coulomb.max_step(robot, coarse), np.pi / gaits[:, 2] / COARSE_STEPS)
+    coarse = GUESS_FACTOR * coulomb.V_REG
+    dt = np.minimum(coulomb.max_step(robot, coarse), np.pi / gaits[:, 2] / GUESS_STEPS)
     H = np.broadcast_to(-np.eye(3), (len(gaits), 3, 3)).copy()
     x, _, _ = _broyden(gaits, robot, viscous_guess(gaits, robot) * scale, H, dt, coarse,
                        GUESS_TOL, GUESS_HALVES)
