@@ -251,3 +251,18 @@ def test_reproduce_command_is_registered(tmp_path) -> None:
     assert str(command.output_folder(default)) == "renders/paper" and default.ground == "contact"
     dry = build_parser().parse_args(["reproduce", "--ground", "coulomb"])
     assert str(command.output_folder(dry)) == "renders/paper-coulomb"
+
+
+def test_budget_curve_holds_the_report_budget() -> None:
+    """The NSGA-II budget curve samples the report's 3840 simulations exactly, whatever the
+    run's length, so that "at 3840 simulations" reads that generation, not a neighbour."""
+    from snakemj.pipeline.reference_summary import REPORT_BUDGET, _log_generations
+
+    for n_gen in (160, 521):
+        evaluations = [48 * (g + 1) for g in range(n_gen)]
+        gens = _log_generations(evaluations)
+        assert REPORT_BUDGET in [evaluations[g] for g in gens]
+        assert gens[0] == 0 and gens[-1] == n_gen - 1 and np.all(np.diff(gens) > 0)
+    short = [8 * (g + 1) for g in range(6)]  # never reaches the report's budget
+    assert list(_log_generations(short)) == list(range(6))
+    assert ReferenceSettings().budget_gen * ReferenceSettings().budget_pop == 25008
