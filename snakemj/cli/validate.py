@@ -91,8 +91,9 @@ def _coulomb(robot, controller, args: argparse.Namespace) -> dict:
         print(format_coulomb_table(rows))
         for label in ("mujoco-coulomb", "kinematic"):
             w = worst_case(rows, label, "analytic", min_speed=0.01)
+            left = f" ({w['unsteady']} not steady left out)" if w["unsteady"] else ""
             print(f"worst |relative difference| {label} vs analytic over {w['rows']} moving "
-                  f"gaits: power {w['power']:.2e}, speed {w['speed']:.2e}")
+                  f"steady gaits{left}: power {w['power']:.2e}, speed {w['speed']:.2e}")
         for nf in forces:
             print(f"normal force per link / m g ({nf.friction}, alpha 30 beta 60 omega 2): "
                   f"mean {min(nf.mean):.4f}-{max(nf.mean):.4f}, instantaneous "

@@ -38,6 +38,12 @@ class ValidationRow:
     power: dict  # backend label -> W
     speed: dict  # backend label -> m/s
     balance: float  # |mean input power / mean dissipated power - 1| (MuJoCo viscous)
+    # backend label -> ok | not_steady | unstable (empty where the runs do not record it)
+    status: dict = dataclasses.field(default_factory=dict)
+
+    def steady(self, *labels: str) -> bool:
+        """Whether the runs ``labels`` all passed the steady-state test (True if unrecorded)."""
+        return all(self.status.get(k, "ok") == "ok" for k in labels)
 
     def rel(self, a: str, b: str, what: str) -> float:
         """Relative difference (a - b) / |b| of ``what`` ('power' or 'speed')."""
@@ -119,12 +125,19 @@ def format_table(rows: list[ValidationRow]) -> str:
 
 
 def worst_case(rows: list[ValidationRow], a: str, b: str, *, min_speed: float = 0.1) -> dict:
-    """Largest |relative difference| of power and speed between labels a and b over rows that move."""
+    """Largest |relative difference| of power and speed between labels a and b.
+
+    Over the rows that move (|v_b| > min_speed) and where both runs are steady: a run
+    that is not on its orbit has no steady value to compare. ``unsteady`` counts the
+    moving rows left out for that.
+    """
     moving = [r for r in rows if abs(r.speed[b]) > min_speed]
+    steady = [r for r in moving if r.steady(a, b)]
     return {
-        "power": max(abs(r.rel(a, b, "power")) for r in moving),
-        "speed": max(abs(r.rel(a, b, "speed")) for r in moving),
-        "rows": len(moving),
+        "power": max(abs(r.rel(a, b, "power")) for r in steady),
+        "speed": max(abs(r.rel(a, b, "speed")) for r in steady),
+        "rows": len(steady),
+        "unsteady": len(moving) - len(steady),
     }
 
 
@@ -150,7 +163,10 @@ def coulomb_validation(
     Returns:
         One :class:`ValidationRow` per (friction case, gait), labelled by
         :data:`COULOMB_LABELS`; ``balance`` is MuJoCo's |mean input power / mean power
-        dissipated by friction - 1|.
+        dissipated by friction - 1|, ``status`` each run's. A dry gait can relax slowly
+        (alpha 60 deg, beta 30 deg, omega 5 rad/s when sliding: the perfect-tracking model
+        is steady only after 56.5 cycles), so a run may end ``not_steady`` within
+        ``sim.max_cycles``; :func:`worst_case` leaves such rows out.
     """
     gaits = [Gait.from_degrees(*g) for g in gaits_deg]
     rows: list[ValidationRow] = []
@@ -168,7 +184,8 @@ def coulomb_validation(
                 friction=friction, alpha_deg=g[0], beta_deg=g[1], omega=g[2],
                 power={k: float(v.power[i]) for k, v in runs.items()},
                 speed={k: float(v.speed[i]) for k, v in runs.items()},
-                balance=float(abs(mj.power[i] / mj.dissipated[i] - 1.0))))
+                balance=float(abs(mj.power[i] / mj.dissipated[i] - 1.0)),
+                status={k: str(v.status[i]) for k, v in runs.items()}))
     return rows
 
 
@@ -176,7 +193,7 @@ def format_coulomb_table(rows: list[ValidationRow]) -> str:
     """Markdown table of :func:`coulomb_validation`: power, speed and relative differences."""
     head = ("| friction | alpha deg | beta deg | omega rad/s | P MuJoCo W | P analytic W "
             "| P kinematic W | v MuJoCo m/s | v analytic m/s | dP MuJoCo/analytic "
-            "| dv MuJoCo/analytic | P/dissipation - 1 |")
+            "| dv MuJoCo/analytic | P/dissipation - 1 | not steady |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         lines.append(
@@ -185,7 +202,8 @@ def format_coulomb_table(rows: list[ValidationRow]) -> str:
             f"| {r.power['kinematic']:.5g} | {r.speed['mujoco-coulomb']:.5g} "
             f"| {r.speed['analytic']:.5g} "
             f"| {r.rel('mujoco-coulomb', 'analytic', 'power'):.1e} "
-            f"| {r.rel('mujoco-coulomb', 'analytic', 'speed'):.1e} | {r.balance:.1e} |")
+            f"| {r.rel('mujoco-coulomb', 'analytic', 'speed'):.1e} | {r.balance:.1e} "
+            f"| {', '.join(k for k in COULOMB_LABELS if not r.steady(k)) or '-'} |")
     return "\n".join(lines)
 
 

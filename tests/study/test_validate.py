@@ -7,7 +7,9 @@ from snakemj.cli import main
 from snakemj.params import Gait, Robot
 from snakemj.study.validate import (
     LABELS,
+    ValidationRow,
     cross_validation,
+    format_coulomb_table,
     format_table,
     normal_forces,
     worst_case,
@@ -28,6 +30,25 @@ def test_cross_validation_rows_and_table():
     assert w["rows"] == 2 and w["power"] < 2e-4
 
 
+def test_a_run_that_is_not_steady_is_left_out_of_the_worst_case():
+    """A run off its orbit has no steady value: its row counts as unsteady, not as agreement."""
+    def row(speed, status):
+        return ValidationRow(friction="sliding", alpha_deg=60, beta_deg=30, omega=5,
+                             power={"mujoco-coulomb": 10.0, "analytic": 10.1, "kinematic": 10.1},
+                             speed={"mujoco-coulomb": speed, "analytic": 1.0, "kinematic": 1.0},
+                             balance=0.0, status=status)
+
+    steady = {"mujoco-coulomb": "ok", "analytic": "ok", "kinematic": "ok"}
+    rows = [row(0.99, steady), row(0.5, {**steady, "analytic": "not_steady"})]
+    w = worst_case(rows, "mujoco-coulomb", "analytic")
+    assert (w["rows"], w["unsteady"]) == (1, 1)
+    assert w["speed"] == pytest.approx(0.01)
+    assert w["power"] == pytest.approx(0.1 / 10.1)
+    table = format_coulomb_table(rows)
+    assert table.splitlines()[2].endswith("| - |") and table.splitlines()[3].endswith(
+        "| analytic |")
+
+
 @pytest.mark.slow
 def test_validate_command_over_the_whole_bounds(capsys):
     """The docs' tables: 8 gaits over the bounds, both cases, both blocks (about 15 minutes)."""
@@ -40,9 +61,10 @@ def test_validate_command_over_the_whole_bounds(capsys):
         return float(line.split(f"{what} ")[1].split(",")[0])
 
     assert worst(lines[0], "power") < 1e-4 and worst(lines[1], "power") < 1e-2
-    # MuJoCo's dry contacts against the analytic dry model: power within the 2 % target; speed
-    # within 2 % on all moving gaits but the two fastest large-amplitude rolling ones (3.2 %
-    # and 2.0 % measured), hence the looser bound on the worst speed.
+    # MuJoCo's dry contacts against the analytic dry model, over the steady gaits: power within
+    # the 2 % target; speed within 2 % but on the two fastest large-amplitude rolling gaits
+    # (3.2 % and 2.0 %: the friction damping's lag and the weight shift of MuJoCo's soft
+    # contact, measured by scripts/probe_dry_gap.py), hence the looser bound on the worst speed.
     assert worst(lines[3], "power") < 0.02 and worst(lines[3], "speed") < 0.04
     assert out.count("normal force per link") == 2 and out.count("regularisation") == 8
 
