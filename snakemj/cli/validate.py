@@ -91,7 +91,9 @@ def _coulomb(robot, controller, args: argparse.Namespace) -> dict:
         print(format_coulomb_table(rows))
         for label in ("mujoco-coulomb", "kinematic"):
             w = worst_case(rows, label, "analytic", min_speed=0.01)
-            left = f" ({w['unsteady']} not steady left out)" if w["unsteady"] else ""
+            left = (f" ({w['unsteady']} not steady left out, the largest there: power "
+                    f"{w['unsteady_power']:.2e}, speed {w['unsteady_speed']:.2e})"
+                    if w["unsteady"] else "")
             print(f"worst |relative difference| {label} vs analytic over {w['rows']} moving "
                   f"steady gaits{left}: power {w['power']:.2e}, speed {w['speed']:.2e}")
         for nf in forces:

@@ -129,16 +129,19 @@ def worst_case(rows: list[ValidationRow], a: str, b: str, *, min_speed: float = 
 
     Over the rows that move (|v_b| > min_speed) and where both runs are steady: a run
     that is not on its orbit has no steady value to compare. ``unsteady`` counts the
-    moving rows left out for that.
+    moving rows left out for that, and ``unsteady_power``, ``unsteady_speed`` are the
+    largest differences among them (NaN where there are none).
     """
     moving = [r for r in rows if abs(r.speed[b]) > min_speed]
     steady = [r for r in moving if r.steady(a, b)]
-    return {
-        "power": max(abs(r.rel(a, b, "power")) for r in steady),
-        "speed": max(abs(r.rel(a, b, "speed")) for r in steady),
-        "rows": len(steady),
-        "unsteady": len(moving) - len(steady),
-    }
+    left = [r for r in moving if not r.steady(a, b)]
+
+    def largest(group: list[ValidationRow], what: str) -> float:
+        return max((abs(r.rel(a, b, what)) for r in group), default=float("nan"))
+
+    return {"power": largest(steady, "power"), "speed": largest(steady, "speed"),
+            "rows": len(steady), "unsteady": len(left),
+            "unsteady_power": largest(left, "power"), "unsteady_speed": largest(left, "speed")}
 
 
 # --- the dry coulomb ground -----------------------------------------------------------------

@@ -44,6 +44,7 @@ def test_a_run_that_is_not_steady_is_left_out_of_the_worst_case():
     assert (w["rows"], w["unsteady"]) == (1, 1)
     assert w["speed"] == pytest.approx(0.01)
     assert w["power"] == pytest.approx(0.1 / 10.1)
+    assert w["unsteady_speed"] == pytest.approx(0.5)  # reported, not hidden
     table = format_coulomb_table(rows)
     assert table.splitlines()[2].endswith("| - |") and table.splitlines()[3].endswith(
         "| analytic |")
@@ -57,15 +58,24 @@ def test_validate_command_over_the_whole_bounds(capsys):
     lines = [ln for ln in out.splitlines() if ln.startswith("worst")]
     assert len(lines) == 5
 
-    def worst(line: str, what: str) -> float:
-        return float(line.split(f"{what} ")[1].split(",")[0])
+    def worst(line: str, what: str) -> float:  # over the steady gaits: the line's last figure
+        return float(line.rsplit(f"{what} ", 1)[1].split(",")[0])
+
+    def unsteady(line: str, what: str) -> float:  # over the rows left out, where there are any
+        part = line.split("the largest there: ")
+        if len(part) == 1:
+            return 0.0
+        return float(part[1].split(f"{what} ")[1].split(",")[0].split(")")[0])
 
     assert worst(lines[0], "power") < 1e-4 and worst(lines[1], "power") < 1e-2
-    # MuJoCo's dry contacts against the analytic dry model, over the steady gaits: power within
-    # the 2 % target; speed within 2 % but on the two fastest large-amplitude rolling gaits
-    # (3.2 % and 2.0 %: the friction damping's lag and the weight shift of MuJoCo's soft
-    # contact, measured by scripts/probe_dry_gap.py), hence the looser bound on the worst speed.
+    # MuJoCo's dry contacts against the analytic dry model: power within the 2 % target; speed
+    # within 2 % but on the two fastest large-amplitude rolling gaits (2.0 % at 45/120/2.5;
+    # 3.2 % at 60/30/5, whose analytic run is left out as not steady although its speed equals
+    # the steady perfect-tracking orbit's within 3e-5): the friction damping's lag and the
+    # weight shift of MuJoCo's soft contact, measured by scripts/probe_dry_gap.py. Hence the
+    # looser bound on the worst speed, over the steady gaits and over those left out.
     assert worst(lines[3], "power") < 0.02 and worst(lines[3], "speed") < 0.04
+    assert unsteady(lines[3], "power") < 0.02 and unsteady(lines[3], "speed") < 0.04
     assert out.count("normal force per link") == 2 and out.count("regularisation") == 8
 
 
