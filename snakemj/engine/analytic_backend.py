@@ -153,6 +153,46 @@ def step_plan(
     return dt, half, settle
 
 
+def observe_closed_loop(y: np.ndarray, samples: dict, t: np.ndarray, gaits: np.ndarray,
+                        robot: Robot) -> tuple[np.ndarray, ...]:
+    """CoM (b, 2), heading (b,), tracking error (b,) and body velocity xi (b, 3) of full states."""
+    theta, w, theta_dot, w_dot = split_state(y, robot.n_links)
+    body = body_velocity(w_dot, theta[:, 0], theta_dot[:, 0])
+    return w, theta.mean(axis=1), np.abs(samples["phi_error"]).max(axis=1), body
+
+
+def measure_rk4(gaits: np.ndarray, y0: np.ndarray, rhs, observe, robot: Robot, sim: Simulation,
+                max_dt: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Batched fixed-step RK4 from t = 0 fed to a CycleMeter until each gait is done.
+
+    Args:
+        gaits: (B, 3). y0: (B, k) state at t = 0. rhs(t, y, gaits) -> (y', samples), the
+            samples holding ``power`` and ``dissipated`` (W). observe(y, samples, t, gaits) ->
+            (com, heading, error, body) at each step. max_dt: (B,) largest steps, s
+            (default ``sim.timestep``).
+
+    Returns:
+        :meth:`CycleMeter.results`.
+    """
+    dt, half, settle = step_plan(gaits, sim, max_dt)
+    meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
+                       rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
+    y, t, k = y0.copy(), np.zeros(len(gaits)), 0
+    active = np.arange(len(gaits))
+    while active.size:
+        g = gaits[active]
+        y_new, s = rk4_step(lambda tt, yy, g=g: rhs(tt, yy, g), t[active], y[active],
+                            dt[active])
+        com, heading, error, body = observe(y[active], s, t[active], g)
+        meter.add(k, s["power"][:, None], com[:, None, :], heading[:, None], error[:, None],
+                  s["dissipated"][:, None], rows=active, body=body[:, None])
+        y[active] = y_new
+        t[active] += dt[active]
+        k += 1
+        active = np.flatnonzero(~meter.done)
+    return meter.results()
+
+
 def simulate_closed_loop(
     gaits: np.ndarray,
     y0: np.ndarray,
@@ -167,29 +207,9 @@ def simulate_closed_loop(
     Args:
         max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
     """
-    n = robot.n_links
-    dt, half, settle = step_plan(gaits, sim, max_dt)
-    meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
-                       rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
-    y = y0.copy()
-    t = np.zeros(len(gaits))
-    k = 0
-    active = np.arange(len(gaits))
-    while active.size:
-        g = gaits[active]
-        y_new, s = rk4_step(lambda tt, yy: closed_loop_rhs(tt, yy, g, robot, controller),
-                            t[active], y[active], dt[active])
-        theta, w, theta_dot, w_dot = split_state(y[active], n)
-        heading = theta.mean(axis=1)
-        body = body_velocity(w_dot, theta[:, 0], theta_dot[:, 0])
-        meter.add(k, s["power"][:, None], w[:, None, :], heading[:, None],
-                  np.abs(s["phi_error"]).max(1)[:, None], s["dissipated"][:, None], rows=active,
-                  body=body[:, None])
-        y[active] = y_new
-        t[active] += dt[active]
-        k += 1
-        active = np.flatnonzero(~meter.done)
-    return meter.results()
+    return measure_rk4(gaits, y0, lambda t, y, g: closed_loop_rhs(t, y, g, robot, controller),
+                       lambda y, s, t, g: observe_closed_loop(y, s, t, g, robot), robot, sim,
+                       max_dt)
 
 
 def simulate_ivp(

@@ -29,8 +29,13 @@ import dataclasses
 
 import numpy as np
 
-from snakemj.engine.analytic_backend import cold_start, step_plan
-from snakemj.engine.measure import MIRROR, CycleMeter, body_velocity
+from snakemj.engine.analytic_backend import (
+    cold_start,
+    measure_rk4,
+    observe_closed_loop,
+    step_plan,
+)
+from snakemj.engine.measure import MIRROR, body_velocity
 from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics import coulomb, orbit
 from snakemj.physics.analytic import (
@@ -38,7 +43,6 @@ from snakemj.physics.analytic import (
     chain_matrices,
     full_state_from_kinematic,
     rk4_step,
-    split_state,
 )
 from snakemj.physics.gait import joint_reference
 
@@ -200,6 +204,21 @@ def kinematic_orbit(
     return x / scale, residual, ratio
 
 
+def broyden_update(H: np.ndarray, dx: np.ndarray, dF: np.ndarray) -> np.ndarray:
+    """Broyden's ("good") update of inverse Jacobians H (b, k, k) after steps dx (b, k).
+
+    H + (dx - H dF) dx^T H / (dx^T H dF), dF (b, k) the change of the residual; a row whose
+    denominator vanishes keeps its H.
+    """
+    H_dF = np.einsum("bij,bj->bi", H, dF)
+    den = np.einsum("bi,bi->b", dx, H_dF)
+    ok = np.abs(den) > 1e-300
+    num = np.einsum("bi,bj,bjk->bik", dx - H_dF, dx, H)
+    out = H.copy()
+    out[ok] += num[ok] / den[ok, None, None]
+    return out
+
+
 def _broyden(gaits, robot, x, H, max_dt, v_reg, rtol, halves):
     """Broyden's method on the mirror map F of a half cycle, in xi scaled by (1, 1, l).
 
@@ -222,13 +241,8 @@ def _broyden(gaits, robot, x, H, max_dt, v_reg, rtol, halves):
                                      v_reg)
         F_new = MIRROR * end * scale - x[live]
         ratio[live] = peak / np.maximum(np.abs(power), 1e-300)
-        if it:  # inverse Broyden update from the last step dx and the change of F
-            dx, dF = step[live], F_new - F[live]
-            H_dF = np.einsum("bij,bj->bi", H[live], dF)
-            den = np.einsum("bi,bi->b", dx, H_dF)
-            ok = np.abs(den) > 1e-300
-            num = np.einsum("bi,bj,bjk->bik", dx - H_dF, dx, H[live])
-            H[live[ok]] += num[ok] / den[ok, None, None]
+        if it:  # from the last step and the change of F
+            H[live] = broyden_update(H[live], step[live], F_new - F[live])
         F[live] = F_new
         residual[live] = np.abs(F_new).max(axis=1)
         _keep_best(live, x, F, residual, best, H)
@@ -251,48 +265,12 @@ def _keep_best(live, x, F, residual, best, H):
     H[bad] = -np.eye(3)
 
 
-def _observe_full(y, samples, t, gaits, robot):
-    """CoM (b, 2), heading (b,), tracking error (b,) and xi (b, 3) of the closed loop."""
-    theta, w, theta_dot, w_dot = split_state(y, robot.n_links)
-    body = body_velocity(w_dot, theta[:, 0], theta_dot[:, 0])
-    return w, theta.mean(axis=1), np.abs(samples["phi_error"]).max(axis=1), body
-
-
 def _observe_reduced(z, samples, t, gaits, robot):
-    """As :func:`_observe_full` for the perfect-tracking state (no tracking error)."""
+    """As :func:`~snakemj.engine.analytic_backend.observe_closed_loop` for the
+    perfect-tracking state (no tracking error)."""
     phi, _, _ = joint_reference(gaits, t, robot.n_links)
     heading = z[:, 0] + phi @ chain_matrices(robot).T.mean(axis=0)
     return z[:, 1:3], heading, np.zeros(len(z)), _body(z)
-
-
-def _measure(gaits, y0, rhs, observe, robot, sim, max_dt):
-    """Batched RK4 from t = 0 fed to a CycleMeter until each gait is done.
-
-    Args:
-        y0: (B, k) state at t = 0. rhs(t, y, gaits) -> (y', samples).
-        observe(y, samples, t, gaits) -> (com, heading, error, body) at each step.
-        max_dt: (B,) largest steps, s.
-
-    Returns:
-        :meth:`CycleMeter.results`.
-    """
-    dt, half, settle = step_plan(gaits, sim, max_dt)
-    meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
-                       rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
-    y, t, k = y0.copy(), np.zeros(len(gaits)), 0
-    active = np.arange(len(gaits))
-    while active.size:
-        g = gaits[active]
-        y_new, s = rk4_step(lambda tt, yy, g=g: rhs(tt, yy, g), t[active], y[active],
-                            dt[active])
-        com, heading, error, body = observe(y[active], s, t[active], g)
-        meter.add(k, s["power"][:, None], com[:, None, :], heading[:, None], error[:, None],
-                  s["dissipated"][:, None], rows=active, body=body[:, None])
-        y[active] = y_new
-        t[active] += dt[active]
-        k += 1
-        active = np.flatnonzero(~meter.done)
-    return meter.results()
 
 
 def simulate_kinematic(
@@ -311,7 +289,7 @@ def simulate_kinematic(
         z0 = reduced_state(gaits, robot, xi)
     else:
         z0, residual = kinematic_cold_start(gaits, robot), np.full(len(gaits), np.nan)
-    out = _measure(gaits, z0, lambda t, z, g: coulomb.kinematic_rhs(t, z, g, robot, v_reg),
+    out = measure_rk4(gaits, z0, lambda t, z, g: coulomb.kinematic_rhs(t, z, g, robot, v_reg),
                    lambda z, s, t, g: _observe_reduced(z, s, t, g, robot), robot, sim,
                    max_steps(gaits, robot, sim, v_reg))
     out["orbit_residual"] = residual
@@ -359,6 +337,6 @@ def simulate_closed_loop(
     """
     limit = max_steps(gaits, robot, sim, v_reg, closed_loop=True)
     limit = limit if max_dt is None else np.minimum(limit, max_dt)
-    return _measure(gaits, y0,
+    return measure_rk4(gaits, y0,
                     lambda t, y, g: coulomb.closed_loop_rhs(t, y, g, robot, controller, v_reg),
-                    lambda y, s, t, g: _observe_full(y, s, t, g, robot), robot, sim, limit)
+                    lambda y, s, t, g: observe_closed_loop(y, s, t, g, robot), robot, sim, limit)

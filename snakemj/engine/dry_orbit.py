@@ -33,6 +33,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from snakemj.engine.coulomb_backend import broyden_update
 from snakemj.engine.measure import MIRROR, SPEED_ATOL, body_velocity
 from snakemj.physics.gait import reference_slopes
 
@@ -160,13 +161,8 @@ def orbit_states(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, ha
                          half[live], state[live])
         xi_end = np.array([_xi(model, data, lay, s) for s in end]) * scale
         F_new = MIRROR * xi_end - x[live]
-        if it:  # inverse Broyden update from the last step and the change of F
-            dx, dF = step[live], F_new - F[live]
-            H_dF = np.einsum("bij,bj->bi", H[live], dF)
-            den = np.einsum("bi,bi->b", dx, H_dF)
-            ok = np.abs(den) > 1e-300
-            num = np.einsum("bi,bj,bjk->bik", dx - H_dF, dx, H[live])
-            H[live[ok]] += num[ok] / den[ok, None, None]
+        if it:  # from the last step and the change of F
+            H[live] = broyden_update(H[live], step[live], F_new - F[live])
         F[live] = F_new
         close = np.abs(F_new).max(axis=1) <= ORBIT_TOL * (
             rtol * np.hypot(x[live, 0], x[live, 1]) + SPEED_ATOL)
