@@ -4,8 +4,9 @@
    evaluated on one thread on the ``contact`` ground (its warm start from the viscous
    orbit, its per-gait step from the power error model at ``power_rtol`` 5e-4) and on the
    ``coulomb`` ground (the orbit search of :mod:`snakemj.engine.dry_orbit` from the
-   perfect-tracking model's coarse orbit, and, for comparison, the same search from rest
-   and a plain run from rest), in that order within each repeat. Cost is the process's
+   perfect-tracking model's coarse orbit, its last half cycle the measurement, and, for
+   comparison, the same search measured by a plain run after it, the search from rest and
+   a plain run from rest), in that order within each repeat. Cost is the process's
    CPU time (one thread: the wall time also counts what the host's other jobs take); the
    median ratio is the cost of a grid gait on coulomb as a multiple of one on contact.
 2. **The same power accuracy**: the sample on coulomb at the default step (1.75 ms at
@@ -60,23 +61,35 @@ def timed(gaits: np.ndarray, robot: Robot, ground: str, sim: Simulation
 
 
 @contextlib.contextmanager
-def counted_search(from_rest: bool) -> Iterator[list[int]]:
-    """Count the orbit search's MuJoCo half cycles (gaits per map); ``from_rest``: start
-    the search at rest with H = -I instead of on the perfect-tracking orbit."""
+def counted_search(from_rest: bool, measured_after: bool = False) -> Iterator[list[int]]:
+    """Count the orbit search's MuJoCo half cycles (gaits per map, the measured one included).
+
+    ``from_rest``: start the search at rest with H = -I instead of on the perfect-tracking
+    orbit; ``measured_after``: the search's maps unmetered, and the measurement a plain run
+    (settle, then a half cycle) from its result, as before the last map was the measurement.
+    """
     maps: list[int] = []
-    real_half, real_guess = dry_orbit.half_cycle, coulomb_backend.orbit_guess
+    real_half, real_metered = dry_orbit.half_cycle, dry_orbit.measured_half_cycle
+    real_guess, real_search = coulomb_backend.orbit_guess, dry_orbit.orbit_search
 
     def half(*args, **kw):
         maps.append(len(args[4]))
         return real_half(*args, **kw)
 
-    dry_orbit.half_cycle = half
+    def metered(*args, **kw):
+        maps.append(len(args[0]))
+        return real_metered(*args, **kw)
+
+    dry_orbit.half_cycle, dry_orbit.measured_half_cycle = half, metered
     if from_rest:
         coulomb_backend.orbit_guess = lambda G, robot: (cold_start(G, robot), None)
+    if measured_after:
+        dry_orbit.orbit_search = lambda *a, measure=None, **k: real_search(*a, **k)
     try:
         yield maps
     finally:
-        dry_orbit.half_cycle, coulomb_backend.orbit_guess = real_half, real_guess
+        dry_orbit.half_cycle, dry_orbit.measured_half_cycle = real_half, real_metered
+        coulomb_backend.orbit_guess, dry_orbit.orbit_search = real_guess, real_search
 
 
 def _summary(wall: float, cpu: float, ev: Evaluation, maps: list[int]) -> dict:
@@ -88,15 +101,16 @@ def _summary(wall: float, cpu: float, ev: Evaluation, maps: list[int]) -> dict:
 
 def cost(sample: np.ndarray, repeats: int, log) -> dict:
     """CPU and wall s of the sample on contact and coulomb (three starts), interleaved."""
-    runs = {"contact": ("contact", Simulation(), False),
-            "coulomb": ("coulomb", Simulation(), False),
-            "coulomb_search_from_rest": ("coulomb", Simulation(), True),
-            "coulomb_from_rest": ("coulomb", Simulation(warm_start=False), False)}
+    runs = {"contact": ("contact", Simulation(), (False, False)),
+            "coulomb": ("coulomb", Simulation(), (False, False)),
+            "coulomb_measured_after_search": ("coulomb", Simulation(), (False, True)),
+            "coulomb_search_from_rest": ("coulomb", Simulation(), (True, False)),
+            "coulomb_from_rest": ("coulomb", Simulation(warm_start=False), (False, False))}
     cpus: dict[str, list[float]] = {k: [] for k in runs}
     last: dict[str, dict] = {}
     for r in range(repeats):
         for name, (ground, sim, rest) in runs.items():
-            with counted_search(rest) as maps:
+            with counted_search(*rest) as maps:
                 c0 = time.process_time()
                 wall, ev = timed(sample, Robot(), ground, sim)
                 cpu = time.process_time() - c0
@@ -159,15 +173,19 @@ def markdown(result: dict) -> str:
              "| run | CPU s per gait | orbit search: MuJoCo half cycles per gait | "
              "mean measured cycles | status | ratio to contact |",
              "|---|---|---|---|---|---|"]
-    for name in ("contact", "coulomb", "coulomb_search_from_rest", "coulomb_from_rest"):
+    for name in ("contact", "coulomb", "coulomb_measured_after_search",
+                 "coulomb_search_from_rest", "coulomb_from_rest"):
         r = c[name]
         lo, hi = r["ratio_range"]
         lines.append(f"| {name} | {r['per_gait_s']:.2f} | {r['search_half_cycles']:.2f} | "
                      f"{r['mean_cycles']:.2f} | {r['status']} | "
                      f"{r['ratio_to_contact']:.2f} [{lo:.2f}, {hi:.2f}] |")
     lines += ["", "coulomb: the search starts on the perfect-tracking model's coarse orbit with "
-              "its inverse Jacobian; coulomb_search_from_rest: at rest with H = -I; "
-              "coulomb_from_rest: no search (measured from rest)."]
+              "its inverse Jacobian, and its last half cycle, the first to pass the steady "
+              "test, is the measurement (counted in both columns); "
+              "coulomb_measured_after_search: the same search, then a plain run (settle, one "
+              "half cycle) measures from its result; coulomb_search_from_rest: at rest with "
+              "H = -I; coulomb_from_rest: no search (measured from rest)."]
     lines += ["", f"Energy balance on coulomb (|dissipated / power - 1|, max): "
                   f"{c['energy_balance_max_rel']:.1e}.", "",
               f"Default step against a quarter of it ({a['gaits_compared']} gaits): power "

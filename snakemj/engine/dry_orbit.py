@@ -30,6 +30,8 @@ MuJoCo's. The measurement then runs from the result as from any start.
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 
@@ -131,10 +133,67 @@ def _safeguarded(step: np.ndarray, F: np.ndarray) -> np.ndarray:
     return step * np.minimum(1.0, limit / np.maximum(size, 1e-300))[:, None]
 
 
+def measured_half_cycle(models, datas, pool, reducer, state: np.ndarray, chunk_steps: int = 256
+                        ) -> np.ndarray:
+    """:func:`half_cycle` with every chunk's sensor data reduced into ``reducer``'s meter.
+
+    Each gait runs one step past its half, so that the sample at the half's end (the
+    mirror test's second boundary) is recorded; the state returned is the one at the end.
+
+    Args:
+        models: (B,) one model per gait. reducer: a
+            :class:`~snakemj.engine.mujoco_backend.ChunkReducer` of these B gaits, its meter
+            measuring one half cycle from step 0. state: (B, nstate) at t = 0.
+
+    Returns:
+        (B, nstate) each gait's state after its half cycle.
+    """
+    half = reducer.meter.half
+    state, end = state.copy(), np.empty_like(state)
+    k0 = 0
+    while (live := np.flatnonzero(half + 1 > k0)).size:
+        K = int(min(chunk_steps, (half[live] + 1 - k0).min()))
+        chunk = reducer.inputs(k0, live, steps=K)
+        st, sd = pool.rollout([models[b] for b in live], datas, state[live], chunk.ctrl)
+        at = half[live] - k0  # the half ends after this many of the chunk's steps
+        hit = np.flatnonzero((at >= 1) & (at <= K))
+        end[live[hit]] = st[hit, at[hit] - 1]
+        state[live] = st[:, -1]
+        reducer.reduce_chunk(chunk, st, sd)
+        k0 += K
+    return end
+
+
+@dataclasses.dataclass
+class OrbitSearch:
+    """The outcome of :func:`orbit_search`.
+
+    Attributes:
+        state: (B, nstate) where to measure from the gaits that are not ``done``.
+        measured: the metered half cycles' results, (B,) arrays as
+            :meth:`~snakemj.engine.measure.CycleMeter.results` gives them plus ``unstable``,
+            valid where ``done``; None without a measure.
+        done: (B,) True where the last half cycle passed the steady test (or failed).
+    """
+
+    state: np.ndarray
+    measured: dict[str, np.ndarray] | None
+    done: np.ndarray
+
+
 def orbit_states(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, half: np.ndarray,
                  state: np.ndarray, *, rtol: float, lever: float,
                  inverse_jacobian: np.ndarray | None = None) -> np.ndarray:
-    """States at t = 0 near MuJoCo's symmetric periodic orbit (see the module docstring).
+    """States at t = 0 near MuJoCo's symmetric periodic orbit: :func:`orbit_search`'s ``state``."""
+    return orbit_search(models, datas, pool, lay, gaits, dt, half, state, rtol=rtol, lever=lever,
+                        inverse_jacobian=inverse_jacobian).state
+
+
+def orbit_search(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, half: np.ndarray,
+                 state: np.ndarray, *, rtol: float, lever: float,
+                 inverse_jacobian: np.ndarray | None = None,
+                 measure=None) -> OrbitSearch:
+    """Broyden's search for MuJoCo's symmetric periodic orbit (see the module docstring).
 
     Args:
         models: one model per gait (its step dt). datas: rollout MjData. pool: the rollout pool.
@@ -144,9 +203,12 @@ def orbit_states(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, ha
         lever: m, the rate's weight in the mismatch (the link half-length).
         inverse_jacobian: (B, 3, 3) Broyden's first inverse Jacobian of the mirror map in
             xi scaled by (1, 1, lever), or None for -I.
-
-    Returns:
-        (B, nstate) the states to measure from.
+        measure: ``measure(rows, start) -> (end, results)``: one metered half cycle of the
+            gaits ``rows`` from ``start`` (b, nstate), its end states and its meter's
+            results (``steady``, ``failed`` among them). With it every map is measured, a
+            gait's search ends on the first half cycle that passes the steady test (or
+            fails), and that half cycle is its measurement; without it a gait stops once
+            the mismatch is below ``ORBIT_TOL`` of the test's tolerance, unmeasured.
     """
     B = len(gaits)
     model, data = models[0], mujoco.MjData(models[0])
@@ -155,23 +217,42 @@ def orbit_states(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, ha
     H = (np.broadcast_to(-np.eye(3), (B, 3, 3)) if inverse_jacobian is None
          else np.asarray(inverse_jacobian, dtype=float)).copy()
     F, step = np.zeros((B, 3)), np.zeros((B, 3))
-    live = np.arange(B)
+    live, done, measured = np.arange(B), np.zeros(B, dtype=bool), None
     for it in range(MAX_MAPS):
-        end = half_cycle([models[b] for b in live], datas, pool, lay, gaits[live], dt[live],
-                         half[live], state[live])
+        if measure is None:
+            end = half_cycle([models[b] for b in live], datas, pool, lay, gaits[live], dt[live],
+                             half[live], state[live])
+        else:
+            end, results = measure(live, state[live])
+            measured = _store(measured, results, live, B)
         xi_end = np.array([_xi(model, data, lay, s) for s in end]) * scale
         F_new = MIRROR * xi_end - x[live]
         if it:  # from the last step and the change of F
             H[live] = broyden_update(H[live], step[live], F_new - F[live])
         F[live] = F_new
-        close = np.abs(F_new).max(axis=1) <= ORBIT_TOL * (
-            rtol * np.hypot(x[live, 0], x[live, 1]) + SPEED_ATOL)
+        if measure is None:
+            close = np.abs(F_new).max(axis=1) <= ORBIT_TOL * (
+                rtol * np.hypot(x[live, 0], x[live, 1]) + SPEED_ATOL)
+        else:
+            close = results["steady"] | results["failed"]
+            done[live[close]] = True
         step[live] = _safeguarded(-np.einsum("bij,bj->bi", H[live], F_new), F_new)
         step[live[close]] = 0.0
         x[live] += step[live]
         for i, b in enumerate(live):
-            state[b] = mirrored(model, data, lay, end[i], None if close[i] else x[b] / scale)
+            if not (measure is not None and close[i]):
+                state[b] = mirrored(model, data, lay, end[i], None if close[i] else x[b] / scale)
         live = live[~close]
         if not live.size:
             break
-    return state
+    return OrbitSearch(state, measured, done)
+
+
+def _store(measured: dict | None, results: dict, rows: np.ndarray, B: int) -> dict:
+    """Write one map's results (b,) into the (B,) arrays of ``measured`` at ``rows``."""
+    if measured is None:
+        measured = {k: np.full(B, np.nan) if v.dtype.kind == "f" else np.zeros(B, dtype=v.dtype)
+                    for k, v in results.items()}
+    for key, value in results.items():
+        measured[key][rows] = value
+    return measured

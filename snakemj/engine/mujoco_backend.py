@@ -225,28 +225,55 @@ def simulate(
         chunk_steps: steps per rollout call.
         max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
         orbit_jacobian: (B, 3, 3) the ``coulomb`` ground's first inverse Jacobian of its
-            orbit search (:func:`snakemj.engine.dry_orbit.orbit_states`), or None for -I.
+            orbit search (:func:`snakemj.engine.dry_orbit.orbit_search`), or None for -I.
 
     Returns:
         The :meth:`CycleMeter.results` dict, plus ``unstable`` (B,) bool.
     """
     base = compiled_model(robot, ground, controller, sim.integrator)
     dt, half, settle = step_plan(gaits, sim, max_dt)
-    meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
-                       rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
-    reducer = ChunkReducer(gaits, dt, Layout(base, robot.n_links), meter, controller,
-                           steps=chunk_steps)
-    serial = nthread <= 1
+    lay = Layout(base, robot.n_links)
     models = _models_with_steps(base, dt)
     datas = [mujoco.MjData(base) for _ in range(max(nthread, 1))]
-    pool = _pool(0 if serial else nthread)
+    pool = _pool(0 if nthread <= 1 else nthread)
     state = initial_mujoco_state(base, y0, gaits, robot)
-    if reducer.lay.contact_found.size and sim.warm_start:  # coulomb: on MuJoCo's own orbit
-        state = dry_orbit.orbit_states(models, datas, pool, reducer.lay, gaits, dt, half, state,
+    out, rest = None, np.arange(len(gaits))
+    if lay.contact_found.size and sim.warm_start:  # coulomb: on MuJoCo's own orbit
+        def measure(rows: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, dict]:
+            meter = CycleMeter(np.zeros(rows.size, np.int64), half[rows], dt[rows],
+                               min_cycles=0.5, max_cycles=0.5, rtol=sim.steady_rtol,
+                               window="half", lever=robot.half_length)
+            reducer = ChunkReducer(gaits[rows], dt[rows], lay, meter, controller,
+                                   steps=chunk_steps)
+            end = dry_orbit.measured_half_cycle([models[b] for b in rows], datas, pool,
+                                                reducer, start, chunk_steps)
+            return end, {**meter.results(), "unstable": reducer.unstable}
+
+        # With the half window, the search's last half cycle is the measurement.
+        metered = sim.window == "half" and sim.min_cycles <= 0.5
+        found = dry_orbit.orbit_search(models, datas, pool, lay, gaits, dt, half, state,
                                        rtol=sim.steady_rtol, lever=robot.half_length,
-                                       inverse_jacobian=orbit_jacobian)
+                                       inverse_jacobian=orbit_jacobian,
+                                       measure=measure if metered else None)
+        state, out = found.state, found.measured
+        if out is not None:
+            rest = np.flatnonzero(~found.done)
+    part = {} if out is not None and not rest.size else _measure(
+        [models[b] for b in rest], datas, pool, lay, gaits[rest], dt[rest], half[rest],
+        settle[rest], state[rest], controller, sim, robot.half_length, nthread, chunk_steps)
+    for key, value in part.items() if out is not None else ():
+        out[key][rest] = value
+    return part if out is None else out
+
+
+def _measure(models, datas, pool, lay, gaits, dt, half, settle, state, controller, sim, lever,
+             nthread, chunk_steps) -> dict[str, np.ndarray]:
+    """Settle and measure gaits from ``state`` (a plain run): :func:`simulate`'s results."""
+    meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
+                       rtol=sim.steady_rtol, window=sim.window, lever=lever)
+    reducer = ChunkReducer(gaits, dt, lay, meter, controller, steps=chunk_steps)
     runner = ChunkRunner(models=models, datas=datas, state=state, pool=pool,
-                         ahead=INLINE if serial else _rollout_thread())
+                         ahead=INLINE if nthread <= 1 else _rollout_thread())
     runner.run(reducer)
     out = meter.results()
     out["unstable"] = reducer.unstable
@@ -267,6 +294,11 @@ class Chunk:
     slope: np.ndarray  # (b, K+1, n-1) rad/s, slope of phi_r over steps k0-1 .. k0+K-1
     slope_dot: np.ndarray  # (b, K+1, n-1) rad/s^2, slope of phi_r' likewise
     ctrl: np.ndarray  # (b, K, nu) the rollout's controls
+
+    @property
+    def steps(self) -> int:
+        """K, the steps of the call."""
+        return self.ctrl.shape[1]
 
     def subset(self, keep: np.ndarray) -> "Chunk":
         """The inputs of the gaits where ``keep`` (b,) is True: row by row the same arrays."""
@@ -323,13 +355,14 @@ class ChunkReducer:
             "contact_found", "friction_t1", "friction_t2", "friction_torque", "link_vx",
             "link_vy", "link_rate")}
 
-    def inputs(self, k0: int, rows: np.ndarray) -> Chunk:
-        """The chunk of steps k0 .. k0+K-1 for the gaits ``rows`` (b,).
+    def inputs(self, k0: int, rows: np.ndarray, steps: int | None = None) -> Chunk:
+        """The chunk of steps k0 .. k0+K-1 for the gaits ``rows`` (b,); K = ``steps`` or :attr:`K`.
 
         The ctrl of step k is the slope of the reference over [t_k, t_k+1].
         """
+        K = self.K if steps is None else int(steps)
         phi_r, slope, slope_dot = reference_slopes(self.gaits[rows], self.dt[rows], first=k0 - 1,
-                                                   steps=self.K + 1,
+                                                   steps=K + 1,
                                                    n_links=self.lay.phi.size + 1)
         return Chunk(k0, rows, phi_r, slope, slope_dot,
                      self.lay.controls(slope[:, 1:], slope_dot[:, 1:]))
@@ -343,20 +376,24 @@ class ChunkReducer:
     def test_boundaries(self, rolled: Rolled) -> None:
         """Give the meter the chunk's half-boundary samples: the steady test's only inputs."""
         chunk, sd, lay = rolled.chunk, rolled.sd, self.lay
-        where = self.meter.boundaries(chunk.k0, self.K, chunk.rows)
+        where = self.meter.boundaries(chunk.k0, chunk.steps, chunk.rows)
         at = sd[where]
         # The body velocity is needed nowhere else, so only at the boundaries.
         self.meter.add_boundaries(
-            chunk.k0, self.K, chunk.rows, where, at[:, lay.com], rolled.heading[where],
+            chunk.k0, chunk.steps, chunk.rows, where, at[:, lay.com], rolled.heading[where],
             body_velocity(at[:, lay.com_vel], at[:, lay.yaw], at[:, lay.yaw_rate]))
         rolled.tested = True
+
+    def reduce_chunk(self, chunk: Chunk, st: np.ndarray, sd: np.ndarray) -> None:
+        """:meth:`reduce` of ``chunk`` rolled out into states ``st`` and sensor data ``sd``."""
+        self.reduce(Rolled(chunk, st, sd, self))
 
     def reduce(self, rolled: Rolled) -> None:
         """Add the chunk's sums (and its boundary samples, unless tested) to the meter."""
         chunk, st, sd, cols = rolled.chunk, rolled.st, rolled.sd, self.cols
         k0, rows, dt = chunk.k0, chunk.rows, self.dt[chunk.rows]
         # Sensor rows are evaluated at the start of each step: row k is time (k0 + k) dt.
-        time_ok = np.isclose(st[:, -1, 0], (k0 + self.K) * dt, rtol=1e-9, atol=1e-9)
+        time_ok = np.isclose(st[:, -1, 0], (k0 + chunk.steps) * dt, rtol=1e-9, atol=1e-9)
         bad = ~time_ok | ~np.isfinite(st).all(axis=(1, 2))
         dissipated = None
         if self.lay.contact_found.size:

@@ -273,10 +273,10 @@ def test_the_perfect_tracking_orbit_shortens_the_search_to_the_same_orbit(monkey
 
     robot, sim = Robot(), Simulation()
     G = gait_array((30, 60, 2.0), (60, 30, 4.0), (15, 90, 1.0))
-    maps = []
-    real = dry_orbit.half_cycle
-    monkeypatch.setattr(dry_orbit, "half_cycle",
-                        lambda *a, **k: maps.append(len(a[4])) or real(*a, **k))
+    maps = []  # gaits per metered half cycle
+    real = dry_orbit.measured_half_cycle
+    monkeypatch.setattr(dry_orbit, "measured_half_cycle",
+                        lambda *a, **k: maps.append(len(a[0])) or real(*a, **k))
 
     def run(y0, jac):
         maps.clear()
@@ -290,6 +290,23 @@ def test_the_perfect_tracking_orbit_shortens_the_search_to_the_same_orbit(monkey
     assert from_guess < from_rest, (from_guess, from_rest)
     for key in ("power", "speed"):  # one orbit, within the steady test's tolerance
         np.testing.assert_allclose(guided[key], rest[key], rtol=5 * sim.steady_rtol)
+
+
+def test_the_search_s_last_half_cycle_is_the_measurement():
+    """Measured on the half that closed the search, or on a cycle after it: one orbit.
+
+    With ``min_cycles`` 1 the search stops unmeasured and a plain run settles and measures
+    a whole cycle from its state; the default measures the search's own last half cycle.
+    """
+    G = gait_array((30, 60, 2.0), (60, 30, 4.0), (45, 120, 5.0))
+    own = evaluate(G, Robot(), ground="coulomb", nthread=1)
+    after = evaluate(G, Robot(), ground="coulomb", nthread=1, sim=Simulation(min_cycles=1.0))
+    assert (own.status == "ok").all() and (after.status == "ok").all()
+    assert (own.cycles == 0.5).all() and (after.cycles >= 1.0).all()
+    tol = Simulation().steady_rtol  # the search closes the orbit to it
+    np.testing.assert_allclose(own.power, after.power, rtol=tol)
+    np.testing.assert_allclose(own.speed, after.speed, rtol=tol)
+    np.testing.assert_allclose(own.dissipated, own.power, rtol=2e-3)  # the energy balance
 
 
 def test_an_older_mujoco_is_a_one_line_error():
