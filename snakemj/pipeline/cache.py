@@ -111,6 +111,61 @@ class EvaluationStore:
         self._dirty = False
 
 
+class RunRecord:
+    """The gaits a run's own calls simulated, in the order an empty store would hold them.
+
+    An :class:`EvaluationStore` keeps every gait simulated under its settings, across runs
+    and interrupted attempts, so what a stage seeds from must not be read from it: the
+    result would depend on the cache's history. :meth:`record` follows the store's own
+    rule (each call's gaits not seen before, rounded as its keys, deduplicated and sorted,
+    after the earlier ones), so that on a store that started empty :meth:`arrays` is the
+    store's :meth:`EvaluationStore.arrays`.
+    """
+
+    def __init__(self) -> None:
+        self._data: dict[bytes, tuple[float, float]] = {}
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def copy(self) -> "RunRecord":
+        out = RunRecord()
+        out._data = dict(self._data)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, object]) -> "RunRecord":
+        """The record :meth:`to_dict` wrote (NaN stored as None), in its order."""
+        out = cls()
+        X = np.asarray(d["X"], dtype=float).reshape(-1, 3)
+        P, v = (np.array([np.nan if x is None else x for x in d[k]], dtype=float)  # type: ignore[union-attr]
+                for k in ("power", "speed"))
+        for x, p, s in zip(X, P, v, strict=True):
+            out._data[x.tobytes()] = (float(p), float(s))
+        return out
+
+    def to_dict(self) -> dict:
+        X, P, v = self.arrays()
+        return {"X": X.tolist(), "power": P.tolist(), "speed": v.tolist()}
+
+    def record(self, X: np.ndarray, power: np.ndarray, speed: np.ndarray) -> None:
+        """Add one call's gaits X (B, 3) and their power (W) and speed (m/s)."""
+        keys = np.round(np.asarray(X, dtype=float).reshape(-1, 3), EvaluationStore._DECIMALS)
+        values = {k.tobytes(): (float(p), float(v)) for k, p, v in zip(keys, power, speed,
+                                                                        strict=True)}
+        new = np.array([k.tobytes() not in self._data for k in keys], dtype=bool)
+        for k in np.unique(keys[new], axis=0) if new.any() else ():
+            self._data[k.tobytes()] = values[k.tobytes()]
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every recorded gait: X (N, 3), power (N,) W, speed (N,) m/s."""
+        if not self._data:
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+        X = np.array([np.frombuffer(k, dtype=float) for k in self._data]).reshape(-1, 3)
+        values = np.array(list(self._data.values()), dtype=float)
+        return X, values[:, 0], values[:, 1]
+
+
 def cached_stage(cache: Path, name: str, settings: dict, compute: Callable[[], dict],
            timings: dict, label: str, report: Progress, total: int) -> dict:
     """Return the cached result of a stage with these settings, or compute and store it."""

@@ -164,9 +164,10 @@ class CaseResult:
     pa: tuple[OptimizationResult, ...]  # one per PA seed
     study: tuple[StudyCycle, ...]
     as_runs: tuple[OptimizationResult, ...]  # one per AS seed
-    as_simulated: int  # distinct gaits in the case's simulation store
+    as_simulated: int  # distinct gaits the AS runs simulated
     compare_grid: GridData | None
     compare_known: GridFront | None
+    as_gaits: object = None  # snakemj.pipeline.cache.RunRecord of those gaits
 
 
 @dataclasses.dataclass(frozen=True)

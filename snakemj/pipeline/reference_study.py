@@ -320,9 +320,11 @@ def model_reference(ctx: StageContext, friction: str, case: object, store: objec
     kinematic_optima = (np.array([r.x for r in kinematic.passes[-1]]) if kinematic is not None
                         else np.zeros((0, 3)))
 
-    def seeds() -> tuple:
+    def seeds() -> tuple:  # the run's own gaits, whatever else the store holds
         extra = simulate_points(objective, np.vstack([pa_fronts, kinematic_optima]))
-        return _join(grid_points(case.grid), store.arrays(), extra)  # type: ignore[attr-defined]
+        simulated = case.as_gaits.copy()  # type: ignore[attr-defined]
+        simulated.record(*extra)
+        return _join(grid_points(case.grid), simulated.arrays(), extra)  # type: ignore[attr-defined]
 
     settings = {"stage": "reference", "model": store.settings,  # type: ignore[attr-defined]
                 "grid": case.grid.metadata["settings"],  # type: ignore[attr-defined]

@@ -44,6 +44,7 @@ from snakemj.physics.native import kernel_form
 from snakemj.pipeline.cache import (
     EvaluationStore,
     Progress,
+    RunRecord,
     StageTiming,
     cached_stage,
     cycle_from_dict,
@@ -150,10 +151,11 @@ def reproduce(
     cases = {}
     for f in config.frictions:
         grid, known, filled, pa, study = surrogate_parts[f]
-        as_runs, stores[f] = _as_stages(ctx, f, study)
+        as_runs, stores[f], as_gaits = _as_stages(ctx, f, study)
         cases[f] = CaseResult(
             friction=f, grid=grid, known=known, surrogate_filled=filled, pa=pa, study=study,
-            as_runs=as_runs, as_simulated=len(stores[f]), compare_grid=None, compare_known=None)
+            as_runs=as_runs, as_simulated=len(as_gaits), compare_grid=None, compare_known=None,
+            as_gaits=as_gaits)
     if config.compare_backend is not None:
         for f in config.frictions:
             compare = _grid_stage(config, f, config.compare_backend, cache, ctx.timings,
@@ -230,8 +232,12 @@ def _surrogate_stages(ctx: StageContext, f: str, chunk_size: int | None
 
 
 def _as_stages(ctx: StageContext, f: str, study: tuple
-               ) -> tuple[tuple[OptimizationResult, ...], EvaluationStore]:
-    """NSGA-II on the simulation, one run per seed, over one store of simulated gaits."""
+               ) -> tuple[tuple[OptimizationResult, ...], EvaluationStore, RunRecord]:
+    """NSGA-II on the simulation, one run per seed, over one store of simulated gaits.
+
+    Returns:
+        The runs, the store, and the gaits the runs simulated (:func:`_as_record`).
+    """
     config, report = ctx.config, ctx.report
     space = config.grid.extent
     pop, gen = config.as_pop, config.as_gen
@@ -256,7 +262,34 @@ def _as_stages(ctx: StageContext, f: str, study: tuple
 
         runs.append(result_from_dict(cached_stage(ctx.cache, "as", settings, run_as,
                                                   ctx.timings, label, report, gen)))
-    return tuple(runs), store
+    settings = {"stage": "as-gaits", "evaluation": eval_settings, "pop": pop, "gen": gen,
+                "seeds": list(config.as_seeds), "v_max": config.v_max,
+                "space": dataclasses.asdict(space)}
+    gaits = cached_stage(ctx.cache, "as-gaits", settings,
+                         lambda: _as_record(config, f, store, pop, gen, space, ctx.nthread).to_dict(),
+                         ctx.timings, f"AS {f} gaits", report, 1)
+    return tuple(runs), store, RunRecord.from_dict(gaits)
+
+
+def _as_record(config: ReproduceConfig, f: str, store: EvaluationStore, pop: int, gen: int,
+               space, nthread: int | None) -> RunRecord:
+    """The gaits the AS runs simulated, from replaying them on the store.
+
+    NSGA-II with the same seed and the same values makes the same calls, and every value
+    is in the store (a missing one is simulated again, to the same value), so the replay
+    costs the optimiser's own time and gives the run's gaits whatever else the store holds.
+    """
+    objective = simulation_objective(config, f, store, nthread=nthread)
+    record = RunRecord()
+
+    def recording(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        power, speed = objective(X)
+        record.record(X, power, speed)
+        return power, speed
+
+    for seed in config.as_seeds:
+        run_nsga2(recording, pop_size=pop, n_gen=gen, seed=seed, v_max=config.v_max, space=space)
+    return record
 
 
 def _summary(ctx: StageContext, cases: Mapping[str, CaseResult], references, robots, dry,

@@ -141,6 +141,31 @@ def test_second_run_reuses_every_stage(wiring_run, monkeypatch) -> None:
                 np.testing.assert_array_equal(F1, F2)
 
 
+def test_reference_does_not_read_what_else_the_store_holds(wiring_run, tmp_path) -> None:
+    """The store keeps every gait ever simulated under its settings (earlier attempts, other
+    runs); the model's reference seeds from the run's own gaits, so a foreign gait in the
+    store, even one that would dominate the whole front, changes nothing."""
+    import shutil
+
+    out, first = wiring_run
+    shutil.copytree(out / "cache", tmp_path / "cache")
+    for path in (tmp_path / "cache").glob("reference-*.json"):
+        path.unlink()
+    for path in (tmp_path / "cache").glob("evals-*.npz"):
+        store = EvaluationStore(path, json.loads(path.with_suffix(".json").read_text())["settings"])
+        store.add(np.array([[0.5, 1.0, 4.5]]), np.array([1e-3]), np.array([50.0]), np.array(["ok"]))
+        store.save()
+    again = reproduce(WIRING, tmp_path)
+    assert not again.timings["reference sliding (kinematic)"].cached
+    for f in WIRING.frictions:
+        assert again.cases[f].as_simulated == first.cases[f].as_simulated
+        a, b = first.references[f], again.references[f]
+        for name in ("model", "kinematic"):
+            np.testing.assert_array_equal(getattr(a, name).X, getattr(b, name).X)
+            np.testing.assert_array_equal(getattr(a, name).power, getattr(b, name).power)
+        assert (b.model.speed < 50.0).all()
+
+
 def test_same_seed_gives_same_front_and_seeds_differ(wiring_run, tmp_path) -> None:
     _, first = wiring_run
     config = dataclasses.replace(WIRING, frictions=("sliding",), compare_backend=None,
