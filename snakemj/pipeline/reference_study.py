@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import functools
+import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -142,6 +144,13 @@ class ReferenceSettings:
 
 
 # --- objectives ---------------------------------------------------------------------------
+
+def cores(nthread: int | None) -> int:
+    """Processes to use: ``nthread``, or the cores this process may run on."""
+    if nthread is not None:
+        return max(1, int(nthread))
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
 
 def kinematic_objective(robot: Robot, *, ground: str = "viscous",
                         nthread: int | None = None) -> BatchObjective:
@@ -354,10 +363,12 @@ def budget_stage(ctx: StageContext, friction: str) -> dict:
                 "seeds": list(s.budget_seeds), "pop": s.budget_pop, "gen": s.budget_gen,
                 "v_max": ctx.config.v_max, "space": dataclasses.asdict(ctx.space)}
 
-    def compute() -> dict:
-        histories = budget_mod.nsga2_histories(
-            objective, seeds=s.budget_seeds, pop_size=s.budget_pop, n_gen=s.budget_gen,
-            v_max=ctx.config.v_max, space=ctx.space,  # type: ignore[attr-defined]
+    def compute() -> dict:  # the seeds split over the cores: threads would share one (the GIL)
+        make = functools.partial(kinematic_objective, robot, ground=ctx.kinematic_ground,
+                                 nthread=1)
+        histories = budget_mod.nsga2_histories_parallel(
+            make, seeds=s.budget_seeds, workers=cores(ctx.nthread), pop_size=s.budget_pop,
+            n_gen=s.budget_gen, v_max=ctx.config.v_max, space=ctx.space,  # type: ignore[attr-defined]
             on_generation=lambda g: ctx.report(label, 1, s.budget_gen))
         return {"seeds": list(s.budget_seeds),
                 "evaluations": [g.evaluations for g in histories[0]],

@@ -19,7 +19,9 @@ Every curve point is a median with its interquartile band over seeds.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import multiprocessing
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -134,6 +136,47 @@ def nsga2_histories(
         if on_generation is not None:
             on_generation(generation)
     return histories
+
+
+def nsga2_histories_parallel(
+    make_objective: Callable[[], BatchObjective],
+    *,
+    seeds: Sequence[int],
+    workers: int,
+    on_generation: Callable[[int], None] | None = None,
+    **options,
+) -> list[list[Generation]]:
+    """:func:`nsga2_histories` with the seeds split over ``workers`` processes.
+
+    The seeds are cut into ``workers`` consecutive groups; the first runs in this process
+    (and reports ``on_generation``), each other in a process of its own started by
+    ``spawn``. A run sees the same offspring and the same values as in one process (a
+    gait's value does not depend on its batch), so the histories are those of
+    :func:`nsga2_histories`, in seed order. The GIL keeps threads from running two
+    numpy-bound models at once; processes do.
+
+    Args:
+        make_objective: builds the objective in each process; picklable (a module-level
+            function or a :func:`functools.partial` of one).
+        seeds: One run per seed. workers: processes, this one included (1: no others).
+        options: ``pop_size``, ``n_gen`` and the other arguments of :func:`nsga2_histories`.
+    """
+    groups = [list(g) for g in np.array_split(np.asarray(seeds, dtype=int),
+                                              max(1, min(int(workers), len(seeds)))) if g.size]
+    if len(groups) == 1:
+        return nsga2_histories(make_objective(), seeds=seeds, on_generation=on_generation,
+                               **options)
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(len(groups) - 1, mp_context=context) as pool:
+        others = [pool.submit(_histories_of, make_objective, g, options) for g in groups[1:]]
+        first = nsga2_histories(make_objective(), seeds=groups[0], on_generation=on_generation,
+                                **options)
+        return first + [h for f in others for h in f.result()]
+
+
+def _histories_of(make_objective: Callable[[], BatchObjective], seeds: list[int],
+                  options: dict) -> list[list[Generation]]:
+    return nsga2_histories(make_objective(), seeds=seeds, **options)
 
 
 def _generation(algorithm: object, problem: GaitProblem) -> Generation:

@@ -1,10 +1,18 @@
 """The budget study: NSGA-II run together over seeds, curves and the budget to match."""
 
+import functools
+
 import numpy as np
 import pytest
 
 from snakemj.params import Controller, ParameterError, Robot, Simulation
-from snakemj.study.budget import curve, evaluations_to_match, grid_spec, nsga2_histories
+from snakemj.study.budget import (
+    curve,
+    evaluations_to_match,
+    grid_spec,
+    nsga2_histories,
+    nsga2_histories_parallel,
+)
 from snakemj.study.grid import GridSpec, settings_dict
 from snakemj.study.optimize import run_nsga2
 
@@ -22,6 +30,21 @@ def test_histories_are_the_runs_made_alone():
         assert [g.evaluations for g in h] == [12 * (k + 1) for k in range(9)]
         assert np.array_equal(h[-1].power, alone.power)
         assert np.array_equal(h[-1].speed, alone.speed)
+
+
+def test_histories_split_over_processes_are_the_histories_of_one():
+    """Three seeds over two processes: every generation's front the same, bit for bit."""
+    from snakemj.pipeline.reference_study import kinematic_objective
+
+    make = functools.partial(kinematic_objective, Robot(n_links=3), nthread=1)
+    options = dict(pop_size=8, n_gen=4)
+    one = nsga2_histories(make(), seeds=[0, 1, 2], **options)
+    split = nsga2_histories_parallel(make, seeds=[0, 1, 2], workers=2, **options)
+    assert len(split) == 3
+    for a, b in zip(one, split, strict=True):
+        assert [g.evaluations for g in a] == [g.evaluations for g in b] == [8, 16, 24, 32]
+        for ga, gb in zip(a, b, strict=True):
+            assert np.array_equal(ga.power, gb.power) and np.array_equal(ga.speed, gb.speed)
 
 
 def test_curve_and_match():
