@@ -25,7 +25,9 @@ another model's search; without one the first step is a plain half cycle (H = -I
 :func:`snakemj.engine.evaluate.evaluate` starts it on the perfect-tracking model's coarse
 orbit with that search's Jacobian (:func:`snakemj.engine.coulomb_backend.orbit_guess`):
 the joints on the reference, the body on that orbit, which lies within a few per cent of
-MuJoCo's. The measurement then runs from the result as from any start.
+MuJoCo's. :func:`snakemj.engine.mujoco_backend.simulate` meters every half cycle of the search
+(:func:`measured_half_cycle`): the first that passes the steady test is the gait's measurement,
+and a gait whose search does not close is measured from the result as from any start.
 """
 
 from __future__ import annotations

@@ -11,8 +11,8 @@ indices, each trajectory is integrated independently, and a gait stops being
 measured once it is done.
 
 On the ``coulomb`` ground (dry friction) the chain starts on the floor, carrying its weight,
-and, with ``Simulation.warm_start``, the measurement starts from MuJoCo's own symmetric
-orbit, found half cycle by half cycle (:mod:`snakemj.engine.dry_orbit`); the dissipation is the
+and, with ``Simulation.warm_start``, the measurement is on MuJoCo's own symmetric orbit,
+found half cycle by half cycle (:mod:`snakemj.engine.dry_orbit`); the dissipation is the
 contact sensors' friction times the links' slip, and a gait whose link leaves the floor
 is reported unstable.
 """
