@@ -74,7 +74,7 @@ def markdown(summary: Mapping) -> list[str]:
                 f"Top speed: {fmt(top['dry'], 4)} m/s on the dry ground, {fmt(top['viscous'], 4)} "
                 f"m/s with the viscous law. Viscous reference: {v['points']} points, "
                 f"{'converged' if v['converged'] else 'not converged'} "
-                f"(last pass moved the power by at most "
+                f"(last pass moved the front by at most "
                 f"{fmt(100 * v['moves'][-1], 2) if v['moves'] else '-'} %).", "",
                 "Optimal gaits along both fronts, at the same fractions of each front's top "
                 "speed:", ""]

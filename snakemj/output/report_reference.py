@@ -179,10 +179,14 @@ def reference_md(cases: Mapping) -> list[str]:
     out = ["## Reference fronts", "",
            "Built from every gait the run simulated, then refined by the epsilon-constraint "
            "method (minimise P subject to v_x = v* at evenly spaced target speeds, and maximise "
-           "v_x) with SLSQP, pass after pass until a pass changes the power at every target by "
-           "at most 0.1 % and the top speed by at most 0.1 %.", "",
-           "| friction | model | points | targets met | passes | change in the last pass | "
-           "converged | simulations | top speed (m/s) |", "|---|---|---|---|---|---|---|---|---|"]
+           "v_x) with SLSQP, pass after pass until a pass moves the front by at most 0.1 %: its "
+           "least power at every target speed falls by at most 0.1 % and its top speed rises "
+           "by at most 0.1 %. The front keeps the best of every pass; the searches' own "
+           "largest change in the last pass (power at a target met on both passes, or top "
+           "speed) is given beside it.", "",
+           "| friction | model | points | targets met | passes | front's change in the last "
+           "pass | searches' change | converged | simulations | top speed (m/s) |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for f, c in cases.items():
         r = c.get("reference")
         if not r:
@@ -192,8 +196,10 @@ def reference_md(cases: Mapping) -> list[str]:
                 continue
             m = r[name]
             move = m["moves"][-1] if m["moves"] else None
+            searches = m["search_moves"][-1] if m.get("search_moves") else None
             out.append(f"| {f} | {name} | {m['points']} | {m['targets_met']} of {m['targets']} "
-                       f"| {m['passes']} | {_pct_small(move)} | {m['converged']} | "
+                       f"| {m['passes']} | {_pct_small(move)} | {_pct_small(searches)} | "
+                       f"{m['converged']} | "
                        f"{m['n_simulated']} | {fmt(m['top_speed'])} |")
     out.append("")
     for f, c in cases.items():

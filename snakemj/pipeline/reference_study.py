@@ -46,6 +46,7 @@ from snakemj.study.grid import (
 from snakemj.study.lockstep import BatchObjective, run_lockstep
 from snakemj.study.optimize import run_nsga2
 from snakemj.study.reference import (
+    CONVERGENCE,
     ReferenceFront,
     RefineSettings,
     SearchResult,
@@ -82,9 +83,9 @@ class ReferenceSettings:
     # wider difference step keeps it out of the gradients, and the searches settle above it.
     # A round of the simulation has a fixed cost: prefetching the difference points saves rounds.
     # Each round costs a batch of simulations, and the searches start at the kinematic
-    # optimum (within about 0.1 % of the model's): 4 iterations a pass, up to 3 passes.
+    # optimum (within about 0.1 % of the model's): 4 iterations a pass, up to 5 passes.
     refine_model: RefineSettings = RefineSettings(fd_step=5.0e-3, ftol=5.0e-4, ctol=3.0e-4,
-                                                  maxiter=4, max_passes=3, prefetch=True)
+                                                  maxiter=4, max_passes=5, prefetch=True)
     budget_grids: tuple[tuple[int, int, int], ...] = budget_mod.BUDGET_GRIDS
     budget_seeds: tuple[int, ...] = tuple(range(10))
     budget_pop: int = 48  # the report's population on the simulation
@@ -297,8 +298,9 @@ def refine_stage(ctx: StageContext, label: str, settings: dict, objective: Batch
                      on_round=on_round)
         return {**reference_to_dict(ref), "rounds": rounds[0]}
 
-    stored = ctx.stage("reference", label, {**settings, "refine": dataclasses.asdict(refine_settings),
-                                            "space": dataclasses.asdict(ctx.space)}, compute)
+    key = {**settings, "refine": dataclasses.asdict(refine_settings), "convergence": CONVERGENCE,
+           "space": dataclasses.asdict(ctx.space)}
+    stored = ctx.stage("reference", label, key, compute)
     return reference_from_dict(stored)
 
 

@@ -37,7 +37,7 @@ from snakemj.study.indicators import ReferenceScorer
 from snakemj.study.lockstep import BatchObjective
 from snakemj.study.metrics import default_ref_point, front_metrics
 from snakemj.study.pareto import front_from, front_slope
-from snakemj.study.reference import ReferenceFront
+from snakemj.study.reference import ReferenceFront, RefineSettings, search_moves
 
 HEADLINE = "igd_plus"  # the budget study's error: IGD+ against the kinematic reference
 BAND_FRACTIONS = (0.01, 0.02)  # omega ranges whose best power is within 1 % and 2 %
@@ -146,8 +146,11 @@ def reference_record(ref: ReferenceFront, bounds: tuple[float, float]) -> dict:
     return {"points": int(len(ref.power)), "top_speed": float(ref.speed.max()),
             "top_power": float(ref.power[np.argmax(ref.speed)]),
             "targets": int(len(ref.targets)), "targets_met": len(met_targets(ref)),
-            "passes": len(ref.passes), "moves": list(ref.moves), "converged": ref.converged,
-            "n_simulated": ref.n_simulated, "slope": slope(ref, bounds)}
+            "passes": len(ref.passes), "moves": list(ref.moves),
+            "search_moves": [search_moves(a, b, RefineSettings.speed_rtol)
+                             for a, b in zip(ref.passes, ref.passes[1:])],
+            "converged": ref.converged, "n_simulated": ref.n_simulated,
+            "slope": slope(ref, bounds)}
 
 
 def _table1(case: object, cref: CaseReference) -> dict:

@@ -13,10 +13,13 @@ is built from the model alone:
    the bounds, with forward-difference gradients (step ``fd_step``) batched with every other
    search's requests (:mod:`snakemj.study.lockstep`).
 3. **Passes**: a pass restarts every search from the previous pass's result (SLSQP's
-   quasi-Newton model starts afresh). The front is **converged** when a pass changes the
-   power found at every target by at most ``rtol`` (relative; targets met within
-   ``speed_rtol`` on both passes) and the top speed by at most ``rtol``; at most
-   ``max_passes`` passes.
+   quasi-Newton model starts afresh). The front is **converged** when a pass moves it by
+   at most ``rtol``: the front's least power at every target speed (the power of its
+   slowest point at or above the target) falls by at most ``rtol`` (relative), and its top
+   speed rises by at most ``rtol``; at most ``max_passes`` passes. The front holds the
+   best of every pass, so a search that wanders off its optimum in a later pass (SLSQP
+   restarted with few iterations on the simulation's noisy numbers) does not move it;
+   :func:`search_moves` keeps the searches' own changes.
 
 The front returned is the non-dominated set of the seeds and of every gait the searches
 simulated (their difference points included), with the gaits that do not move forward
@@ -37,6 +40,7 @@ from snakemj.params import ParameterError, SearchSpace
 from snakemj.study.lockstep import Ask, BatchObjective, run_lockstep
 from snakemj.study.pareto import front_indices
 
+CONVERGENCE = "front"  # what a pass must not move (see the module docstring); in the cache key
 FAILED_VALUE = 10.0  # scaled objective and constraint of a failed gait (a start scores 1)
 
 
@@ -90,7 +94,7 @@ class ReferenceFront:
     speed: np.ndarray  # (M,) m/s
     targets: np.ndarray  # (K,) m/s
     passes: tuple[tuple[SearchResult, ...], ...]  # per pass: K target searches, then top speed
-    moves: tuple[float, ...]  # per pass after the first: largest relative power change
+    moves: tuple[float, ...]  # per pass after the first: how far it moved the front
     converged: bool
     n_simulated: int  # gaits the refinement simulated (seeds not counted)
 
@@ -249,9 +253,10 @@ def _union_front(parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
     return X[idx], P[idx], v[idx]
 
 
-def _moves(before: tuple[SearchResult, ...], after: tuple[SearchResult, ...],
-           speed_rtol: float) -> float:
-    """Largest relative change between two passes: power at each met target, top speed."""
+def search_moves(before: tuple[SearchResult, ...], after: tuple[SearchResult, ...],
+                 speed_rtol: float) -> float:
+    """Largest relative change between two passes' searches: power at each target met on
+    both, and the top speed."""
     changes = []
     for b, a in zip(before, after, strict=True):
         if not np.isfinite(b.target):
@@ -259,6 +264,28 @@ def _moves(before: tuple[SearchResult, ...], after: tuple[SearchResult, ...],
         elif max(abs(b.speed / b.target - 1.0), abs(a.speed / a.target - 1.0)) <= speed_rtol:
             changes.append(abs(a.power / b.power - 1.0))
     return float(max(changes, default=np.inf))
+
+
+def least_power(front: tuple[np.ndarray, np.ndarray, np.ndarray], targets: np.ndarray
+                ) -> np.ndarray:
+    """The least power of a front's points at or above each target speed, W (inf above its top)."""
+    _, P, v = front
+    order = np.argsort(v)
+    v, P = v[order], P[order]
+    tail = np.minimum.accumulate(P[::-1])[::-1]  # least power at or above each point's speed
+    i = np.searchsorted(v, targets, side="left")
+    return np.where(i < len(v), tail[np.minimum(i, len(v) - 1)], np.inf)
+
+
+def front_move(before: tuple[np.ndarray, np.ndarray, np.ndarray],
+               after: tuple[np.ndarray, np.ndarray, np.ndarray], targets: np.ndarray) -> float:
+    """How far a pass moved the front: the largest relative fall of its least power at a
+    target speed, or rise of its top speed."""
+    p0, p1 = least_power(before, targets), least_power(after, targets)
+    ok = np.isfinite(p0)
+    falls = 1.0 - p1[ok] / p0[ok]
+    rise = after[2].max() / before[2].max() - 1.0
+    return float(max(np.max(np.abs(falls), initial=0.0), abs(rise)))
 
 
 def refine(
@@ -302,9 +329,9 @@ def refine(
         searches = [search(x, t, space, settings) for x, t in zip(starts, goals)]
         results = tuple(run_lockstep(recorder, searches, on_round=on_round))
         passes.append(results)
-        front = _union_front([front, *recorder.take()])
+        before, front = front, _union_front([front, *recorder.take()])
         if len(passes) > 1:
-            moves.append(_moves(passes[-2], passes[-1], settings.speed_rtol))
+            moves.append(front_move(before, front, targets))
             converged = moves[-1] <= settings.rtol
         starts = [r.x for r in results]
         if converged:

@@ -7,7 +7,16 @@ from snakemj.engine.evaluate import evaluate
 from snakemj.params import ParameterError, Robot, SearchSpace
 from snakemj.study.indicators import reference_power
 from snakemj.study.lockstep import run_lockstep
-from snakemj.study.reference import RefineSettings, refine, search, target_speeds
+from snakemj.study.reference import (
+    RefineSettings,
+    SearchResult,
+    front_move,
+    least_power,
+    refine,
+    search,
+    search_moves,
+    target_speeds,
+)
 
 SPACE = SearchSpace()
 
@@ -109,3 +118,34 @@ def test_targets_and_settings():
         RefineSettings(fd_step=0.6)
     with pytest.raises(ParameterError, match="forward-moving"):
         refine(analytic, (np.zeros((1, 3)), np.ones(1), np.ones(1)), space=SPACE)
+
+
+def _front(P, v):
+    return np.zeros((len(v), 3)), np.asarray(P, dtype=float), np.asarray(v, dtype=float)
+
+
+def test_least_power_and_front_move_by_hand():
+    # Least power at or above 0.5, 1.5, 2.5, 3.5 m/s of the points (1 W, 1 m/s), (4 W, 2 m/s),
+    # (9 W, 3 m/s): 1, 4, 9 W, and none above the top.
+    before = _front([9.0, 1.0, 4.0], [3.0, 1.0, 2.0])
+    targets = np.array([0.5, 1.5, 2.5, 3.5])
+    assert least_power(before, targets).tolist() == [1.0, 4.0, 9.0, np.inf]
+    # A new point (3.8 W, 2.2 m/s) lowers the least power at 1.5 m/s by 5 %; a top speed of
+    # 3.03 m/s raises the top by 1 %. The move is the larger of the two.
+    after = _front([1.0, 3.8, 9.0], [1.0, 2.2, 3.0])
+    assert front_move(before, after, targets) == pytest.approx(0.05)
+    assert front_move(before, _front([1.0, 4.0, 9.0, 9.5], [1.0, 2.0, 3.0, 3.03]),
+                      targets[:3]) == pytest.approx(0.01)
+    assert front_move(before, before, targets) == 0.0
+
+
+def test_a_search_that_wanders_off_moves_the_searches_not_the_front():
+    def result(power, target=1.0):
+        return SearchResult(x=np.zeros(3), power=power, speed=target, target=target, nit=1,
+                            message="")
+
+    # Pass 2 found 2 % more power at its target than pass 1 (a restart that stopped early):
+    # the searches moved by 2 %, the front, which keeps pass 1's point, not at all.
+    assert search_moves((result(1.0),), (result(1.02),), 1e-3) == pytest.approx(0.02)
+    front = _front([1.0], [1.0])
+    assert front_move(front, front, np.array([1.0])) == 0.0
