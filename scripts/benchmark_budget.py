@@ -101,9 +101,10 @@ def main(argv=None) -> int:
         lines.append(f"| {w} | {result['wall_s'][w]:.1f} | "
                      f"{result['speedup_over_one_core'][w]:.2f} |")
     lines += ["", f"Processes over threads: {result['processes_over_threads']:.2f}x."]
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "benchmark_budget.json").write_text(json.dumps(result, indent=1) + "\n")
-    (args.out / "benchmark_budget.md").write_text("\n".join(lines) + "\n")
+    if str(args.out) != "-":  # "-": print only
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "benchmark_budget.json").write_text(json.dumps(result, indent=1) + "\n")
+        (args.out / "benchmark_budget.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 

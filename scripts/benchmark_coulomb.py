@@ -218,9 +218,10 @@ def main(argv=None) -> int:
     result = {"sample": n, "seed": args.seed, "repeats": args.repeats,
               "cost": cost(sample, args.repeats, log), "accuracy": accuracy(sample, log),
               "convergence": convergence(log, STEPS_MS[:2] if args.quick else STEPS_MS)}
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "benchmark_coulomb.json").write_text(json.dumps(result, indent=2) + "\n")
-    (args.out / "benchmark_coulomb.md").write_text(markdown(result))
+    if str(args.out) != "-":  # "-": print only
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "benchmark_coulomb.json").write_text(json.dumps(result, indent=2) + "\n")
+        (args.out / "benchmark_coulomb.md").write_text(markdown(result))
     print(markdown(result))
     return 0
 

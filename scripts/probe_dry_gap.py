@@ -242,11 +242,14 @@ def main() -> None:
     result = {"robot": dataclasses.asdict(ROBOT), "gaits_deg": GAITS_DEG, "rows": rows,
               "orbit_probes": probes, "mujoco": mujoco.__version__,
               "wall_s": time.time() - started, "cpu_s": time.process_time() - cpu}
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "dry_gap.json").write_text(json.dumps(result, indent=1) + "\n")
-    (args.out / "dry_gap.md").write_text(markdown(result))
-    print(f"wrote {args.out}/dry_gap.{{md,json}} in {result['wall_s']:.0f} s "
-          f"({result['cpu_s']:.0f} s CPU)")
+    if str(args.out) != "-":  # "-": print only
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "dry_gap.json").write_text(json.dumps(result, indent=1) + "\n")
+        (args.out / "dry_gap.md").write_text(markdown(result))
+        print(f"wrote {args.out}/dry_gap.{{md,json}}")
+    else:
+        print(markdown(result))
+    print(f"{result['wall_s']:.0f} s ({result['cpu_s']:.0f} s CPU)")
 
 
 def markdown(r: dict) -> str:

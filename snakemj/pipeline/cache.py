@@ -166,28 +166,62 @@ class RunRecord:
         return X, values[:, 0], values[:, 1]
 
 
-def cached_stage(cache: Path, name: str, settings: dict, compute: Callable[[], dict],
-           timings: dict, label: str, report: Progress, total: int) -> dict:
-    """Return the cached result of a stage with these settings, or compute and store it."""
-    settings = jsonable(settings)
-    path = cache / f"{name}-{settings_key(settings)}.json"
-    t0 = time.perf_counter()
-    report(label, 0, total)
+@dataclasses.dataclass(frozen=True)
+class Computed:
+    """A stage's result computed elsewhere (another process), with the seconds it took there."""
+
+    result: dict
+    seconds: float  # s, wall time of the computation itself
+
+
+def _stage_path(cache: Path, name: str, settings: dict) -> Path:
+    return cache / f"{name}-{settings_key(settings)}.json"
+
+
+def _read_stage(path: Path, settings: dict) -> dict | None:
     if path.exists():
         try:
             stored = json.loads(path.read_text())
             if stored.get("settings") == settings:
-                timings[label] = StageTiming(time.perf_counter() - t0,
-                                             float(stored["compute_seconds"]), True)
-                report(label, total, total)
-                return stored["result"]
+                return stored
         except (OSError, ValueError, KeyError):
             pass  # unreadable: recompute
+    return None
+
+
+def stage_is_cached(cache: Path, name: str, settings: dict) -> bool:
+    """Whether :func:`cached_stage` would reuse a stored result for these settings."""
+    settings = jsonable(settings)
+    return _read_stage(_stage_path(cache, name, settings), settings) is not None
+
+
+def cached_stage(cache: Path, name: str, settings: dict,
+                 compute: Callable[[], dict | Computed], timings: dict, label: str,
+                 report: Progress, total: int) -> dict:
+    """Return the cached result of a stage with these settings, or compute and store it.
+
+    ``compute`` returns the result, or a :class:`Computed` when the work ran elsewhere: its
+    seconds are then stored as the stage's cost, and the wait for it as this run's time.
+    """
+    settings = jsonable(settings)
+    path = _stage_path(cache, name, settings)
+    t0 = time.perf_counter()
+    report(label, 0, total)
+    stored = _read_stage(path, settings)
+    if stored is not None and "compute_seconds" in stored and "result" in stored:
+        timings[label] = StageTiming(time.perf_counter() - t0,
+                                     float(stored["compute_seconds"]), True)
+        report(label, total, total)
+        return stored["result"]
     result = compute()
     seconds = time.perf_counter() - t0
-    atomic_write_text(path, json.dumps({"settings": settings, "compute_seconds": seconds,
+    computed = seconds
+    if isinstance(result, Computed):
+        result, computed = result.result, result.seconds
+        report(label, total, total)
+    atomic_write_text(path, json.dumps({"settings": settings, "compute_seconds": computed,
                                         "versions": versions(), "result": jsonable(result)}))
-    timings[label] = StageTiming(seconds, seconds, False)
+    timings[label] = StageTiming(seconds, computed, False)
     return result
 
 

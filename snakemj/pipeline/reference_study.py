@@ -35,6 +35,7 @@ from snakemj.engine.evaluate import evaluate
 from snakemj.files import jsonable
 from snakemj.params import ParameterError, Robot, SearchSpace
 from snakemj.pipeline.cache import Progress, StageTiming, cached_stage
+from snakemj.pipeline.parallel import Job, pa_job, parallel_map, run_stages, study_job
 from snakemj.study import budget as budget_mod
 from snakemj.study.grid import (
     GridData,
@@ -44,7 +45,6 @@ from snakemj.study.grid import (
     settings_key,
 )
 from snakemj.study.lockstep import BatchObjective, run_lockstep
-from snakemj.study.optimize import run_nsga2
 from snakemj.study.reference import (
     CONVERGENCE,
     ReferenceFront,
@@ -53,7 +53,6 @@ from snakemj.study.reference import (
     refine,
     search,
 )
-from snakemj.study.surrogate import CubicSurrogate
 
 
 def _ints(name: str, values: object, low: int) -> tuple[int, ...]:
@@ -351,15 +350,17 @@ def budget_stage(ctx: StageContext, friction: str) -> dict:
     """Grids, PA and NSGA-II histories on the kinematic model (fronts, not yet scored)."""
     s = ctx.settings
     robot = ctx.config.robot_for(friction)  # type: ignore[attr-defined]
-    objective = kinematic_objective(robot, ground=ctx.kinematic_ground, nthread=ctx.nthread)
-    grids = []
+    grids, jobs = [], []
     for nodes in s.budget_grids:
         spec = budget_mod.grid_spec(nodes, ctx.space)
         data = ctx.kinematic_grid(spec, robot, f"budget grid {friction} {'x'.join(map(str, nodes))}")
         front = known_front(data)
-        pa = [_pa_on_grid(ctx, friction, data, seed, objective) for seed in s.budget_pa_seeds]
+        jobs += [_pa_job(ctx, friction, data, seed, robot) for seed in s.budget_pa_seeds]
         grids.append({"nodes": list(nodes), "evaluations": spec.size,
-                      "front": _front_dict(front.X, front.power, front.speed), "pa": pa})
+                      "front": _front_dict(front.X, front.power, front.speed)})
+    pa = iter(run_stages(ctx, jobs, cores(ctx.nthread)))  # NSGA-II on surrogates: processes
+    for g in grids:
+        g["pa"] = [next(pa) for _ in s.budget_pa_seeds]
     label = f"budget NSGA-II {friction} (kinematic)"
     settings = {"stage": "budget-nsga2", "model": ctx.kinematic_settings(robot),
                 "seeds": list(s.budget_seeds), "pop": s.budget_pop, "gen": s.budget_gen,
@@ -380,25 +381,17 @@ def budget_stage(ctx: StageContext, friction: str) -> dict:
     return {"grids": grids, "nsga2": nsga2}
 
 
-def _pa_on_grid(ctx: StageContext, friction: str, data: GridData, seed: int,
-                objective: BatchObjective) -> dict:
+def _pa_job(ctx: StageContext, friction: str, data: GridData, seed: int, robot: Robot) -> Job:
     cfg = ctx.config
     label = f"budget PA {friction} {'x'.join(map(str, data.spec.shape))} seed {seed}"
     settings = {"stage": "budget-pa", "grid": data.metadata["settings"], "seed": seed,
                 "method": cfg.surrogate_method, "pop": cfg.pa_pop, "gen": cfg.pa_gen,  # type: ignore[attr-defined]
                 "v_max": cfg.v_max, "space": dataclasses.asdict(data.spec.extent)}  # type: ignore[attr-defined]
-
-    def compute() -> dict:
-        surrogate = CubicSurrogate(data.spec.axes, data.objectives(),
-                                   method=cfg.surrogate_method, nan_policy="nearest")  # type: ignore[attr-defined]
-        res = run_nsga2(lambda X: tuple(surrogate(X).T), pop_size=cfg.pa_pop,  # type: ignore[attr-defined]
-                        n_gen=cfg.pa_gen, seed=seed, v_max=cfg.v_max,  # type: ignore[attr-defined]
-                        space=data.spec.extent)
-        X, P, v = simulate_points(objective, res.X)
-        return {"X": X.tolist(), "predicted_power": res.power.tolist(),
-                "predicted_speed": res.speed.tolist(), "power": P.tolist(), "speed": v.tolist()}
-
-    return ctx.stage("budget-pa", label, settings, compute)
+    work = functools.partial(pa_job, data.spec.axes, data.objectives(),
+                             method=cfg.surrogate_method, pop=cfg.pa_pop, gen=cfg.pa_gen,  # type: ignore[attr-defined]
+                             seed=seed, v_max=cfg.v_max, space=data.spec.extent,  # type: ignore[attr-defined]
+                             robot=robot, ground=ctx.kinematic_ground)
+    return Job("budget-pa", label, settings, work)
 
 
 def study_stage(ctx: StageContext, friction: str, grid: GridData) -> dict:
@@ -413,18 +406,18 @@ def study_stage(ctx: StageContext, friction: str, grid: GridData) -> dict:
                 "space": dataclasses.asdict(ctx.space)}
     cycles = cfg.study_max_cycles  # type: ignore[attr-defined]
 
-    def compute() -> dict:
-        surrogate = CubicSurrogate(grid.spec.axes, grid.objectives(),
-                                   method=cfg.surrogate_method, nan_policy="nearest")  # type: ignore[attr-defined]
+    def compute() -> dict:  # one seed per process: pymoo's Python holds the GIL
+        work = functools.partial(study_job, axes=grid.spec.axes, objectives=grid.objectives(),
+                                 method=cfg.surrogate_method, pop0=cfg.study_pop0,  # type: ignore[attr-defined]
+                                 gen0=cfg.study_gen0, cycles=cycles, v_max=cfg.v_max,  # type: ignore[attr-defined]
+                                 space=ctx.space)
+        runs = parallel_map(work, list(s.study_seeds), cores(ctx.nthread))
         out = []
         for k in range(1, cycles + 1):
-            runs = [run_nsga2(lambda X: tuple(surrogate(X).T), pop_size=k * cfg.study_pop0,  # type: ignore[attr-defined]
-                              n_gen=k * cfg.study_gen0, seed=seed, v_max=cfg.v_max,  # type: ignore[attr-defined]
-                              space=ctx.space) for seed in s.study_seeds]
             out.append({"cycle": k, "pop_size": k * cfg.study_pop0, "n_gen": k * cfg.study_gen0,  # type: ignore[attr-defined]
-                        "evaluations": runs[0].n_evaluations,
-                        "fronts": [[r.power.tolist(), r.speed.tolist()] for r in runs]})
-            ctx.report(label, 1, cycles)
+                        "evaluations": runs[0][k - 1][0],
+                        "fronts": [r[k - 1][1:] for r in runs]})
+        ctx.report(label, cycles, cycles)
         return {"seeds": list(s.study_seeds), "cycles": out}
 
     return ctx.stage("study-seeds", label, settings, compute, cycles)

@@ -30,6 +30,7 @@ Nothing here prints; progress is reported through a callback.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -60,7 +61,8 @@ from snakemj.pipeline.config import (  # the pipeline's settings and results, im
     ReproduceResult,
 )
 from snakemj.pipeline.dry import dry_stages, summarise_dry
-from snakemj.pipeline.reference_study import StageContext
+from snakemj.pipeline.parallel import Job, pa_job, run_stages
+from snakemj.pipeline.reference_study import StageContext, cores
 from snakemj.pipeline.reference_summary import reference_stages, summarise_reference
 from snakemj.pipeline.summary import design_ranges, summarise
 from snakemj.study.grid import (
@@ -195,21 +197,17 @@ def _surrogate_stages(ctx: StageContext, f: str, chunk_size: int | None
         return values[:, 0], values[:, 1]
 
     grid_key = grid.metadata["settings"]
-    pa = []
+    jobs = []
     for seed in config.pa_seeds:
-        label = f"PA {f} seed {seed}"
         settings = {"stage": "pa", "grid": grid_key, "method": config.surrogate_method,
                     "pop": config.pa_pop, "gen": config.pa_gen, "seed": seed,
                     "v_max": config.v_max, "space": dataclasses.asdict(space)}
-
-        def run_pa(seed=seed, label=label) -> dict:
-            res = run_nsga2(objective, pop_size=config.pa_pop, n_gen=config.pa_gen,
-                            seed=seed, v_max=config.v_max, space=space,
-                            callback=lambda alg: report(label, 1, config.pa_gen))
-            return result_to_dict(res)
-
-        pa.append(result_from_dict(cached_stage(ctx.cache, "pa", settings, run_pa, ctx.timings,
-                                                label, report, config.pa_gen)))
+        work = functools.partial(pa_job, grid.spec.axes, grid.objectives(),
+                                 method=config.surrogate_method, pop=config.pa_pop,
+                                 gen=config.pa_gen, seed=seed, v_max=config.v_max, space=space)
+        jobs.append(Job("pa", f"PA {f} seed {seed}", settings, work, config.pa_gen))
+    # The seeds over the cores, one process each: pymoo's Python holds the GIL.
+    pa = [result_from_dict(d) for d in run_stages(ctx, jobs, cores(ctx.nthread))]
     label = f"study {f}"
     settings = {"stage": "study", "grid": grid_key, "method": config.surrogate_method,
                 "pop0": config.study_pop0, "gen0": config.study_gen0,
