@@ -180,8 +180,8 @@ def reference_md(cases: Mapping) -> list[str]:
            "Built from every gait the run simulated, then refined by the epsilon-constraint "
            "method (minimise P subject to v_x = v* at evenly spaced target speeds, and maximise "
            "v_x) with SLSQP, pass after pass until a pass moves the front by at most 0.1 %: its "
-           "least power at every target speed falls by at most 0.1 % and its top speed rises "
-           "by at most 0.1 %. The front keeps the best of every pass; the searches' own "
+           "power at every target speed (PCHIP in log v, log P between its points) and its top "
+           "speed change by at most 0.1 %. The front keeps the best of every pass; the searches' own "
            "largest change in the last pass (power at a target met on both passes, or top "
            "speed) is given beside it.", "",
            "| friction | model | points | targets met | passes | front's change in the last "

@@ -14,12 +14,14 @@ is built from the model alone:
    search's requests (:mod:`snakemj.study.lockstep`).
 3. **Passes**: a pass restarts every search from the previous pass's result (SLSQP's
    quasi-Newton model starts afresh). The front is **converged** when a pass moves it by
-   at most ``rtol``: the front's least power at every target speed (the power of its
-   slowest point at or above the target) falls by at most ``rtol`` (relative), and its top
-   speed rises by at most ``rtol``; at most ``max_passes`` passes. The front holds the
-   best of every pass, so a search that wanders off its optimum in a later pass (SLSQP
-   restarted with few iterations on the simulation's noisy numbers) does not move it;
-   :func:`search_moves` keeps the searches' own changes.
+   at most ``rtol``: its power at every target speed (interpolated between its points by
+   PCHIP in (log v, log P), as the indicators score fronts) changes by at most ``rtol``
+   (relative), and so does its top speed; at most ``max_passes`` passes. The front holds
+   the best of every pass, so a search that ends a little above its optimum in a later pass
+   (SLSQP restarted for a few iterations on the simulation's noisy numbers) does not move
+   it; :func:`search_moves` keeps the searches' own changes. (The front's least power at or
+   above each target is no such measure: it jumps by the power between two targets when a
+   search lands a hair below its target in one pass and above it in the next.)
 
 The front returned is the non-dominated set of the seeds and of every gait the searches
 simulated (their difference points included), with the gaits that do not move forward
@@ -37,10 +39,11 @@ import numpy as np
 from scipy.optimize import minimize
 
 from snakemj.params import ParameterError, SearchSpace
+from snakemj.study.indicators import reference_power
 from snakemj.study.lockstep import Ask, BatchObjective, run_lockstep
 from snakemj.study.pareto import front_indices
 
-CONVERGENCE = "front"  # what a pass must not move (see the module docstring); in the cache key
+CONVERGENCE = "front-pchip"  # what a pass must not move (see the module docstring); in the cache key
 FAILED_VALUE = 10.0  # scaled objective and constraint of a failed gait (a start scores 1)
 
 
@@ -266,26 +269,23 @@ def search_moves(before: tuple[SearchResult, ...], after: tuple[SearchResult, ..
     return float(max(changes, default=np.inf))
 
 
-def least_power(front: tuple[np.ndarray, np.ndarray, np.ndarray], targets: np.ndarray
+def front_power(front: tuple[np.ndarray, np.ndarray, np.ndarray], targets: np.ndarray
                 ) -> np.ndarray:
-    """The least power of a front's points at or above each target speed, W (inf above its top)."""
+    """A front's power at each target speed, W: PCHIP in (log v, log P) between its points, as
+    :func:`snakemj.study.indicators.reference_power` scores fronts; NaN outside its range."""
     _, P, v = front
-    order = np.argsort(v)
-    v, P = v[order], P[order]
-    tail = np.minimum.accumulate(P[::-1])[::-1]  # least power at or above each point's speed
-    i = np.searchsorted(v, targets, side="left")
-    return np.where(i < len(v), tail[np.minimum(i, len(v) - 1)], np.inf)
+    return reference_power(np.column_stack([P, v]), np.asarray(targets, dtype=float))
 
 
 def front_move(before: tuple[np.ndarray, np.ndarray, np.ndarray],
                after: tuple[np.ndarray, np.ndarray, np.ndarray], targets: np.ndarray) -> float:
-    """How far a pass moved the front: the largest relative fall of its least power at a
-    target speed, or rise of its top speed."""
-    p0, p1 = least_power(before, targets), least_power(after, targets)
-    ok = np.isfinite(p0)
-    falls = 1.0 - p1[ok] / p0[ok]
+    """How far a pass moved the front: the largest relative change of its power at a target
+    speed (:func:`front_power`), or of its top speed."""
+    p0, p1 = front_power(before, targets), front_power(after, targets)
+    ok = np.isfinite(p0) & np.isfinite(p1)
+    change = np.abs(p1[ok] / p0[ok] - 1.0)
     rise = after[2].max() / before[2].max() - 1.0
-    return float(max(np.max(np.abs(falls), initial=0.0), abs(rise)))
+    return float(max(np.max(change, initial=0.0), abs(rise)))
 
 
 def refine(

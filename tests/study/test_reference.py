@@ -11,7 +11,7 @@ from snakemj.study.reference import (
     RefineSettings,
     SearchResult,
     front_move,
-    least_power,
+    front_power,
     refine,
     search,
     search_moves,
@@ -124,19 +124,26 @@ def _front(P, v):
     return np.zeros((len(v), 3)), np.asarray(P, dtype=float), np.asarray(v, dtype=float)
 
 
-def test_least_power_and_front_move_by_hand():
-    # Least power at or above 0.5, 1.5, 2.5, 3.5 m/s of the points (1 W, 1 m/s), (4 W, 2 m/s),
-    # (9 W, 3 m/s): 1, 4, 9 W, and none above the top.
+def test_front_power_and_front_move_by_hand():
+    # On P = v^2 the interpolation in (log v, log P) is exact: 2.25 W at 1.5 m/s.
     before = _front([9.0, 1.0, 4.0], [3.0, 1.0, 2.0])
-    targets = np.array([0.5, 1.5, 2.5, 3.5])
-    assert least_power(before, targets).tolist() == [1.0, 4.0, 9.0, np.inf]
-    # A new point (3.8 W, 2.2 m/s) lowers the least power at 1.5 m/s by 5 %; a top speed of
-    # 3.03 m/s raises the top by 1 %. The move is the larger of the two.
-    after = _front([1.0, 3.8, 9.0], [1.0, 2.2, 3.0])
-    assert front_move(before, after, targets) == pytest.approx(0.05)
-    assert front_move(before, _front([1.0, 4.0, 9.0, 9.5], [1.0, 2.0, 3.0, 3.03]),
-                      targets[:3]) == pytest.approx(0.01)
+    targets = np.array([1.5, 2.5])
+    assert front_power(before, targets) == pytest.approx([2.25, 6.25], rel=1e-12)
+    assert np.isnan(front_power(before, np.array([3.5]))[0])
+    # A new point 5 % below the law at 2.5 m/s moves the front there by 5 %, more than
+    # anywhere else (the interpolation leans towards it at 1.5 m/s too, by less).
+    after = _front([1.0, 4.0, 0.95 * 6.25, 9.0], [1.0, 2.0, 2.5, 3.0])
+    assert front_power(after, targets)[1] == pytest.approx(0.95 * 6.25, rel=1e-12)
+    assert front_move(before, after, targets) == pytest.approx(0.05, rel=1e-9)
+    # A top speed 1 % higher moves it by 1 % when the targets' power stays.
+    top = _front([1.0, 4.0, 9.0, 9.5], [1.0, 2.0, 3.0, 3.03])
+    assert front_move(before, top, np.array([1.5])) == pytest.approx(0.01, rel=1e-9)
     assert front_move(before, before, targets) == 0.0
+    # A search a hair below its target in one pass and above it in the next leaves the
+    # front where it was (the least power at or above the target would jump from 9 W to 4 W).
+    below = _front([1.0, 4.0 * (1 - 2e-4) ** 2, 9.0], [1.0, 2.0 * (1 - 2e-4), 3.0])
+    above = _front([1.0, 4.0 * (1 + 2e-4) ** 2, 9.0], [1.0, 2.0 * (1 + 2e-4), 3.0])
+    assert front_move(below, above, np.array([2.0])) < 1e-6
 
 
 def test_a_search_that_wanders_off_moves_the_searches_not_the_front():
@@ -147,5 +154,5 @@ def test_a_search_that_wanders_off_moves_the_searches_not_the_front():
     # Pass 2 found 2 % more power at its target than pass 1 (a restart that stopped early):
     # the searches moved by 2 %, the front, which keeps pass 1's point, not at all.
     assert search_moves((result(1.0),), (result(1.02),), 1e-3) == pytest.approx(0.02)
-    front = _front([1.0], [1.0])
+    front = _front([1.0, 4.0], [1.0, 2.0])
     assert front_move(front, front, np.array([1.0])) == 0.0
