@@ -22,18 +22,21 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
 import statistics
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from snakemj.engine.machine import MachineMeter
-from snakemj.params import Robot
-from snakemj.pipeline.reference_study import kinematic_objective
-from snakemj.study.budget import nsga2_histories, nsga2_histories_parallel
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchmark as bm  # noqa: E402  (the shared output options)
+
+from snakemj.engine.machine import MachineMeter  # noqa: E402
+from snakemj.params import Robot  # noqa: E402
+from snakemj.pipeline.reference_study import kinematic_objective  # noqa: E402
+from snakemj.study.budget import nsga2_histories, nsga2_histories_parallel  # noqa: E402
 
 POP = 48  # the report's population
 
@@ -62,7 +65,7 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--gen", type=int, default=40, help="generations per run")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--out", type=Path, default=Path("renders/benchmarks"))
+    bm.add_out_option(p)
     args = p.parse_args(argv)
     seeds = list(range(args.seeds))
     ways = ("one core", "threads", "processes")
@@ -101,11 +104,7 @@ def main(argv=None) -> int:
         lines.append(f"| {w} | {result['wall_s'][w]:.1f} | "
                      f"{result['speedup_over_one_core'][w]:.2f} |")
     lines += ["", f"Processes over threads: {result['processes_over_threads']:.2f}x."]
-    if str(args.out) != "-":  # "-": print only
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "benchmark_budget.json").write_text(json.dumps(result, indent=1) + "\n")
-        (args.out / "benchmark_budget.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    bm.write_outputs("benchmark_budget", "\n".join(lines), result, args.out)
     return 0
 
 

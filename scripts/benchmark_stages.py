@@ -23,21 +23,24 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from snakemj.engine.evaluate import evaluate
-from snakemj.engine.machine import MachineMeter
-from snakemj.params import Robot
-from snakemj.pipeline.parallel import Job, pa_job, run_stages
-from snakemj.pipeline.reference_study import StageContext
-from snakemj.study.budget import grid_spec
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchmark as bm  # noqa: E402  (the shared output options)
+
+from snakemj.engine.evaluate import evaluate  # noqa: E402
+from snakemj.engine.machine import MachineMeter  # noqa: E402
+from snakemj.params import Robot  # noqa: E402
+from snakemj.pipeline.parallel import Job, pa_job, run_stages  # noqa: E402
+from snakemj.pipeline.reference_study import StageContext  # noqa: E402
+from snakemj.study.budget import grid_spec  # noqa: E402
 
 POP, GEN = 100, 250  # the pipeline's PA
 
@@ -66,7 +69,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--jobs", type=int, default=6)
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--out", type=Path, default=Path("renders/benchmarks"))
+    bm.add_out_option(p)
     args = p.parse_args(argv)
     jobs = jobs_for(args.jobs)
     ways = {"one process": 1, "processes": 2}
@@ -98,11 +101,7 @@ def main(argv=None) -> int:
              "| way | wall s |", "|---|---|"]
     lines += [f"| {w} | {result['wall_s'][w]:.1f} |" for w in ways]
     lines += ["", f"Two processes over one: {speedup:.2f}x."]
-    if str(args.out) != "-":  # "-": print only
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "benchmark_stages.json").write_text(json.dumps(result, indent=1) + "\n")
-        (args.out / "benchmark_stages.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    bm.write_outputs("benchmark_stages", "\n".join(lines), result, args.out)
     return 0
 
 
