@@ -4,8 +4,9 @@ NSGA-II on the cubic surrogate (PA, the parametrization study, the budget study'
 grid) spends its time in pymoo's own Python, which the GIL keeps on one core however the
 objective is split. Those stages are independent of each other, so :func:`run_stages` gives
 the ones the cache lacks to a pool of processes (started by ``spawn``) and stores each result
-as it arrives, in the order of the stages; a stage computed in a worker is the stage computed
-here (NSGA-II is seeded, the surrogate and the perfect-tracking model are deterministic and a
+as it arrives, in the order of the stages (on an interruption, every stage a worker has
+finished or is finishing is stored before the interruption goes on); a stage computed in a
+worker is the stage computed here (NSGA-II is seeded, the surrogate and the perfect-tracking model are deterministic and a
 gait's value does not depend on its batch), and the tests check it.
 
 A job is a module-level function and its arguments (picklable): :func:`pa_job` (NSGA-II on a
@@ -66,12 +67,19 @@ def run_stages(ctx, jobs: Sequence[Job], workers: int) -> list[dict]:
     context = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
         futures = {id(j): pool.submit(_timed, j.work) for j in missing}
+        out: list[dict] = []
         try:
-            return [stage(j, j.work if id(j) not in futures
-                          else (lambda f=futures[id(j)]: Computed(*f.result()))) for j in jobs]
-        except BaseException:
-            for f in futures.values():
-                f.cancel()
+            for j in jobs:
+                f = futures.get(id(j))
+                out.append(stage(j, j.work if f is None else (lambda f=f: Computed(*f.result()))))
+                futures.pop(id(j), None)  # stored
+            return out
+        except BaseException:  # interrupted: keep what the workers finish, start nothing new
+            pool.shutdown(wait=True, cancel_futures=True)
+            for j in jobs:
+                f = futures.get(id(j))
+                if f is not None and f.done() and not f.cancelled() and f.exception() is None:
+                    stage(j, lambda f=f: Computed(*f.result()))
             raise
 
 

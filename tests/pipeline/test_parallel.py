@@ -3,6 +3,7 @@
 import functools
 
 import numpy as np
+import pytest
 
 from snakemj.engine.evaluate import evaluate
 from snakemj.params import Robot
@@ -61,3 +62,26 @@ def test_study_seeds_over_processes(tmp_path):
     assert spread == [work(s) for s in (0, 1, 2)]
     evaluations = [cycle[0] for cycle in spread[0]]
     assert evaluations == [6 * 3, 12 * 6]
+
+
+def test_an_interruption_keeps_what_the_workers_finished(tmp_path):
+    """Ctrl-C while the second stage is awaited: the first and third are stored all the same."""
+    axes, objectives = _grid()
+    small = dict(OPTIONS, pop=8, gen=3)
+    jobs = [Job("pa", f"PA seed {seed}", {"seed": seed},
+                functools.partial(pa_job, axes, objectives, seed=seed, **small))
+            for seed in range(3)]
+    calls = []
+
+    def report(label, done, total):
+        calls.append(label)
+        if label == "PA seed 1" and calls.count(label) == 1:
+            raise KeyboardInterrupt
+
+    ctx = StageContext(config=None, cache=tmp_path, timings={}, report=report, nthread=3)
+    with pytest.raises(KeyboardInterrupt):
+        run_stages(ctx, jobs, workers=3)
+    assert len(list(tmp_path.glob("pa-*.json"))) == 3  # all three ran in a worker
+    again = _ctx(tmp_path)
+    assert run_stages(again, jobs, workers=3) == [j.work() for j in jobs]
+    assert all(t.cached for t in again.timings.values())
