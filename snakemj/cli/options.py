@@ -73,8 +73,8 @@ def gait_from(args: argparse.Namespace) -> Gait:
 def add_threads_option(p: argparse.ArgumentParser) -> None:
     """``--threads N`` (>= 1; default all cores)."""
     p.add_argument("--threads", type=positive_int, default=None,
-                   help="MuJoCo threads, >= 1 (default: all cores; 1 keeps all the work on "
-                        "one core); results do not depend on it")
+                   help="MuJoCo threads, and reproduce's worker processes, >= 1 (default: all "
+                        "cores; 1 keeps all the work on one core); results do not depend on it")
 
 
 def add_robot_options(p: argparse.ArgumentParser, *, friction: bool = True) -> None:

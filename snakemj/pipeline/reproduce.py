@@ -128,7 +128,8 @@ def reproduce(
     Args:
         config: All settings.
         out_dir: Output folder; the caches go to ``<out_dir>/cache``.
-        nthread: MuJoCo rollout threads (default: all cores); does not change results.
+        nthread: MuJoCo rollout threads and worker processes (default: all cores); does not
+            change results.
         chunk_size: Grid gaits per batch and per stored update (default: per backend,
             see :func:`~snakemj.study.grid.compute_grid`).
         progress: ``progress(label, advance, total)`` after each unit of work (grid gaits,
