@@ -89,14 +89,18 @@ def _timed(work: Callable[[], dict]) -> tuple[dict, float]:
     return result, time.perf_counter() - t0
 
 
-def _surrogate(axes: tuple, objectives: np.ndarray, method: str) -> Callable:
-    surrogate = CubicSurrogate(axes, objectives, method=method, nan_policy="nearest")
-
+def surrogate_objective(surrogate: CubicSurrogate) -> Callable:
+    """A surrogate as NSGA-II's objective: X (B, 3) -> (power W (B,), speed m/s (B,))."""
     def objective(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         values = surrogate(X)
         return values[:, 0], values[:, 1]
 
     return objective
+
+
+def _surrogate(axes: tuple, objectives: np.ndarray, method: str) -> Callable:
+    return surrogate_objective(CubicSurrogate(axes, objectives, method=method,
+                                              nan_policy="nearest"))
 
 
 def pa_job(axes: tuple, objectives: np.ndarray, *, method: str, pop: int, gen: int, seed: int,

@@ -61,7 +61,7 @@ from snakemj.pipeline.config import (  # the pipeline's settings and results, im
     ReproduceResult,
 )
 from snakemj.pipeline.dry import dry_stages, summarise_dry
-from snakemj.pipeline.parallel import Job, pa_job, run_stages
+from snakemj.pipeline.parallel import Job, pa_job, run_stages, surrogate_objective
 from snakemj.pipeline.reference_study import StageContext, cores
 from snakemj.pipeline.reference_summary import reference_stages, summarise_reference
 from snakemj.pipeline.summary import design_ranges, summarise
@@ -192,11 +192,7 @@ def _surrogate_stages(ctx: StageContext, f: str, chunk_size: int | None
     known = known_front(grid)
     surrogate = CubicSurrogate(grid.spec.axes, grid.objectives(),
                                method=config.surrogate_method, nan_policy="nearest")
-
-    def objective(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        values = surrogate(X)
-        return values[:, 0], values[:, 1]
-
+    objective = surrogate_objective(surrogate)
     grid_key = grid.metadata["settings"]
     jobs = []
     for seed in config.pa_seeds:
