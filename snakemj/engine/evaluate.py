@@ -32,6 +32,7 @@ Definitions (all backends):
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import dataclasses
 import os
@@ -48,7 +49,7 @@ from snakemj.physics.gait import as_gait_array
 BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 # Bumped whenever evaluate() returns different numbers for the same settings
 # (stored results keyed on settings alone would otherwise be silently stale).
-RESULTS_REVISION = 6
+RESULTS_REVISION = 7
 # Likewise for MuJoCo's coulomb ground alone, whose keys alone carry it (every other
 # stored result keeps its key).
 COULOMB_REVISION = 2
@@ -207,8 +208,9 @@ def evaluate(
         controller: joint PD gains (ignored by ``kinematic``).
         sim: time step, settling, steady-state test.
         nthread: threads (default: all cores): MuJoCo rollout threads, and with 2 or
-            more the warm start and reduction overlap them on helper threads; with 1
-            everything runs in the calling thread (:mod:`snakemj.engine.executors`).
+            more the warm start and reduction overlap them on helper threads; for
+            ``kinematic``, batches computed side by side; with 1 everything runs in the
+            calling thread (:mod:`snakemj.engine.executors`).
         batch_size: gaits simulated together (bounds memory; default 256, and
             4096 for ``kinematic``, whose per-step cost is mostly Python overhead).
         progress: called with the number of gaits finished after each batch.
@@ -247,8 +249,9 @@ def evaluate_batches(
     """:func:`evaluate` batch by batch: yields (indices into ``gaits``, their Evaluation).
 
     Batches hold gaits of similar period (longest first), so that no gait waits for a
-    slower one; a call of 96 gaits or more opens with a batch of ``FIRST_BATCH``. The
-    next batch's warm start (one thread, its orbit kernel compiled and without the GIL)
+    slower one; a call of 96 gaits or more opens with a batch of ``FIRST_BATCH`` (not on
+    ``kinematic``, which has no warm start to overlap). The
+    next batch's warm start (one thread, its orbit kernels compiled and without the GIL)
     is computed while the current batch's rollout (threads without the GIL) runs, when
     ``nthread`` >= 2; with one thread it runs in the caller's thread before the batch. A
     consumer that stores each batch as it comes (:func:`snakemj.study.grid.compute_grid`)
@@ -267,13 +270,10 @@ def evaluate_batches(
         raise ParameterError(f"nthread must be >= 1, got {nthread}")
     if not len(G):
         return
-    order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
-    # A call of many gaits opens with a small batch, so that the rest's first warm start
-    # overlaps a rollout instead of running alone (measured on 128 gaits, 2 threads: 8 % and
-    # 9 % less wall time, viscous and contact). A small call stays one batch: split, its
-    # longest gaits would run alone at the end of the first part (48 contact gaits: 12 % more).
-    first = FIRST_BATCH if len(G) >= 6 * FIRST_BATCH and batch_size > FIRST_BATCH else batch_size
-    batches = [order[:first]] + [order[s:s + batch_size] for s in range(first, len(G), batch_size)]
+    batches = batch_plan(G, backend, batch_size)
+    if backend == "kinematic" and nthread > 1 and len(batches) > 1:
+        yield from _kinematic_batches(G, batches, robot, ground, controller, sim, nthread)
+        return
     helper = concurrent.futures.ThreadPoolExecutor(max_workers=1) if nthread > 1 else INLINE
     with helper as ahead:
         start = ahead.submit(_start, G[batches[0]], robot, backend, ground, controller, sim)
@@ -285,6 +285,44 @@ def evaluate_batches(
             out = _evaluate_batch(G[idx], y0, max_dt, robot, backend, ground, controller, sim,
                                   nthread, jac)
             yield idx, _as_evaluation(G[idx], out, backend, ground)
+
+
+def batch_plan(G: np.ndarray, backend: str, batch_size: int) -> list[np.ndarray]:
+    """The batches of :func:`evaluate_batches`: indices into G, longest periods first."""
+    order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
+    # A call of many gaits opens with a small batch, so that the rest's first warm start
+    # overlaps a rollout instead of running alone (measured on 128 gaits, 2 threads: 8 % and
+    # 9 % less wall time, viscous and contact). A small call stays one batch: split, its
+    # longest gaits would run alone at the end of the first part (48 contact gaits: 12 % more).
+    first = (FIRST_BATCH if backend != "kinematic" and len(G) >= 6 * FIRST_BATCH
+             and batch_size > FIRST_BATCH else batch_size)
+    batches = [order[:first]] + [order[s:s + batch_size] for s in range(first, len(G), batch_size)]
+    return batches
+
+
+def _kinematic_batches(G, batches, robot, ground, controller, sim, nthread):
+    """The perfect-tracking batches on ``nthread`` threads, yielded in order.
+
+    The model's compiled kernels release the GIL, and so do numpy's FFTs, so threads
+    overlap most of a batch (1.6-1.7x on 2 threads, on the report's 9000-gait grid in
+    batches of 1024). At most ``nthread`` batches are in flight: a consumer that stops
+    early waits for those and starts no other.
+    """
+    flight: collections.deque = collections.deque()
+    with concurrent.futures.ThreadPoolExecutor(nthread) as pool:
+        try:
+            for idx in batches:
+                flight.append((idx, pool.submit(_evaluate_batch, G[idx], None, None, robot,
+                                                "kinematic", ground, controller, sim, 1)))
+                if len(flight) >= nthread:
+                    done, future = flight.popleft()
+                    yield done, _as_evaluation(G[done], future.result(), "kinematic", ground)
+            while flight:
+                done, future = flight.popleft()
+                yield done, _as_evaluation(G[done], future.result(), "kinematic", ground)
+        finally:
+            for _, future in flight:
+                future.cancel()
 
 
 def _as_evaluation(G: np.ndarray, out: dict, backend: str, ground: str) -> Evaluation:

@@ -21,6 +21,7 @@ import functools
 import numpy as np
 
 from snakemj.params import Controller, Robot
+from snakemj.physics import native
 from snakemj.physics.gait import cumulative_matrix, joint_reference
 
 
@@ -204,10 +205,29 @@ def kinematic_rhs(
     Returns:
         z_dot (B, 6) and samples ``power`` (B,) W, ``dissipated`` (B,) W,
         ``torque`` (B, n-1) N m.
+
+    The compiled kernel (:func:`snakemj.physics.native.kinematic_rhs`) when it is
+    available, else :func:`kinematic_rhs_numpy`; the two agree to rounding.
     """
-    ch = chain_matrices(robot)
     if shape is None:
         shape = joint_reference(gaits, t, robot.n_links)
+    out = native.kinematic_rhs(z, shape, chain_matrices(robot), _constants(robot))
+    if out is None:
+        return kinematic_rhs_numpy(z, shape, robot)
+    z_dot, power, dissipated, torque = out
+    return z_dot, {"power": power, "dissipated": dissipated, "torque": torque}
+
+
+def _constants(robot: Robot) -> tuple[float, ...]:
+    """The robot's scalars the compiled kernels take, in their order."""
+    return (robot.inertia, robot.c_t, robot.c_n, robot.c_rot, robot.total_mass)
+
+
+def kinematic_rhs_numpy(
+    z: np.ndarray, shape: tuple[np.ndarray, np.ndarray, np.ndarray], robot: Robot
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """:func:`kinematic_rhs` in numpy, for the prescribed ``shape`` (phi, phi', phi'')."""
+    ch = chain_matrices(robot)
     phi, phi_dot, phi_ddot = shape
     theta = z[:, :1] + apply(ch.T, phi)
     theta_dot = z[:, 3:4] + apply(ch.T, phi_dot)
@@ -241,11 +261,22 @@ def kinematic_affine(
 
     Returns:
         b (B, 3) and A (B, 3, 3), A[:, i, j] = d f_i / d xi_j.
+
+    The compiled kernel (:func:`snakemj.physics.native.kinematic_affine`) when it is
+    available, else :func:`kinematic_affine_numpy`; the two agree to rounding.
     """
+    if shape is None:
+        shape = joint_reference(gaits, t, robot.n_links)
+    out = native.kinematic_affine(shape, chain_matrices(robot), _constants(robot))
+    return kinematic_affine_numpy(shape, robot) if out is None else out
+
+
+def kinematic_affine_numpy(
+    shape: tuple[np.ndarray, np.ndarray, np.ndarray], robot: Robot
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`kinematic_affine` in numpy, for the prescribed ``shape`` (phi, phi', phi'')."""
     n = robot.n_links
     ch = chain_matrices(robot)
-    if shape is None:
-        shape = joint_reference(gaits, t, n)
     phi, phi_dot, phi_ddot = shape
     theta = apply(ch.T, phi)
     s_dot = apply(ch.T, phi_dot)

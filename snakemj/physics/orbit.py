@@ -56,6 +56,7 @@ ORBIT_SPECTRAL_TOL = 1e-6  # relative size of the top quarter of the harmonics w
 ORBIT_MAX_DT = 0.04  # s, RK4 step of the 3-state ODE; the friction rate c_n / m is 10 /s
 ORBIT_MIN_STEPS = 256  # RK4 steps per cycle at least: the shape has harmonics up to ~8 omega at large alpha
 ORBIT_ITERATIONS = 8  # Newton iterations at most (quadratic: 2-4 are typical)
+ORBIT_LIGHT_BELOW = 1e-3  # m/s, rad/s: a Newton step from a smaller residual is checked without Phi
 ORBIT_LAG_PASSES = 2  # corrections of the PD loop's lag (see periodic_orbit)
 LAG_PASS_TOL = 1e-6  # Newton tolerance of the passes before the last, m/s and rad/s
 
@@ -100,14 +101,51 @@ def _upsample(c: np.ndarray, n_out: int) -> np.ndarray:
     return np.fft.irfft(pad, n=n_out, axis=1) * (n_out / M)
 
 
-def _cycle(A, b, xi0, h):
-    """RK4 over one cycle of S steps on the stage grid A, b (B, 2S+1, ...).
+def _newton(A, b, xi0, h, tol, iterations):
+    """Newton shooting for the periodic orbit on the stage grid A, b (B, 2S+1, ...).
 
-    The compiled kernel (:func:`snakemj.physics.native.orbit_cycle`) when it is available,
-    else :func:`_cycle_numpy`; the two agree to rounding.
+    The compiled kernel (:func:`snakemj.physics.native.orbit_newton`) when it is available,
+    else :func:`_newton_numpy`; the two agree to rounding.
     """
-    out = native.orbit_cycle(A, b, xi0, h)
-    return _cycle_numpy(A, b, xi0, h) if out is None else out
+    out = native.orbit_newton(A, b, xi0, h, tol=tol, light_below=ORBIT_LIGHT_BELOW,
+                              iterations=iterations)
+    if out is None:
+        return _newton_numpy(A, b, xi0, h, tol, ORBIT_LIGHT_BELOW, iterations)
+    return out
+
+
+def _newton_numpy(A, b, xi0, h, tol, light_below, iterations):
+    """Newton shooting from xi0 (B, 3) until max |xi(T) - xi(0)| < tol, in numpy.
+
+    The first cycle carries the variational equation (a full cycle). A step taken from a
+    residual below ``light_below`` (where Newton's next residual is of order its square)
+    is checked by a light cycle, whose monodromy matrix is dropped: if that check fails,
+    the next step reuses the last full cycle's matrix (a chord step). Converged gaits are
+    frozen; at most ``iterations`` steps.
+
+    Returns:
+        xi(0) (B, 3), residual (B,), xi at every step of the last cycle (B, S+1, 3), and
+        the full and light cycles run per gait (B, 2).
+    """
+    x = np.array(xi0, dtype=float)
+    xT, Phi, xis = _cycle_numpy(A, b, x, h)
+    r = xT - x
+    res = np.abs(r).max(axis=1)
+    cycles = np.zeros((len(x), 2))
+    cycles[:, 0] = 1
+    for _ in range(iterations):
+        live = res >= tol
+        if not live.any():
+            break
+        x[live] = x[live] - np.linalg.solve(Phi[live] - np.eye(3), r[live][..., None])[..., 0]
+        full = live & (res >= light_below)
+        xT_l, Phi_l, xis[live] = _cycle_numpy(A[live], b[live], x[live], h[live])
+        Phi[full] = Phi_l[full[live]]
+        r[live] = xT_l - x[live]
+        res[live] = np.abs(r[live]).max(axis=1)
+        cycles[full, 0] += 1
+        cycles[live & ~full, 1] += 1
+    return x, res, xis, cycles
 
 
 def _cycle_numpy(A, b, xi0, h):
@@ -226,20 +264,8 @@ def _solve(gaits, period, A_s, b_s, x0, M, max_dt, min_steps, tol, iterations):
         b = _upsample(b_s[sel], 2 * S)
         A = np.concatenate([A, A[:, :1]], axis=1)  # stage grid closes at t = T
         b = np.concatenate([b, b[:, :1]], axis=1)
-        h = period[sel] / S
-        x = xi0[sel]
-        xT, Phi, xis = _cycle(A, b, x, h)
-        r = xT - x
-        res = np.abs(r).max(axis=1)
-        for _ in range(iterations):  # Newton; converged gaits are frozen
-            live = res >= tol
-            if not live.any():
-                break
-            x[live] = x[live] - np.linalg.solve(Phi[live] - np.eye(3), r[live][..., None])[..., 0]
-            xT_l, Phi[live], xis[live] = _cycle(A[live], b[live], x[live], h[live])
-            r[live] = xT_l - x[live]
-            res[live] = np.abs(r[live]).max(axis=1)
-        # The last pass started from the final x: its steps measure the orbit.
+        x, res, xis, _ = _newton(A, b, xi0[sel], period[sel] / S, tol, iterations)
+        # The last cycle started from the final x: its steps measure the orbit.
         every = S // M
         theta_s[sel], w_s[sel] = _pose(xis, period[sel], every)
         xi_s[sel] = xis[:, ::every]

@@ -26,7 +26,7 @@ import concurrent.futures
 import dataclasses
 import functools
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -162,7 +162,7 @@ def kinematic_objective(robot: Robot, *, ground: str = "viscous",
     threads = 2 if (nthread is None or nthread >= 2) else 1
 
     def one(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        e = evaluate(X, robot, backend="kinematic", ground=ground, batch_size=256)
+        e = evaluate(X, robot, backend="kinematic", ground=ground, batch_size=256, nthread=1)
         return e.power, e.speed
 
     def objective(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -456,14 +456,48 @@ def omega_stage(ctx: StageContext, friction: str, kinematic: ReferenceFront) -> 
     return ctx.stage("omega", label, settings, compute)
 
 
-def robot_stage(ctx: StageContext, friction: str, n_links: int) -> ReferenceFront:
-    """The kinematic reference front of the same robot with ``n_links`` links."""
+def robot_job(robot: Robot, spec: object, refine_settings: RefineSettings, space: SearchSpace,
+              ground: str, cache: Path) -> dict:
+    """The kinematic reference front of ``robot`` from its grid (a worker's stage)."""
+    grid = compute_grid(spec, robot, cache_dir=cache, backend="kinematic", ground=ground,
+                        nthread=1)
+    objective = kinematic_objective(robot, ground=ground, nthread=1)
+    rounds = [0]
+
+    def on_round(live: int, gaits: int) -> None:
+        rounds[0] += 1
+
+    ref = refine(objective, grid_points(grid), space=space, settings=refine_settings,
+                 on_round=on_round)
+    return {**reference_to_dict(ref), "rounds": rounds[0]}
+
+
+def robot_stages(ctx: StageContext, frictions: Sequence[str]
+                 ) -> dict[str, dict[int, ReferenceFront]]:
+    """The kinematic reference fronts of the same robot with each of ``robot_links`` links.
+
+    One stage per robot and friction case, the ones the cache lacks over the cores (each
+    refinement is a sequence of small batches, which threads would not keep busy).
+    """
     s = ctx.settings
-    robot = dataclasses.replace(ctx.config.robot_for(friction), n_links=n_links)  # type: ignore[attr-defined]
-    objective = kinematic_objective(robot, ground=ctx.kinematic_ground, nthread=ctx.nthread)
     spec = budget_mod.grid_spec(s.robot_grid, ctx.space)
-    grid = ctx.kinematic_grid(spec, robot, f"robot grid {friction} n={n_links}")
-    settings = {"stage": "reference", "model": ctx.kinematic_settings(robot),
-                "grid": grid.metadata["settings"]}
-    return refine_stage(ctx, f"reference {friction} n={n_links} (kinematic)", settings,
-                         objective, lambda: grid_points(grid), s.robot_refine)
+    jobs, where = [], []
+    for f in frictions:
+        for n in s.robot_links:
+            robot = dataclasses.replace(ctx.config.robot_for(f), n_links=n)  # type: ignore[attr-defined]
+            grid_settings = settings_dict(spec, robot, backend="kinematic",
+                                          ground=ctx.kinematic_ground,
+                                          controller=ctx.config.controller,  # type: ignore[attr-defined]
+                                          sim=ctx.config.sim)  # type: ignore[attr-defined]
+            key = {"stage": "reference", "model": ctx.kinematic_settings(robot),
+                   "grid": jsonable(grid_settings),
+                   "refine": dataclasses.asdict(s.robot_refine), "convergence": CONVERGENCE,
+                   "space": dataclasses.asdict(ctx.space)}
+            work = functools.partial(robot_job, robot, spec, s.robot_refine, ctx.space,
+                                     ctx.kinematic_ground, ctx.cache)
+            jobs.append(Job("reference", f"reference {f} n={n} (kinematic)", key, work))
+            where.append((f, n))
+    out: dict[str, dict[int, ReferenceFront]] = {f: {} for f in frictions}
+    for (f, n), stored in zip(where, run_stages(ctx, jobs, cores(ctx.nthread)), strict=True):
+        out[f][n] = reference_from_dict(stored)
+    return out

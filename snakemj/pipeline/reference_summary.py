@@ -28,7 +28,7 @@ from snakemj.pipeline.reference_study import (
     kinematic_reference,
     model_reference,
     omega_stage,
-    robot_stage,
+    robot_stages,
     simulate_points,
     study_stage,
 )
@@ -82,8 +82,7 @@ def reference_stages(
             budget=budget_stage(ctx, f) if studies else {},
             study=study_stage(ctx, f, case.grid) if studies else {},
             omega=omega_stage(ctx, f, kin[f]) if studies else {})
-    robots = ({f: {n: robot_stage(ctx, f, n) for n in ctx.settings.robot_links} for f in cases}
-              if studies else {})
+    robots = robot_stages(ctx, list(cases)) if studies else {}
     return out, robots
 
 

@@ -14,7 +14,7 @@ non-dominated set of the grid as the "known" front. Here the grid is evaluated t
 side; a dataset is reused only when its stored settings equal the requested ones. Both
 files are rewritten atomically (:func:`snakemj.files.atomic_write_bytes`) after every
 chunk, so an interrupted run resumes at the first unfinished chunk without recomputing
-finished gaits. Library versions and the orbit kernel's form are recorded; the versions
+finished gaits. Library versions and the form of the compiled kernels are recorded; the versions
 are not part of the key, and the kernel's form is when it is numpy (see
 :func:`settings_dict`).
 """
@@ -243,7 +243,7 @@ def settings_dict(
     backend (perfect tracking), so equivalent settings share one dataset. The robot's dry friction coefficients
     enter for the ``coulomb`` ground only (:func:`snakemj.params.robot_settings`).
 
-    The orbit kernel's form (:func:`snakemj.physics.native.kernel_form`) changes results in the
+    The kernels' form (:func:`snakemj.physics.native.kernel_form`) changes results in the
     last bits: results of the numpy form carry ``"kernel": "numpy"``, and those of the
     compiled form carry no such field, so their keys are those of every stored result.
     MuJoCo's ``coulomb`` ground adds its own revision (``coulomb_revision``).

@@ -143,17 +143,24 @@ def test_batches_cover_every_gait_once_and_equal_one_call():
 
 def test_a_large_call_opens_with_a_small_batch():
     """>= 96 gaits: a first batch of FIRST_BATCH (its rollout overlaps the next warm start);
-    fewer: plain batches. Either way every gait comes once, with one call's numbers."""
-    from snakemj.engine.evaluate import FIRST_BATCH
+    fewer, or on the kinematic backend (no warm start): plain batches. Either way every gait
+    comes once, longest periods first, with one call's numbers."""
+    from snakemj.engine.evaluate import FIRST_BATCH, batch_plan
     rng = np.random.default_rng(4)
     G = np.column_stack([rng.uniform(0.1, 1.5, 100), rng.uniform(0.2, 3.0, 100),
                          rng.choice([1.0, 2.5, 4.0], 100)])
-    for n, sizes in ((100, [FIRST_BATCH, 40, 40, 4]), (50, [40, 10])):
-        parts = list(evaluate_batches(G[:n], backend="kinematic", batch_size=40))
-        assert [len(idx) for idx, _ in parts] == sizes
+    for backend, n, sizes in (("mujoco", 100, [FIRST_BATCH, 40, 40, 4]), ("mujoco", 50, [40, 10]),
+                              ("kinematic", 100, [40, 40, 20])):
+        plan = batch_plan(G[:n], backend, 40)
+        assert [len(idx) for idx in plan] == sizes
+        order = np.concatenate(plan)
+        np.testing.assert_array_equal(np.sort(order), np.arange(n))
+        assert np.all(np.diff(G[order, 2]) >= 0)  # increasing omega: longest periods first
+    for nthread in (1, 2):  # the batches side by side on two threads change nothing
+        parts = list(evaluate_batches(G, backend="kinematic", batch_size=40, nthread=nthread))
+        assert [len(idx) for idx, _ in parts] == [40, 40, 20]
         idx = np.concatenate([i for i, _ in parts])
-        np.testing.assert_array_equal(np.sort(idx), np.arange(n))
-        whole = evaluate(G[:n], backend="kinematic")
+        whole = evaluate(G, backend="kinematic", nthread=1)
         np.testing.assert_array_equal(np.concatenate([p.power for _, p in parts]), whole.power[idx])
 
 

@@ -218,8 +218,8 @@ def _key(robot: Robot, ground: str) -> str:
 def test_dry_coefficients_enter_the_coulomb_keys_only(monkeypatch):
     monkeypatch.setattr(grid_module.native, "kernel_form", lambda: "compiled")
     dry_robot = Robot(mu_t=0.3, mu_n=0.9)
-    assert _key(Robot(), "contact") == "9114789e2569"  # the stored reproductions' keys
-    assert _key(Robot(friction="rolling"), "contact") == "6742a1506386"
+    assert _key(Robot(), "contact") == "c5d1a6067cdd"  # the stored reproductions' keys
+    assert _key(Robot(friction="rolling"), "contact") == "b46b5dd88c59"
     for ground in ("contact", "viscous"):
         assert _key(dry_robot, ground) == _key(Robot(), ground)
         assert "mu_t" not in robot_settings(dry_robot, ground)

@@ -1,4 +1,4 @@
-"""The compiled orbit kernel (snakemj.physics.native) against its numpy twin, and how it is built."""
+"""The compiled kernels (snakemj.physics.native) against their numpy twins, and how they are built."""
 
 import os
 
@@ -7,15 +7,16 @@ import pytest
 
 from snakemj.engine import analytic_backend
 from snakemj.params import Controller, Robot
-from snakemj.physics import native, orbit
+from snakemj.physics import analytic, native, orbit
+from snakemj.physics.gait import joint_reference
 
 
 def _kernel_or_skip():
     if native.available():
         return
     if os.environ.get("CI"):  # CI has gcc: a missing kernel there is a defect, not a skip
-        pytest.fail("compiled orbit kernel unavailable on CI")
-    pytest.skip("no C compiler: snakemj uses the numpy orbit kernel (about 10x slower)")
+        pytest.fail("compiled kernels unavailable on CI")
+    pytest.skip("no C compiler: snakemj uses the numpy kernels (slower)")
 
 
 def _stage_grid(friction, S=64):
@@ -44,12 +45,94 @@ def test_compiled_cycle_equals_the_numpy_cycle(friction):
         np.testing.assert_array_equal(g[1:2], a)
 
 
+def _shape_rows(n, rows=200, seed=5):
+    """The reference shape of random gaits at random times, and a lagging shape (B, n-1 each)."""
+    rng = np.random.default_rng(seed)
+    G = np.c_[rng.uniform(0.05, 1.6, rows), rng.uniform(0.1, 3.1, rows), rng.uniform(0.5, 10, rows)]
+    ref = joint_reference(G, rng.uniform(0, 6, rows), n)
+    lag = tuple(r - 0.1 * rng.normal(size=r.shape) * abs(r).max() for r in ref)
+    return ref, lag
+
+
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+@pytest.mark.parametrize("n", [2, 3, 6, 10])
+def test_compiled_model_rows_equal_the_numpy_model(friction, n):
+    """Coefficients and measurement of the perfect-tracking model: compiled == numpy to rounding."""
+    _kernel_or_skip()
+    robot = Robot(n_links=n, friction=friction)
+    ch, k = analytic.chain_matrices(robot), analytic._constants(robot)
+    z = np.random.default_rng(7).normal(scale=[1, 1, 1, 0.5, 2, 2], size=(200, 6))
+    for shape in _shape_rows(n):
+        b, A = native.kinematic_affine(shape, ch, k)
+        b_np, A_np = analytic.kinematic_affine_numpy(shape, robot)
+        np.testing.assert_allclose(b, b_np, rtol=1e-12, atol=1e-12 * np.abs(b_np).max())
+        np.testing.assert_allclose(A, A_np, rtol=1e-12, atol=1e-12 * np.abs(A_np).max())
+        z_dot, power, dissipated, torque = native.kinematic_rhs(z, shape, ch, k)
+        z_np, out = analytic.kinematic_rhs_numpy(z, shape, robot)
+        for got, want in ((z_dot, z_np), (power, out["power"]), (dissipated, out["dissipated"]),
+                          (torque, out["torque"])):
+            np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-12 * np.abs(want).max())
+        # Rows are independent: row 3 alone gives the same bits as in the batch.
+        alone = tuple(a[3:4] for a in shape)
+        np.testing.assert_array_equal(native.kinematic_affine(alone, ch, k)[1], A[3:4])
+        np.testing.assert_array_equal(native.kinematic_rhs(z[3:4], alone, ch, k)[1], power[3:4])
+
+
+def test_a_chain_longer_than_the_kernels_take_falls_back_to_numpy():
+    robot = Robot(n_links=native.MAX_LINKS + 1)
+    shape, _ = _shape_rows(robot.n_links, rows=2)
+    assert native.kinematic_affine(shape, analytic.chain_matrices(robot),
+                                   analytic._constants(robot)) is None
+    b, A = analytic.kinematic_affine(None, None, robot, shape)  # numpy answers instead
+    np.testing.assert_array_equal(A, analytic.kinematic_affine_numpy(shape, robot)[1])
+
+
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+def test_compiled_newton_equals_the_numpy_newton(friction):
+    _kernel_or_skip()
+    A, b, h = _stage_grid(friction)
+    x0 = np.zeros((len(h), 3))
+    got = native.orbit_newton(A, b, x0, h, tol=1e-9, light_below=1e-3, iterations=8)
+    want = orbit._newton_numpy(A, b, x0, h, 1e-9, 1e-3, 8)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(got[2], want[2], rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(got[3], want[3])  # the same full and light cycles
+    assert np.all(got[1] < 1e-9) and np.all(want[1] < 1e-9)
+    np.testing.assert_array_equal(x0, 0.0)  # the caller's start is not written
+
+
+def test_light_cycles_find_the_same_orbit_with_fewer_full_cycles():
+    """Checking a Newton step without the variational equation changes the orbit by < tol."""
+    _kernel_or_skip()
+    A, b, h = _stage_grid("sliding")
+    x0 = np.zeros((len(h), 3))
+    light = native.orbit_newton(A, b, x0, h, tol=1e-9, light_below=1e-3, iterations=8)
+    newton = native.orbit_newton(A, b, x0, h, tol=1e-9, light_below=0.0, iterations=8)
+    assert newton[3][:, 1].sum() == 0 and light[3][:, 1].sum() >= 1  # each form ran
+    assert light[3][:, 0].sum() < newton[3][:, 0].sum()
+    # Both closed within 1e-9; the slowest mode contracts by ~e^(-c_t T / m) per cycle,
+    # so 1e-9 of closure is at most ~1e-8 of orbit.
+    np.testing.assert_allclose(light[0], newton[0], rtol=0, atol=1e-7)
+
+
+def test_a_nan_gait_stops_at_once_and_leaves_the_others():
+    _kernel_or_skip()
+    A, b, h = _stage_grid("rolling")
+    A = A.copy()
+    A[1, 5] = np.nan
+    got = native.orbit_newton(A, b, np.zeros((3, 3)), h, tol=1e-9, light_below=1e-3, iterations=8)
+    want = orbit._newton_numpy(A, b, np.zeros((3, 3)), h, 1e-9, 1e-3, 8)
+    assert np.isnan(got[1][1]) and np.isnan(want[1][1])
+    np.testing.assert_array_equal(got[3][1], [1, 0])
+    np.testing.assert_allclose(got[0][[0, 2]], want[0][[0, 2]], rtol=1e-10, atol=1e-12)
+
+
 def test_warm_start_does_not_depend_on_the_kernel(monkeypatch):
     _kernel_or_skip()
     G = np.array([[np.radians(60), np.radians(60), 1.0], [np.radians(12), np.radians(174), 5.0]])
     robot, controller = Robot(friction="rolling"), Controller()
     y_c, ratio_c = analytic_backend.warm_start(G, robot, controller)
-    monkeypatch.setattr(native, "orbit_cycle", lambda *args: None)  # numpy fallback
+    monkeypatch.setattr(native, "_library", lambda: None)  # every kernel falls back to numpy
     y_n, ratio_n = analytic_backend.warm_start(G, robot, controller)
     np.testing.assert_allclose(y_c, y_n, rtol=1e-11, atol=1e-13)
     np.testing.assert_allclose(ratio_c, ratio_n, rtol=1e-11)

@@ -170,18 +170,18 @@ def _report_grid_settings() -> dict:
 def test_compiled_kernel_keeps_the_stored_key(monkeypatch) -> None:
     """Results of the compiled kernel keep their key; the numpy kernel's differ in the last bits.
 
-    9114789e2569 is the key of the report's sliding grid (MuJoCo, contact ground, default
+    c5d1a6067cdd is the key of the report's sliding grid (MuJoCo, contact ground, default
     robot, controller and simulation) under which the stored reproductions were computed
     with the compiled kernel; any change of the settings dict would orphan them.
     """
     monkeypatch.setattr(grid_module.native, "kernel_form", lambda: "compiled")
     compiled = _report_grid_settings()
     assert "kernel" not in compiled
-    assert grid_module.settings_key(compiled) == "9114789e2569"
+    assert grid_module.settings_key(compiled) == "c5d1a6067cdd"
     monkeypatch.setattr(grid_module.native, "kernel_form", lambda: "numpy")
     numpy_form = _report_grid_settings()
     assert numpy_form == {**compiled, "kernel": "numpy"}
-    assert grid_module.settings_key(numpy_form) != "9114789e2569"
+    assert grid_module.settings_key(numpy_form) != "c5d1a6067cdd"
 
 
 def test_grid_metadata_records_the_kernel_form(tmp_path) -> None:

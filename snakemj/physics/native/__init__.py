@@ -1,10 +1,20 @@
 """Compiled kernels, built on first use with the system C compiler and loaded by ctypes.
 
-The only kernel is the orbit solver's RK4 cycle (:func:`orbit_cycle`), whose
-numpy form spends ~90 % of the warm start in Python overhead (a few numpy calls
-per RK4 stage on arrays of a few numbers per gait). The compiled twin does the
-same operations in the same order, per gait, and releases the GIL, so that warm
-starts run beside the MuJoCo rollout threads instead of taking turns with them.
+Four kernels, each the twin of a numpy function that stays as the fallback and the
+reference of the tests:
+
+* :func:`orbit_cycle`, the orbit solver's RK4 cycle, whose numpy form spends ~90 % of
+  the warm start in Python overhead (a few numpy calls per RK4 stage on arrays of a few
+  numbers per gait); it does the same operations in the same order, per gait;
+* :func:`orbit_newton`, the Newton shooting around that cycle, per gait (numpy pays a
+  few fancy-indexed copies of the whole batch per iteration);
+* :func:`kinematic_affine` and :func:`kinematic_rhs`, the perfect-tracking model of
+  eq. 4 row by row (its coefficients and its measurement), which numpy builds from
+  (B, n, n) temporaries; they take cos and sin of theta_i - theta_j from the links'
+  own sines and cosines, so they differ from numpy in the last bits.
+
+All release the GIL, so that warm starts run beside the MuJoCo rollout threads instead
+of taking turns with them.
 
 The shared library is cached under ``$SNAKEMJ_CACHE_DIR`` (default
 ``~/.cache/snakemj``, or the temporary folder if the home is read-only), named by a hash of the source, the flags and the
@@ -29,9 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
-SOURCE = Path(__file__).with_name("orbit_cycle.c")
+SOURCES = tuple(Path(__file__).with_name(name) for name in ("orbit_cycle.c", "kinematic.c"))
 # No FMA contraction: the kernel rounds as numpy does, product by product.
-CFLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
+MAX_LINKS = 64  # NMAX of kinematic.c: longer chains use numpy
+CFLAGS = ("-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 
 
 class NativeUnavailable(RuntimeError):
@@ -62,11 +73,11 @@ def build() -> Path:
     Raises:
         NativeUnavailable: no compiler, or the compiler failed (its stderr is in the message).
     """
-    source = SOURCE.read_bytes()
+    source = b"".join(path.read_bytes() for path in SOURCES)
     tag = hashlib.sha256(
         source + " ".join(CFLAGS).encode() + sys.platform.encode() + platform.machine().encode()
     ).hexdigest()[:16]
-    name = f"orbit_cycle-{tag}.so"
+    name = f"kernels-{tag}.so"
     folders = [cache_dir()]
     if "SNAKEMJ_CACHE_DIR" not in os.environ and hasattr(os, "getuid"):  # read-only home
         folders.append(Path(tempfile.gettempdir()) / f"snakemj-{os.getuid()}")
@@ -88,10 +99,11 @@ def build() -> Path:
     lib = folder / name
     os.close(fd)
     try:
-        done = subprocess.run([cc, *CFLAGS, "-o", tmp, str(SOURCE)], capture_output=True,
-                              text=True, timeout=120)
+        done = subprocess.run([cc, *CFLAGS, "-o", tmp, *map(str, SOURCES), "-lm"],
+                              capture_output=True, text=True, timeout=120)
         if done.returncode:
-            raise NativeUnavailable(f"{cc} failed on {SOURCE.name}: {done.stderr.strip()}")
+            names = ", ".join(path.name for path in SOURCES)
+            raise NativeUnavailable(f"{cc} failed on {names}: {done.stderr.strip()}")
         os.replace(tmp, lib)
     finally:
         if os.path.exists(tmp):
@@ -114,26 +126,34 @@ def _library():
     try:
         lib = ctypes.CDLL(str(build()))  # CDLL: calls release the GIL
     except (NativeUnavailable, OSError, subprocess.SubprocessError) as err:
-        warnings.warn(f"snakemj: compiled orbit kernel unavailable ({err}); using numpy, "
-                      "about 10x slower warm starts", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"snakemj: compiled kernels unavailable ({err}); using numpy, "
+                      "about 10x slower warm starts and 2x slower perfect tracking",
+                      RuntimeWarning, stacklevel=3)
         return None
-    f = lib.orbit_cycle
     ptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-    f.argtypes = [ctypes.c_long, ctypes.c_long, ptr, ptr, ptr, ptr, ptr, ptr, ptr]
-    f.restype = None
-    return f
+    size = ctypes.c_long
+    lib.orbit_cycle.argtypes = [size, size] + [ptr] * 7
+    lib.orbit_cycle.restype = None
+    real = ctypes.c_double
+    lib.orbit_newton.argtypes = [size, size, ptr, ptr, ptr, real, real, size, ptr, ptr, ptr, ptr]
+    lib.orbit_newton.restype = None
+    lib.kinematic_affine.argtypes = [size, size] + [ptr] * 10
+    lib.kinematic_affine.restype = ctypes.c_int
+    lib.kinematic_rhs.argtypes = [size, size] + [ptr] * 13
+    lib.kinematic_rhs.restype = ctypes.c_int
+    return lib
 
 
 def available() -> bool:
-    """True when the compiled kernel is in use (built, loaded and not disabled)."""
+    """True when the compiled kernels are in use (built, loaded and not disabled)."""
     return _library() is not None
 
 
 def kernel_form() -> str:
-    """The form of the orbit kernel this process uses: ``"compiled"`` or ``"numpy"``.
+    """The form of the kernels this process uses: ``"compiled"`` or ``"numpy"``.
 
     The two differ in the last bits (about 1e-14 relative), so results record the form
-    and cache keys tell them apart. Asking builds the compiled kernel if it is missing.
+    and cache keys tell them apart. Asking builds the compiled kernels if they are missing.
     """
     return "compiled" if available() else "numpy"
 
@@ -147,8 +167,8 @@ def orbit_cycle(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray):
     Returns:
         xi(T) (B, 3), the monodromy matrix (B, 3, 3) and xi at every step (B, S+1, 3).
     """
-    f = _library()
-    if f is None:
+    lib = _library()
+    if lib is None:
         return None
     B, stages = A.shape[0], A.shape[1]
     S = (stages - 1) // 2
@@ -164,5 +184,101 @@ def orbit_cycle(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray):
     Phi = np.empty((B, 3, 3))
     xis = np.empty((B, S + 1, 3))
     if B:
-        f(B, S, A, b, xi0, h, xT, Phi, xis)
+        lib.orbit_cycle(B, S, A, b, xi0, h, xT, Phi, xis)
     return xT, Phi, xis
+
+
+def orbit_newton(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray, *, tol: float,
+                 light_below: float, iterations: int):
+    """Compiled :func:`snakemj.physics.orbit._newton_numpy`; None when the kernel is unavailable.
+
+    Args:
+        A, b, xi0, h: as for :func:`orbit_cycle`. tol, light_below, iterations: see
+            :func:`snakemj.physics.orbit._newton_numpy`.
+
+    Returns:
+        xi(0) (B, 3), residual (B,), xi at every step of the last cycle (B, S+1, 3), and
+        the full and light cycles run (B, 2).
+    """
+    lib = _library()
+    if lib is None:
+        return None
+    B, stages = A.shape[0], A.shape[1]
+    S = (stages - 1) // 2
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    x = np.array(xi0, dtype=np.float64, order="C")  # a copy: the kernel writes it
+    h = np.ascontiguousarray(h, dtype=np.float64)
+    if A.shape != (B, stages, 3, 3) or b.shape != (B, stages, 3) or x.shape != (B, 3) \
+            or h.shape != (B,):
+        raise ValueError(f"orbit_newton: inconsistent shapes {A.shape}, {b.shape}, "
+                         f"{x.shape}, {h.shape}")
+    res, xis, cycles = np.empty(B), np.empty((B, S + 1, 3)), np.empty((B, 2))
+    if B:
+        lib.orbit_newton(B, S, A, b, h, float(tol), float(light_below), int(iterations), x, res,
+                         xis, cycles)
+    return x, res, xis, cycles
+
+
+def _rows(shape, n: int) -> tuple[np.ndarray, ...]:
+    arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in shape)
+    R = len(arrays[0])
+    if any(a.shape != (R, n - 1) for a in arrays):
+        raise ValueError(f"shape rows must be ({R}, {n - 1}), got {[a.shape for a in arrays]}")
+    return arrays
+
+
+def _chain_args(chain, constants) -> list[np.ndarray]:
+    """T, N, H, (D D')^-1 D and the constants (link inertia, c_t, c_n, c_rot, total mass)."""
+    matrices = [np.ascontiguousarray(m, dtype=np.float64)
+                for m in (chain.T, chain.N, chain.H, chain.DDt_inv_D)]
+    return matrices + [np.ascontiguousarray(constants, dtype=np.float64)]
+
+
+def kinematic_affine(shape, chain, constants):
+    """Compiled :func:`snakemj.physics.analytic.kinematic_affine`; None when unavailable.
+
+    Args:
+        shape: (phi, phi', phi''), each (R, n-1). chain: the robot's
+            :class:`~snakemj.physics.analytic.ChainMatrices`. constants: link inertia
+            kg m^2, c_t and c_n N s/m, c_rot N m s, total mass kg.
+
+    Returns:
+        b (R, 3) and A (R, 3, 3).
+    """
+    lib = _library()
+    n = chain.H.shape[0]
+    if lib is None or n > MAX_LINKS:
+        return None
+    phi, phi_dot, phi_ddot = _rows(shape, n)
+    R = len(phi)
+    b, A = np.empty((R, 3)), np.empty((R, 3, 3))
+    if R and lib.kinematic_affine(R, n, phi, phi_dot, phi_ddot, *_chain_args(chain, constants),
+                                  b, A):
+        raise ValueError(f"kinematic_affine: bad chain of {n} links")
+    return b, A
+
+
+def kinematic_rhs(z, shape, chain, constants):
+    """Compiled :func:`snakemj.physics.analytic.kinematic_rhs` with a given shape; None when unavailable.
+
+    Args:
+        z: (R, 6) reduced state. shape, chain, constants: as for :func:`kinematic_affine`.
+
+    Returns:
+        z' (R, 6), input power (R,) W, dissipated power (R,) W, joint torques (R, n-1) N m.
+    """
+    lib = _library()
+    n = chain.H.shape[0]
+    if lib is None or n > MAX_LINKS:
+        return None
+    phi, phi_dot, phi_ddot = _rows(shape, n)
+    R = len(phi)
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    if z.shape != (R, 6):
+        raise ValueError(f"kinematic_rhs: z must be ({R}, 6), got {z.shape}")
+    z_dot, power, dissipated, torque = np.empty((R, 6)), np.empty(R), np.empty(R), np.empty((R, n - 1))
+    if R and lib.kinematic_rhs(R, n, z, phi, phi_dot, phi_ddot, *_chain_args(chain, constants),
+                               z_dot, power, dissipated, torque):
+        raise ValueError(f"kinematic_rhs: bad chain of {n} links")
+    return z_dot, power, dissipated, torque

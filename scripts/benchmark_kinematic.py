@@ -1,0 +1,144 @@
+"""CPU cost of the perfect-tracking (``kinematic``) model: compiled kernels against numpy.
+
+The reference-front stages of ``snakemj reproduce`` run the kinematic model on about 720000
+gaits. Its compiled kernels (:mod:`snakemj.physics.native`: the model's coefficients and
+measurement row by row, the orbit's Newton shooting) have numpy twins that run when no C
+compiler is found. Timed here, in CPU seconds of this process (one thread), on
+
+* ``grid``: the report's 9000-gait grid in batches of 240 (the budget study's NSGA-II asks
+  for 5 seeds x 48 gaits per process and generation);
+* ``random``: 2048 gaits drawn uniformly over the report's bounds, the same batches;
+
+with the kernels ``compiled`` and ``numpy``, interleaved within each repeat; medians over
+the repeats, and the ratio numpy / compiled as the median of the per-repeat ratios. The two
+forms' power and speed are compared gait by gait.
+
+It then splits one budget-study NSGA-II run (5 seeds x 48 x ``--generations``, compiled
+kernels) into the model's CPU time and the rest (pymoo's own Python).
+
+Usage: ``python scripts/benchmark_kinematic.py [--repeats 3] [--generations 40] [--out DIR]``;
+the results go to ``renders/benchmarks/benchmark_kinematic.{md,json}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchmark as bm  # noqa: E402  (the shared output options)
+
+from snakemj.engine.evaluate import evaluate  # noqa: E402
+from snakemj.engine.machine import MachineMeter  # noqa: E402
+from snakemj.params import Robot, SearchSpace  # noqa: E402
+from snakemj.physics import native  # noqa: E402
+from snakemj.study import budget  # noqa: E402
+
+BATCH = 240  # 5 seeds x 48: one budget process's request per generation
+
+
+def gait_sets() -> dict[str, np.ndarray]:
+    space = SearchSpace()
+    lo = np.radians([space.alpha_deg[0], space.beta_deg[0]])
+    hi = np.radians([space.alpha_deg[1], space.beta_deg[1]])
+    rng = np.random.default_rng(0)
+    random = np.c_[rng.uniform(lo[0], hi[0], 2048), rng.uniform(lo[1], hi[1], 2048),
+                   rng.uniform(space.omega[0], space.omega[1], 2048)]
+    return {"grid": bm.report_grid(), "random": random}
+
+
+def run(gaits: np.ndarray, robot: Robot, compiled: bool) -> tuple[float, np.ndarray]:
+    """CPU s for the gaits in batches of BATCH, and their (power, speed) (B, 2)."""
+    library = native._library
+    if not compiled:
+        native._library = lambda: None  # every kernel falls back to numpy
+    try:
+        t0 = time.process_time()
+        parts = [evaluate(gaits[i:i + BATCH], robot, backend="kinematic", batch_size=256)
+                 for i in range(0, len(gaits), BATCH)]
+        cpu = time.process_time() - t0
+    finally:
+        native._library = library
+    return cpu, np.concatenate([np.c_[e.power, e.speed] for e in parts])
+
+
+def nsga2_split(generations: int) -> dict:
+    """CPU s of one 5-seed budget NSGA-II run: in the model, and in total."""
+    robot, spent = Robot(), [0.0]
+
+    def objective(X):
+        t0 = time.process_time()
+        e = evaluate(X, robot, backend="kinematic", batch_size=256)
+        spent[0] += time.process_time() - t0
+        return e.power, e.speed
+
+    t0 = time.process_time()
+    budget.nsga2_histories(objective, seeds=range(5), pop_size=48, n_gen=generations)
+    total = time.process_time() - t0
+    return {"generations": generations, "gaits": 5 * 48 * generations, "cpu_s": total,
+            "model_cpu_s": spent[0], "model_share": spent[0] / total}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--generations", type=int, default=40)
+    bm.add_out_option(p)
+    args = p.parse_args(argv)
+    if not native.available():
+        raise SystemExit("the compiled kernels are unavailable: nothing to compare")
+    robot, sets = Robot(), gait_sets()
+    load = os.getloadavg()[0]
+    meter = MachineMeter()
+    cpu = {name: {"compiled": [], "numpy": []} for name in sets}
+    agreement = {}
+    run(sets["random"][:BATCH], robot, True)  # build and load the kernels outside the timing
+    for r in range(args.repeats):
+        for name, gaits in sets.items():
+            out = {}
+            for form in ("compiled", "numpy"):
+                cpu[name][form].append(run(gaits, robot, form == "compiled")[0] / len(gaits))
+                out[form] = run(gaits[:BATCH], robot, form == "compiled")[1] if r == 0 else None
+            if r == 0:
+                c, n = out["compiled"], out["numpy"]
+                agreement[name] = {"power_rel": float(np.nanmax(np.abs(c[:, 0] / n[:, 0] - 1))),
+                                   "speed_abs": float(np.nanmax(np.abs(c[:, 1] - n[:, 1])))}
+            print(f"repeat {r} {name}: compiled {cpu[name]['compiled'][-1] * 1e3:.3f}, numpy "
+                  f"{cpu[name]['numpy'][-1] * 1e3:.3f} CPU ms/gait", flush=True)
+    split = nsga2_split(args.generations)
+    machine = {**meter.read(), "load_before": load}
+    result = {"batch": BATCH, "repeats": args.repeats, "machine": machine, "sets": {}}
+    for name, gaits in sets.items():
+        c, n = cpu[name]["compiled"], cpu[name]["numpy"]
+        result["sets"][name] = {
+            "gaits": len(gaits), "compiled_ms": 1e3 * statistics.median(c),
+            "numpy_ms": 1e3 * statistics.median(n),
+            "ratio": statistics.median(b / a for a, b in zip(c, n)), **agreement[name]}
+    result["nsga2"] = split
+    lines = ["# Perfect-tracking model: compiled kernels against numpy", "",
+             (f"CPU ms per gait (one thread), batches of {BATCH}, median of {args.repeats} "
+              f"interleaved repeats; ratio = median of the per-repeat numpy / compiled ratios; "
+              f"agreement on the first batch. Host: {os.cpu_count()} CPUs, load average "
+              f"{load:.2f} before the first run, steal {machine['steal_share'] or 0:.1%}."), "",
+             "| gaits | compiled ms/gait | numpy ms/gait | numpy / compiled | power rel diff | "
+             "speed diff m/s |", "|---|---|---|---|---|---|"]
+    for name, s in result["sets"].items():
+        lines.append(f"| {name} ({s['gaits']}) | {s['compiled_ms']:.3f} | {s['numpy_ms']:.3f} | "
+                     f"{s['ratio']:.2f} | {s['power_rel']:.1e} | {s['speed_abs']:.1e} |")
+    lines += ["", (f"Budget-study NSGA-II, 5 seeds x 48 x {split['generations']} generations "
+                   f"({split['gaits']} gaits, compiled): {split['cpu_s']:.1f} CPU s, of which the "
+                   f"model {split['model_cpu_s']:.1f} s ({split['model_share']:.0%}); the rest is "
+                   f"pymoo's own Python ({1e3 * (split['cpu_s'] - split['model_cpu_s']) / (5 * split['generations']):.1f} "
+                   f"ms per run and generation).")]
+    bm.write_outputs("benchmark_kinematic", "\n".join(lines), result, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
