@@ -123,11 +123,11 @@ class ReferenceSettings:
         The perfect-tracking model of dry friction integrates each gait in time (seconds
         per gait, against milliseconds for the viscous law's orbit solve), so its reference
         and the studies on it are off; the model's refinement starts from the run's own
-        simulated gaits at 16 target speeds, 3 SLSQP iterations a pass, up to 5 passes (a
-        dry gait costs several times a contact one).
+        simulated gaits at 16 target speeds, 3 SLSQP iterations a pass (a dry gait costs
+        several times a contact one), up to 8 passes.
         """
         base = cls.quick() if quick else cls(refine_model=RefineSettings(
-            n_targets=16, fd_step=5.0e-3, ftol=5.0e-4, ctol=3.0e-4, maxiter=3, max_passes=5,
+            n_targets=16, fd_step=5.0e-3, ftol=5.0e-4, ctol=3.0e-4, maxiter=3, max_passes=8,
             prefetch=True))
         return dataclasses.replace(base, studies=False, kinematic_reference=False)
 
