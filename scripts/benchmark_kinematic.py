@@ -11,7 +11,9 @@ compiler is found. Timed here, in CPU seconds of this process (one thread), on
 
 with the kernels ``compiled`` and ``numpy``, interleaved within each repeat; medians over
 the repeats, and the ratio numpy / compiled as the median of the per-repeat ratios. The two
-forms' power and speed are compared gait by gait.
+forms' power and speed are compared gait by gait. The same for the warm start of the
+closed-loop backends (the orbit of the PD loop, :func:`snakemj.engine.analytic_backend.warm_start`)
+on the first 480 random gaits in batches of 48, compared by their start states.
 
 It then splits one budget-study NSGA-II run (5 seeds x 48 x ``--generations``, compiled
 kernels) into the model's CPU time and the rest (pymoo's own Python).
@@ -34,13 +36,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import benchmark as bm  # noqa: E402  (the shared output options)
 
+from snakemj.engine.analytic_backend import warm_start  # noqa: E402
 from snakemj.engine.evaluate import evaluate  # noqa: E402
 from snakemj.engine.machine import MachineMeter  # noqa: E402
-from snakemj.params import Robot, SearchSpace  # noqa: E402
+from snakemj.params import Controller, Robot, SearchSpace  # noqa: E402
 from snakemj.physics import native  # noqa: E402
 from snakemj.study import budget  # noqa: E402
 
 BATCH = 240  # 5 seeds x 48: one budget process's request per generation
+WARM_BATCH, WARM_GAITS = 48, 480
 
 
 def gait_sets() -> dict[str, np.ndarray]:
@@ -53,19 +57,38 @@ def gait_sets() -> dict[str, np.ndarray]:
     return {"grid": bm.report_grid(), "random": random}
 
 
-def run(gaits: np.ndarray, robot: Robot, compiled: bool) -> tuple[float, np.ndarray]:
-    """CPU s for the gaits in batches of BATCH, and their (power, speed) (B, 2)."""
+def _forms(compiled: bool):
+    """The kernels' form for a block: ``compiled`` as built, else every kernel in numpy."""
     library = native._library
     if not compiled:
-        native._library = lambda: None  # every kernel falls back to numpy
+        native._library = lambda: None
+    return library
+
+
+def run(gaits: np.ndarray, robot: Robot, compiled: bool) -> tuple[float, np.ndarray]:
+    """CPU s for the gaits in batches of BATCH, and their (power, speed) (B, 2)."""
+    library = _forms(compiled)
     try:
         t0 = time.process_time()
-        parts = [evaluate(gaits[i:i + BATCH], robot, backend="kinematic", batch_size=256)
-                 for i in range(0, len(gaits), BATCH)]
+        parts = [evaluate(gaits[i:i + BATCH], robot, backend="kinematic", batch_size=256,
+                          nthread=1) for i in range(0, len(gaits), BATCH)]
         cpu = time.process_time() - t0
     finally:
         native._library = library
     return cpu, np.concatenate([np.c_[e.power, e.speed] for e in parts])
+
+
+def run_warm(gaits: np.ndarray, robot: Robot, compiled: bool) -> tuple[float, np.ndarray]:
+    """CPU s of the PD loop's warm start in batches of WARM_BATCH, and the start states."""
+    library = _forms(compiled)
+    try:
+        t0 = time.process_time()
+        parts = [warm_start(gaits[i:i + WARM_BATCH], robot, Controller())[0]
+                 for i in range(0, len(gaits), WARM_BATCH)]
+        cpu = time.process_time() - t0
+    finally:
+        native._library = library
+    return cpu, np.concatenate(parts)
 
 
 def nsga2_split(generations: int) -> dict:
@@ -94,6 +117,8 @@ def main(argv=None) -> int:
     if not native.available():
         raise SystemExit("the compiled kernels are unavailable: nothing to compare")
     robot, sets = Robot(), gait_sets()
+    warm_gaits = sets["random"][:WARM_GAITS]
+    warm = {"compiled": [], "numpy": []}
     load = os.getloadavg()[0]
     meter = MachineMeter()
     cpu = {name: {"compiled": [], "numpy": []} for name in sets}
@@ -111,6 +136,11 @@ def main(argv=None) -> int:
                                    "speed_abs": float(np.nanmax(np.abs(c[:, 1] - n[:, 1])))}
             print(f"repeat {r} {name}: compiled {cpu[name]['compiled'][-1] * 1e3:.3f}, numpy "
                   f"{cpu[name]['numpy'][-1] * 1e3:.3f} CPU ms/gait", flush=True)
+        states = {}
+        for form in ("compiled", "numpy"):
+            seconds, states[form] = run_warm(warm_gaits, robot, form == "compiled")
+            warm[form].append(seconds / len(warm_gaits))
+        warm_diff = float(np.max(np.abs(states["compiled"] - states["numpy"])))
     split = nsga2_split(args.generations)
     machine = {**meter.read(), "load_before": load}
     result = {"batch": BATCH, "repeats": args.repeats, "machine": machine, "sets": {}}
@@ -120,6 +150,12 @@ def main(argv=None) -> int:
             "gaits": len(gaits), "compiled_ms": 1e3 * statistics.median(c),
             "numpy_ms": 1e3 * statistics.median(n),
             "ratio": statistics.median(b / a for a, b in zip(c, n)), **agreement[name]}
+    result["warm_start"] = {
+        "gaits": WARM_GAITS, "batch": WARM_BATCH,
+        "compiled_ms": 1e3 * statistics.median(warm["compiled"]),
+        "numpy_ms": 1e3 * statistics.median(warm["numpy"]),
+        "ratio": statistics.median(b / a for a, b in zip(warm["compiled"], warm["numpy"])),
+        "state_max_abs_diff": warm_diff}
     result["nsga2"] = split
     lines = ["# Perfect-tracking model: compiled kernels against numpy", "",
              (f"CPU ms per gait (one thread), batches of {BATCH}, median of {args.repeats} "
@@ -131,6 +167,10 @@ def main(argv=None) -> int:
     for name, s in result["sets"].items():
         lines.append(f"| {name} ({s['gaits']}) | {s['compiled_ms']:.3f} | {s['numpy_ms']:.3f} | "
                      f"{s['ratio']:.2f} | {s['power_rel']:.1e} | {s['speed_abs']:.1e} |")
+    w = result["warm_start"]
+    lines.append(f"| warm start, PD loop ({w['gaits']}, batches of {w['batch']}) | "
+                 f"{w['compiled_ms']:.3f} | {w['numpy_ms']:.3f} | {w['ratio']:.2f} | "
+                 f"start state {w['state_max_abs_diff']:.1e} | - |")
     lines += ["", (f"Budget-study NSGA-II, 5 seeds x 48 x {split['generations']} generations "
                    f"({split['gaits']} gaits, compiled): {split['cpu_s']:.1f} CPU s, of which the "
                    f"model {split['model_cpu_s']:.1f} s ({split['model_share']:.0%}); the rest is "
