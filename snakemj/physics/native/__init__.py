@@ -127,7 +127,7 @@ def _library():
         lib = ctypes.CDLL(str(build()))  # CDLL: calls release the GIL
     except (NativeUnavailable, OSError, subprocess.SubprocessError) as err:
         warnings.warn(f"snakemj: compiled kernels unavailable ({err}); using numpy, "
-                      "about 10x slower warm starts and 2x slower perfect tracking",
+                      "about 20x slower warm starts and 7-11x slower perfect tracking",
                       RuntimeWarning, stacklevel=3)
         return None
     ptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
