@@ -108,6 +108,31 @@ def nsga2_split(generations: int) -> dict:
             "model_cpu_s": spent[0], "model_share": spent[0] / total}
 
 
+def markdown(result: dict, load: float) -> list[str]:
+    """The Markdown report's lines."""
+    machine, split = result["machine"], result["nsga2"]
+    lines = ["# Perfect-tracking model: compiled kernels against numpy", "",
+             (f"CPU ms per gait (one thread), batches of {BATCH}, median of {result['repeats']} "
+              f"interleaved repeats; ratio = median of the per-repeat numpy / compiled ratios; "
+              f"agreement on the first batch. Host: {os.cpu_count()} CPUs, load average "
+              f"{load:.2f} before the first run, steal {machine['steal_share'] or 0:.1%}."), "",
+             "| gaits | compiled ms/gait | numpy ms/gait | numpy / compiled | power rel diff | "
+             "speed diff m/s |", "|---|---|---|---|---|---|"]
+    for name, s in result["sets"].items():
+        lines.append(f"| {name} ({s['gaits']}) | {s['compiled_ms']:.3f} | {s['numpy_ms']:.3f} | "
+                     f"{s['ratio']:.2f} | {s['power_rel']:.1e} | {s['speed_abs']:.1e} |")
+    w = result["warm_start"]
+    lines.append(f"| warm start, PD loop ({w['gaits']}, batches of {w['batch']}) | "
+                 f"{w['compiled_ms']:.3f} | {w['numpy_ms']:.3f} | {w['ratio']:.2f} | "
+                 f"start state {w['state_max_abs_diff']:.1e} | - |")
+    lines += ["", (f"Budget-study NSGA-II, 5 seeds x 48 x {split['generations']} generations "
+                   f"({split['gaits']} gaits, compiled): {split['cpu_s']:.1f} CPU s, of which the "
+                   f"model {split['model_cpu_s']:.1f} s ({split['model_share']:.0%}); the rest is "
+                   f"pymoo's own Python ({1e3 * (split['cpu_s'] - split['model_cpu_s']) / (5 * split['generations']):.1f} "
+                   f"ms per run and generation).")]
+    return lines
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=3)
@@ -157,25 +182,7 @@ def main(argv=None) -> int:
         "ratio": statistics.median(b / a for a, b in zip(warm["compiled"], warm["numpy"])),
         "state_max_abs_diff": warm_diff}
     result["nsga2"] = split
-    lines = ["# Perfect-tracking model: compiled kernels against numpy", "",
-             (f"CPU ms per gait (one thread), batches of {BATCH}, median of {args.repeats} "
-              f"interleaved repeats; ratio = median of the per-repeat numpy / compiled ratios; "
-              f"agreement on the first batch. Host: {os.cpu_count()} CPUs, load average "
-              f"{load:.2f} before the first run, steal {machine['steal_share'] or 0:.1%}."), "",
-             "| gaits | compiled ms/gait | numpy ms/gait | numpy / compiled | power rel diff | "
-             "speed diff m/s |", "|---|---|---|---|---|---|"]
-    for name, s in result["sets"].items():
-        lines.append(f"| {name} ({s['gaits']}) | {s['compiled_ms']:.3f} | {s['numpy_ms']:.3f} | "
-                     f"{s['ratio']:.2f} | {s['power_rel']:.1e} | {s['speed_abs']:.1e} |")
-    w = result["warm_start"]
-    lines.append(f"| warm start, PD loop ({w['gaits']}, batches of {w['batch']}) | "
-                 f"{w['compiled_ms']:.3f} | {w['numpy_ms']:.3f} | {w['ratio']:.2f} | "
-                 f"start state {w['state_max_abs_diff']:.1e} | - |")
-    lines += ["", (f"Budget-study NSGA-II, 5 seeds x 48 x {split['generations']} generations "
-                   f"({split['gaits']} gaits, compiled): {split['cpu_s']:.1f} CPU s, of which the "
-                   f"model {split['model_cpu_s']:.1f} s ({split['model_share']:.0%}); the rest is "
-                   f"pymoo's own Python ({1e3 * (split['cpu_s'] - split['model_cpu_s']) / (5 * split['generations']):.1f} "
-                   f"ms per run and generation).")]
+    lines = markdown(result, load)
     bm.write_outputs("benchmark_kinematic", "\n".join(lines), result, args.out)
     return 0
 

@@ -485,12 +485,9 @@ def robot_stages(ctx: StageContext, frictions: Sequence[str]
     for f in frictions:
         for n in s.robot_links:
             robot = dataclasses.replace(ctx.config.robot_for(f), n_links=n)  # type: ignore[attr-defined]
-            grid_settings = settings_dict(spec, robot, backend="kinematic",
-                                          ground=ctx.kinematic_ground,
-                                          controller=ctx.config.controller,  # type: ignore[attr-defined]
-                                          sim=ctx.config.sim)  # type: ignore[attr-defined]
-            key = {"stage": "reference", "model": ctx.kinematic_settings(robot),
-                   "grid": jsonable(grid_settings),
+            model = ctx.kinematic_settings(robot)  # the grid's settings, less the grid
+            key = {"stage": "reference", "model": model,
+                   "grid": jsonable({**model, "grid": dataclasses.asdict(spec)}),
                    "refine": dataclasses.asdict(s.robot_refine), "convergence": CONVERGENCE,
                    "space": dataclasses.asdict(ctx.space)}
             work = functools.partial(robot_job, robot, spec, s.robot_refine, ctx.space,

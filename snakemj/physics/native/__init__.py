@@ -158,6 +158,17 @@ def kernel_form() -> str:
     return "compiled" if available() else "numpy"
 
 
+def _stage_grid(name: str, A, b, xi0, h) -> tuple[np.ndarray, ...]:
+    """A, b, xi0, h as C-contiguous float64, checked against each other's shapes."""
+    A, b, xi0, h = (np.ascontiguousarray(a, dtype=np.float64) for a in (A, b, xi0, h))
+    B, stages = A.shape[0], A.shape[1]
+    if A.shape != (B, stages, 3, 3) or b.shape != (B, stages, 3) or xi0.shape != (B, 3) \
+            or h.shape != (B,):
+        raise ValueError(f"{name}: inconsistent shapes {A.shape}, {b.shape}, {xi0.shape}, "
+                         f"{h.shape}")
+    return A, b, xi0, h
+
+
 def orbit_cycle(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray):
     """Compiled :func:`snakemj.physics.orbit._cycle_numpy`; None when the kernel is unavailable.
 
@@ -170,16 +181,8 @@ def orbit_cycle(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray):
     lib = _library()
     if lib is None:
         return None
-    B, stages = A.shape[0], A.shape[1]
-    S = (stages - 1) // 2
-    A = np.ascontiguousarray(A, dtype=np.float64)
-    b = np.ascontiguousarray(b, dtype=np.float64)
-    xi0 = np.ascontiguousarray(xi0, dtype=np.float64)
-    h = np.ascontiguousarray(h, dtype=np.float64)
-    if A.shape != (B, stages, 3, 3) or b.shape != (B, stages, 3) or xi0.shape != (B, 3) \
-            or h.shape != (B,):
-        raise ValueError(f"orbit_cycle: inconsistent shapes {A.shape}, {b.shape}, "
-                         f"{xi0.shape}, {h.shape}")
+    A, b, xi0, h = _stage_grid("orbit_cycle", A, b, xi0, h)
+    B, S = len(A), (A.shape[1] - 1) // 2
     xT = np.empty((B, 3))
     Phi = np.empty((B, 3, 3))
     xis = np.empty((B, S + 1, 3))
@@ -203,16 +206,9 @@ def orbit_newton(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray, *
     lib = _library()
     if lib is None:
         return None
-    B, stages = A.shape[0], A.shape[1]
-    S = (stages - 1) // 2
-    A = np.ascontiguousarray(A, dtype=np.float64)
-    b = np.ascontiguousarray(b, dtype=np.float64)
-    x = np.array(xi0, dtype=np.float64, order="C")  # a copy: the kernel writes it
-    h = np.ascontiguousarray(h, dtype=np.float64)
-    if A.shape != (B, stages, 3, 3) or b.shape != (B, stages, 3) or x.shape != (B, 3) \
-            or h.shape != (B,):
-        raise ValueError(f"orbit_newton: inconsistent shapes {A.shape}, {b.shape}, "
-                         f"{x.shape}, {h.shape}")
+    A, b, x, h = _stage_grid("orbit_newton", A, b, xi0, h)
+    x = x.copy()  # the kernel writes it
+    B, S = len(A), (A.shape[1] - 1) // 2
     res, xis, cycles = np.empty(B), np.empty((B, S + 1, 3)), np.empty((B, 2))
     if B:
         lib.orbit_newton(B, S, A, b, h, float(tol), float(light_below), int(iterations), x, res,
@@ -246,15 +242,13 @@ def kinematic_affine(shape, chain, constants):
     Returns:
         b (R, 3) and A (R, 3, 3).
     """
-    lib = _library()
-    n = chain.H.shape[0]
+    lib, n = _library(), chain.H.shape[0]
     if lib is None or n > MAX_LINKS:
         return None
-    phi, phi_dot, phi_ddot = _rows(shape, n)
-    R = len(phi)
+    rows = _rows(shape, n)
+    R = len(rows[0])
     b, A = np.empty((R, 3)), np.empty((R, 3, 3))
-    if R and lib.kinematic_affine(R, n, phi, phi_dot, phi_ddot, *_chain_args(chain, constants),
-                                  b, A):
+    if R and lib.kinematic_affine(R, n, *rows, *_chain_args(chain, constants), b, A):
         raise ValueError(f"kinematic_affine: bad chain of {n} links")
     return b, A
 
@@ -268,17 +262,16 @@ def kinematic_rhs(z, shape, chain, constants):
     Returns:
         z' (R, 6), input power (R,) W, dissipated power (R,) W, joint torques (R, n-1) N m.
     """
-    lib = _library()
-    n = chain.H.shape[0]
+    lib, n = _library(), chain.H.shape[0]
     if lib is None or n > MAX_LINKS:
         return None
-    phi, phi_dot, phi_ddot = _rows(shape, n)
-    R = len(phi)
+    rows = _rows(shape, n)
+    R = len(rows[0])
     z = np.ascontiguousarray(z, dtype=np.float64)
     if z.shape != (R, 6):
         raise ValueError(f"kinematic_rhs: z must be ({R}, 6), got {z.shape}")
     z_dot, power, dissipated, torque = np.empty((R, 6)), np.empty(R), np.empty(R), np.empty((R, n - 1))
-    if R and lib.kinematic_rhs(R, n, z, phi, phi_dot, phi_ddot, *_chain_args(chain, constants),
-                               z_dot, power, dissipated, torque):
+    if R and lib.kinematic_rhs(R, n, z, *rows, *_chain_args(chain, constants), z_dot, power,
+                               dissipated, torque):
         raise ValueError(f"kinematic_rhs: bad chain of {n} links")
     return z_dot, power, dissipated, torque
