@@ -47,7 +47,7 @@ from snakemj.physics.gait import joint_reference
 
 # With these defaults, on 2000 grid gaits against 256 samples / 2048 steps / 5 ms, power
 # agrees within 5e-6 and speed within 4e-6 (relative; n = 3, 6 and 10, both friction
-# cases), at about 2.5 ms per gait (n = 6) in batches of 2000. A fixed 48 samples leaves
+# cases); the cost per gait is in scripts/benchmark_kinematic.py. A fixed 48 samples leaves
 # 1e-4 in velocity on a curled (beta 6 deg) body at alpha 90 deg, hence the per-gait
 # refinement.
 ORBIT_SAMPLES = 32  # first samples of A, b and of the measurement per cycle
