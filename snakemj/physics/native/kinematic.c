@@ -40,12 +40,12 @@ static void shape_angles(const Chain *c, const double *phi, double *x)
 }
 
 /* Viscous friction (eq. 18-19) at link rates td and centre-of-mass velocity (wx, wy):
- * the summed force (fx, fy), the summed link torque sum_i (c_rot td_i - (L' f)_i), and
- * the power dissipated. td NULL: the links do not turn.
+ * the summed force (fx, fy), each link's torque c_rot td_i - (L' f)_i into tau (if not
+ * NULL) and their sum, and the power dissipated. td NULL: the links do not turn.
  */
 static void friction(const Chain *c, const double *sn, const double *cs, const double *td,
-                     double wx, double wy, double *fx_sum, double *fy_sum, double *rot,
-                     double *dissipated)
+                     double wx, double wy, double *fx_sum, double *fy_sum, double *tau,
+                     double *rot, double *dissipated)
 {
     const long n = c->n;
     double xd[NMAX], yd[NMAX], fx[NMAX], fy[NMAX];
@@ -73,7 +73,9 @@ static void friction(const Chain *c, const double *sn, const double *cs, const d
             gx += c->N[k * n + i] * fx[k];
             gy += c->N[k * n + i] * fy[k];
         }
-        r += (td ? c->crot * td[i] : 0.0) - (sn[i] * gx - cs[i] * gy);
+        const double t = (td ? c->crot * td[i] : 0.0) - (sn[i] * gx - cs[i] * gy);
+        if (tau) tau[i] = t;
+        r += t;
     }
     *fx_sum = sx;
     *fy_sum = sy;
@@ -112,10 +114,10 @@ int kinematic_affine(long R, long n, const double *phi, const double *phi_dot,
             cor_r += 2.0 * cj * sd[j];
         }
         double fx[4], fy[4], rot[4], d;
-        friction(&c, sn, cs, sd, 0.0, 0.0, &fx[0], &fy[0], &rot[0], &d);
-        friction(&c, sn, cs, NULL, 1.0, 0.0, &fx[1], &fy[1], &rot[1], &d);
-        friction(&c, sn, cs, NULL, 0.0, 1.0, &fx[2], &fy[2], &rot[2], &d);
-        friction(&c, sn, cs, one, 0.0, 0.0, &fx[3], &fy[3], &rot[3], &d);
+        friction(&c, sn, cs, sd, 0.0, 0.0, &fx[0], &fy[0], NULL, &rot[0], &d);
+        friction(&c, sn, cs, NULL, 1.0, 0.0, &fx[1], &fy[1], NULL, &rot[1], &d);
+        friction(&c, sn, cs, NULL, 0.0, 1.0, &fx[2], &fy[2], NULL, &rot[2], &d);
+        friction(&c, sn, cs, one, 0.0, 0.0, &fx[3], &fy[3], NULL, &rot[3], &d);
         double *bo = b + row * 3, *Ao = A + row * 9;
         bo[0] = fx[0] / c.mass;
         bo[1] = fy[0] / c.mass;
@@ -166,31 +168,10 @@ int kinematic_rhs(long R, long n, const double *z, const double *phi, const doub
             res[i] = cor;  /* the bias, completed below */
         }
         /* Friction at the actual link velocities, and its generalised force per link. */
-        double xd[NMAX], yd[NMAX], fx[NMAX], fy[NMAX], sx = 0.0, sy = 0.0, d = 0.0;
+        double tau[NMAX], sx, sy, rot, d;
+        friction(&c, sn, cs, td, zr[4], zr[5], &sx, &sy, tau, &rot, &d);
         for (long i = 0; i < n; ++i) {
-            double px = 0.0, py = 0.0;
-            for (long j = 0; j < n; ++j) {
-                px += N[i * n + j] * sn[j] * td[j];
-                py += N[i * n + j] * cs[j] * td[j];
-            }
-            xd[i] = zr[4] + px;
-            yd[i] = zr[5] - py;
-            const double vt = cs[i] * xd[i] + sn[i] * yd[i];
-            const double vn = -sn[i] * xd[i] + cs[i] * yd[i];
-            fx[i] = -(c.ct * vt * cs[i] - c.cn * vn * sn[i]);
-            fy[i] = -(c.ct * vt * sn[i] + c.cn * vn * cs[i]);
-            sx += fx[i];
-            sy += fy[i];
-            d -= fx[i] * xd[i] + fy[i] * yd[i];
-            d += c.crot * td[i] * td[i];
-        }
-        for (long i = 0; i < n; ++i) {
-            double gx = 0.0, gy = 0.0;
-            for (long q = 0; q < n; ++q) {
-                gx += N[q * n + i] * fx[q];
-                gy += N[q * n + i] * fy[q];
-            }
-            res[i] += c.crot * td[i] - (sn[i] * gx - cs[i] * gy);  /* bias_i */
+            res[i] += tau[i];  /* bias_i */
             rhs_sum += known[i] + res[i];
         }
         const double th0_ddot = -rhs_sum / total;
