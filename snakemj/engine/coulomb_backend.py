@@ -58,6 +58,7 @@ GUESS_FACTOR = 30.0  # its v_reg, as a multiple of the model's
 GUESS_STEPS = 32  # RK4 steps per half cycle at least
 GUESS_TOL = 1.0e-2  # its tolerance, relative to the body speed
 GUESS_HALVES = 4  # its half-cycle maps at most
+GUESS_DIFF = 1.0e-3  # the Jacobian's difference step, relative to max |xi|
 
 
 def max_steps(gaits: np.ndarray, robot: Robot, sim: Simulation, v_reg: float = coulomb.V_REG,
@@ -147,23 +148,48 @@ def orbit_guess(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray
 
     Broyden's method (:func:`_broyden`) with the law regularised GUESS_FACTOR times more
     coarsely, at least GUESS_STEPS per half cycle, from :func:`viscous_guess`, to
-    GUESS_TOL in at most GUESS_HALVES maps. MuJoCo's ``coulomb`` ground
-    (:mod:`snakemj.engine.dry_orbit`) starts its own search here, with the inverse
-    Jacobian this search learnt instead of -I.
+    GUESS_TOL in at most GUESS_HALVES maps; then the mirror map's Jacobian at that orbit
+    by forward differences (:func:`mirror_jacobian`). MuJoCo's ``coulomb`` ground
+    (:mod:`snakemj.engine.dry_orbit`) starts its own search here, with the inverse of
+    that Jacobian instead of -I.
 
     Returns:
         The full state (B, 2n+4) at t = 0: the joints on the reference, the body velocity
         on that orbit; and the inverse Jacobian (B, 3, 3) of the mirror map in xi scaled
-        by (1, 1, l).
+        by (1, 1, l) (Broyden's estimate where the differenced one is singular).
     """
     scale = np.array([1.0, 1.0, robot.half_length])
     coarse = GUESS_FACTOR * coulomb.V_REG
     dt = np.minimum(coulomb.max_step(robot, coarse), np.pi / gaits[:, 2] / GUESS_STEPS)
     H = np.broadcast_to(-np.eye(3), (len(gaits), 3, 3)).copy()
-    x, _, _ = _broyden(gaits, robot, viscous_guess(gaits, robot) * scale, H, dt, coarse,
-                       GUESS_TOL, GUESS_HALVES)
+    x, _, _, F = _broyden(gaits, robot, viscous_guess(gaits, robot) * scale, H, dt, coarse,
+                          GUESS_TOL, GUESS_HALVES)
+    J = mirror_jacobian(gaits, robot, x, F, dt, coarse)
+    with np.errstate(all="ignore"):
+        ok = np.isfinite(J).all(axis=(1, 2)) & (np.linalg.cond(J) < 1e12)
+    H[ok] = np.linalg.inv(J[ok])
     return full_state_from_kinematic(0.0, reduced_state(gaits, robot, x / scale), gaits,
                                      robot), H
+
+
+def mirror_jacobian(gaits: np.ndarray, robot: Robot, x: np.ndarray, F: np.ndarray,
+                    max_dt: np.ndarray, v_reg: float) -> np.ndarray:
+    """(B, 3, 3) Jacobian of the mirror map F(x) = MIRROR xi(T/2) - x, forward differences.
+
+    x (B, 3) is xi scaled by (1, 1, l), F (B, 3) the map there; each column costs one
+    half cycle of every gait (batched), with a step of GUESS_DIFF times max |x|.
+    Broyden's estimate learns only along its own steps (on 24 grid gaits MuJoCo's search
+    from it took 4.5 half cycles per gait, 3.5 from this one).
+    """
+    B = len(gaits)
+    dt, half, _ = step_plan(gaits, Simulation(), max_dt)
+    scale = np.array([1.0, 1.0, robot.half_length])
+    h = GUESS_DIFF * np.maximum(np.abs(x).max(axis=1), 1e-3)
+    X = np.concatenate([x + h[:, None] * np.eye(3)[k] for k in range(3)])
+    end, _, _ = _half_map(np.tile(gaits, (3, 1)), robot, X / scale, np.tile(dt, 3),
+                          np.tile(half, 3), v_reg)
+    moved = (MIRROR * end * scale - X).reshape(3, B, 3)
+    return np.stack([(moved[k] - F) / h[:, None] for k in range(3)], axis=2)
 
 
 def kinematic_orbit(
@@ -196,11 +222,11 @@ def kinematic_orbit(
     half_period = np.pi / gaits[:, 2]
     dt_coarse = np.minimum(coulomb.max_step(robot, coarse), half_period / COARSE_STEPS)
     H = np.broadcast_to(-np.eye(3), (B, 3, 3)).copy()
-    x, _, _ = _broyden(gaits, robot, viscous_guess(gaits, robot) * scale, H, dt_coarse, coarse,
-                       COARSE_TOL, halves)
+    x, _, _, _ = _broyden(gaits, robot, viscous_guess(gaits, robot) * scale, H, dt_coarse,
+                          coarse, COARSE_TOL, halves)
     dt = max_steps(gaits, robot, sim, v_reg)
-    x, residual, ratio = _broyden(gaits, robot, x, H, dt, v_reg, ORBIT_TOL * sim.steady_rtol,
-                                  halves)
+    x, residual, ratio, _ = _broyden(gaits, robot, x, H, dt, v_reg,
+                                     ORBIT_TOL * sim.steady_rtol, halves)
     return x / scale, residual, ratio
 
 
@@ -227,7 +253,8 @@ def _broyden(gaits, robot, x, H, max_dt, v_reg, rtol, halves):
     not finite. A gait stops once max |F| <= rtol |u| + 1e-10 m/s.
 
     Returns:
-        the best x (B, 3), its max |F| (B,) and the last half's peak / mean power (B,).
+        the best x (B, 3), its max |F| (B,), the last half's peak / mean power (B,) and F
+        (B, 3) at the best x.
     """
     B = len(gaits)
     dt, half, _ = step_plan(gaits, Simulation(), max_dt)
@@ -252,7 +279,7 @@ def _broyden(gaits, robot, x, H, max_dt, v_reg, rtol, halves):
         step[:] = 0.0
         step[live] = -np.einsum("bij,bj->bi", H[live], F[live])
         x[live] += step[live]
-    return best[0], best[2], ratio
+    return best[0], best[2], ratio, best[1]
 
 
 def _keep_best(live, x, F, residual, best, H):

@@ -269,3 +269,36 @@ def test_a_cold_start_too_short_to_settle_is_flagged_not_steady(backend):
     assert out.mirror_error[0] > cold.steady_rtol
     record = out.record(0)
     assert all(name in record for name in FIELDS) and record["power"] > 0
+
+
+def test_mirror_jacobian_predicts_the_map_s_change_in_a_new_direction():
+    """The differenced Jacobian of the half-cycle mirror map, checked off its own columns.
+
+    J is built from steps along the three axes; a small step along a diagonal direction
+    must change the map by J d to first order (the remainder shrinks as |d|^2, so halving d
+    must cut the relative error about in half), on the coarse law the MuJoCo search starts from.
+    """
+    robot = Robot()
+    G = gait_array((30, 60, 2.0), (60, 30, 4.0), (15, 90, 1.0))
+    scale = np.array([1.0, 1.0, robot.half_length])
+    coarse = coulomb_backend.GUESS_FACTOR * coulomb.V_REG
+    dt = np.minimum(coulomb.max_step(robot, coarse), np.pi / G[:, 2] / coulomb_backend.GUESS_STEPS)
+    from snakemj.engine.analytic_backend import step_plan
+
+    steps, half, _ = step_plan(G, Simulation(), dt)
+
+    def F(x):
+        end, _, _ = coulomb_backend._half_map(G, robot, x / scale, steps, half, coarse)
+        return coulomb_backend.MIRROR * end * scale - x
+
+    x = coulomb_backend.viscous_guess(G, robot) * scale
+    J = coulomb_backend.mirror_jacobian(G, robot, x, F(x), dt, coarse)
+    assert np.isfinite(J).all()
+    errors = []
+    for size in (4e-3, 2e-3):
+        d = size * np.abs(x).max(axis=1)[:, None] * np.array([0.6, -0.5, 0.62])
+        change = F(x + d) - F(x)
+        predicted = np.einsum("bij,bj->bi", J, d)
+        errors.append(np.abs(predicted - change).max(axis=1) / np.abs(change).max(axis=1))
+    assert (errors[0] < 0.05).all(), errors
+    assert (errors[1] < 0.75 * errors[0] + 1e-6).all(), errors
