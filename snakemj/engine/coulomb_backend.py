@@ -165,8 +165,8 @@ def orbit_guess(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray
     x, _, _, F = _broyden(gaits, robot, viscous_guess(gaits, robot) * scale, H, dt, coarse,
                           GUESS_TOL, GUESS_HALVES)
     J = mirror_jacobian(gaits, robot, x, F, dt, coarse)
-    with np.errstate(all="ignore"):
-        ok = np.isfinite(J).all(axis=(1, 2)) & (np.linalg.cond(J) < 1e12)
+    ok = np.flatnonzero(np.isfinite(J).all(axis=(1, 2)))
+    ok = ok[np.linalg.cond(J[ok]) < 1e12]
     H[ok] = np.linalg.inv(J[ok])
     return full_state_from_kinematic(0.0, reduced_state(gaits, robot, x / scale), gaits,
                                      robot), H
@@ -177,9 +177,9 @@ def mirror_jacobian(gaits: np.ndarray, robot: Robot, x: np.ndarray, F: np.ndarra
     """(B, 3, 3) Jacobian of the mirror map F(x) = MIRROR xi(T/2) - x, forward differences.
 
     x (B, 3) is xi scaled by (1, 1, l), F (B, 3) the map there; each column costs one
-    half cycle of every gait (batched), with a step of GUESS_DIFF times max |x|.
-    Broyden's estimate learns only along its own steps (on 24 grid gaits MuJoCo's search
-    from it took 4.5 half cycles per gait, 3.5 from this one).
+    half cycle of every gait (batched), with a step of GUESS_DIFF times max |x|. It is
+    the whole Jacobian, where Broyden's estimate knows only the directions of its own
+    steps, so MuJoCo's search needs fewer half cycles from it (docs/performance.md).
     """
     B = len(gaits)
     dt, half, _ = step_plan(gaits, Simulation(), max_dt)

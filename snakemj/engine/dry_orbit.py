@@ -20,12 +20,12 @@ that map, each evaluation one MuJoCo half cycle:
   tolerance, or after ``MAX_MAPS`` half cycles; a step is at most ``MAX_STRIDE`` times
   the half cycle's own move (:func:`_safeguarded`).
 
-The search starts from the batch's start and, where given, the inverse Jacobian of
-another model's search; without one the first step is a plain half cycle (H = -I).
+The search starts from the batch's start and, where given, an inverse Jacobian of
+the map from another model; without one the first step is a plain half cycle (H = -I).
 :func:`snakemj.engine.evaluate.evaluate` starts it on the perfect-tracking model's coarse
-orbit with that search's Jacobian (:func:`snakemj.engine.coulomb_backend.orbit_guess`):
-the joints on the reference, the body on that orbit, which lies within a few per cent of
-MuJoCo's. :func:`snakemj.engine.mujoco_backend.simulate` meters every half cycle of the search
+orbit with the inverse of that model's differenced Jacobian
+(:func:`snakemj.engine.coulomb_backend.orbit_guess`): the joints on the reference, the body
+on that orbit, which lies within a few per cent of MuJoCo's. :func:`snakemj.engine.mujoco_backend.simulate` meters every half cycle of the search
 (:func:`measured_half_cycle`): the first that passes the steady test is the gait's measurement,
 and a gait whose search does not close is measured from the result as from any start.
 """
@@ -203,8 +203,8 @@ def orbit_search(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, ha
         gaits: (B, 3). dt: (B,) s. half: (B,) steps per half cycle.
         state: (B, nstate) start at t = 0. rtol: the steady test's tolerance.
         lever: m, the rate's weight in the mismatch (the link half-length).
-        inverse_jacobian: (B, 3, 3) Broyden's first inverse Jacobian of the mirror map in
-            xi scaled by (1, 1, lever), or None for -I.
+        inverse_jacobian: (B, 3, 3) Broyden's first estimate of the mirror map's inverse
+            Jacobian in xi scaled by (1, 1, lever), or None for -I.
         measure: ``measure(rows, start) -> (end, results)``: one metered half cycle of the
             gaits ``rows`` from ``start`` (b, nstate), its end states and its meter's
             results (``steady``, ``failed`` among them). With it every map is measured, a

@@ -348,7 +348,7 @@ def _start(G, robot, backend, ground, controller, sim):
         return None, None, None
     if ground == "coulomb" and backend == "mujoco":
         # No viscous orbit fits dry friction: the coarse perfect-tracking orbit of the dry
-        # law, within a few per cent of MuJoCo's, and the Jacobian its search learnt (the
+        # law, within a few per cent of MuJoCo's, and its map's inverse Jacobian (the
         # backend sets the chain on the floor at its rest penetration); at the plain step bound.
         if not sim.warm_start:
             return analytic_backend.cold_start(G, robot), np.full(len(G), sim.timestep), None

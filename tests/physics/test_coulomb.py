@@ -12,6 +12,7 @@ import pytest
 from conftest import gait_array
 
 from snakemj.engine import coulomb_backend
+from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.evaluate import FIELDS, evaluate, timestep_for
 from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics import coulomb
@@ -283,8 +284,6 @@ def test_mirror_jacobian_predicts_the_map_s_change_in_a_new_direction():
     scale = np.array([1.0, 1.0, robot.half_length])
     coarse = coulomb_backend.GUESS_FACTOR * coulomb.V_REG
     dt = np.minimum(coulomb.max_step(robot, coarse), np.pi / G[:, 2] / coulomb_backend.GUESS_STEPS)
-    from snakemj.engine.analytic_backend import step_plan
-
     steps, half, _ = step_plan(G, Simulation(), dt)
 
     def F(x):
