@@ -10,14 +10,19 @@
    CPU time (one thread: the wall time also counts what the host's other jobs take); the
    median ratio is the cost of a grid gait on coulomb as a multiple of one on contact.
 2. **The same power accuracy**: the sample on coulomb at the default step (1.75 ms at
-   most) against the same gaits at a quarter of it: the power and speed errors of the
-   default settings, to set beside the contact ground's 5e-4 target.
+   most) against the same gaits at a quarter of it, for both friction cases: the power and
+   speed errors of the default settings and the share of gaits above the contact ground's
+   5e-4 target.
 3. **Step convergence**: power and speed of a few gaits (alpha 30 deg, beta 60 deg at
    omega 0.5 and 2 rad/s, and two more across the bounds) for both friction pairs
    (mu_t, mu_n) = (0.1, 1.0) and the default (0.11, 0.20), at steps from 1.75 ms down to
    0.22 ms.
 
-Usage: ``python scripts/benchmark_coulomb.py [--gaits 24] [--repeats 1] [--seed 0]
+The sample is one engine batch (256 gaits) by default: a gait's cost varies several-fold
+across the grid (its half period, 0.6-6.3 s, and its orbit search's length), so a small
+sample misjudges the mean (docs/performance.md gives both).
+
+Usage: ``python scripts/benchmark_coulomb.py [--gaits 256] [--repeats 1] [--seed 0]
 [--quick] [--out DIR]``; the results go to ``renders/benchmarks/benchmark_coulomb.{md,json}``.
 """
 
@@ -130,18 +135,30 @@ def cost(sample: np.ndarray, repeats: int, log) -> dict:
 
 
 def accuracy(sample: np.ndarray, log) -> dict:
-    """Power and speed errors of the default step on coulomb against a quarter of it."""
+    """Power and speed errors of the default step on coulomb against a quarter of it.
+
+    For both friction cases; the speed error leaves out gaits slower than 1 % of the
+    sample's fastest (a relative error of a speed near zero says nothing).
+    """
+    out = {}
     fine = Simulation(timestep=Simulation().timestep / 4)
-    _, ref = timed(sample, Robot(), "coulomb", fine)
-    _, ev = timed(sample, Robot(), "coulomb", Simulation())
-    ok = (ev.status == "ok") & (ref.status == "ok")
-    dp = np.abs(ev.power / ref.power - 1.0)[ok]
-    dv = np.abs(ev.speed / ref.speed - 1.0)[ok]
-    log(f"accuracy: {ok.sum()} of {len(ok)} gaits steady at both steps, power "
-        f"{dp.max():.1e} max, speed {dv.max():.1e} max")
-    return {"reference_timestep_s": fine.timestep, "gaits_compared": int(ok.sum()),
+    for friction in ("sliding", "rolling"):
+        robot = Robot(friction=friction)
+        _, ref = timed(sample, robot, "coulomb", fine)
+        _, ev = timed(sample, robot, "coulomb", Simulation())
+        ok = (ev.status == "ok") & (ref.status == "ok")
+        dp = np.abs(ev.power / ref.power - 1.0)[ok]
+        moving = ok & (np.abs(ref.speed) >= 0.01 * np.abs(ref.speed).max())
+        dv = np.abs(ev.speed / ref.speed - 1.0)[moving]
+        log(f"accuracy {friction}: {ok.sum()} of {len(ok)} gaits steady at both steps, power "
+            f"{dp.max():.1e} max, speed {dv.max():.1e} max")
+        out[friction] = {
+            "reference_timestep_s": fine.timestep, "gaits_compared": int(ok.sum()),
             "power_rel_err_max": float(dp.max()), "power_rel_err_median": float(np.median(dp)),
+            "power_share_above_target": float((dp > Simulation().power_rtol).mean()),
+            "speed_gaits_compared": int(moving.sum()),
             "speed_rel_err_max": float(dv.max()), "speed_rel_err_median": float(np.median(dv))}
+    return out
 
 
 def convergence(log, steps_ms=STEPS_MS) -> list[dict]:
@@ -181,16 +198,24 @@ def markdown(result: dict) -> str:
                      f"{r['mean_cycles']:.2f} | {r['status']} | "
                      f"{r['ratio_to_contact']:.2f} [{lo:.2f}, {hi:.2f}] |")
     lines += ["", "coulomb: the search starts on the perfect-tracking model's coarse orbit with "
-              "its inverse Jacobian, and its last half cycle, the first to pass the steady "
+              "the inverse of its differenced Jacobian, and its last half cycle, the first to "
+              "pass the steady "
               "test, is the measurement (counted in both columns); "
               "coulomb_measured_after_search: the same search, then a plain run (settle, one "
               "half cycle) measures from its result; coulomb_search_from_rest: at rest with "
               "H = -I; coulomb_from_rest: no search (measured from rest)."]
     lines += ["", f"Energy balance on coulomb (|dissipated / power - 1|, max): "
                   f"{c['energy_balance_max_rel']:.1e}.", "",
-              f"Default step against a quarter of it ({a['gaits_compared']} gaits): power "
-              f"{a['power_rel_err_max']:.1e} max ({a['power_rel_err_median']:.1e} median), speed "
-              f"{a['speed_rel_err_max']:.1e} max ({a['speed_rel_err_median']:.1e} median).", "",
+              "Default step against a quarter of it (power: every gait steady at both; speed: "
+              "those faster than 1 % of the fastest):", ""]
+    for friction, r in a.items():
+        lines.append(
+            f"- {friction} ({r['gaits_compared']} gaits): power {r['power_rel_err_max']:.1e} max "
+            f"({r['power_rel_err_median']:.1e} median; "
+            f"{100 * r['power_share_above_target']:.0f} % above the 5e-4 target), speed "
+            f"{r['speed_rel_err_max']:.1e} max ({r['speed_rel_err_median']:.1e} median, "
+            f"{r['speed_gaits_compared']} gaits).")
+    lines += ["",
               "## Step convergence", "",
               "| mu_t, mu_n | gait (deg, deg, rad/s) | dt ms | power W | speed m/s | status |",
               "|---|---|---|---|---|---|"]
@@ -203,7 +228,7 @@ def markdown(result: dict) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--gaits", type=int, default=24, help="grid gaits in the sample")
+    p.add_argument("--gaits", type=int, default=256, help="grid gaits in the sample")
     p.add_argument("--repeats", type=int, default=1, help="interleaved repeats of the cost runs")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="4 gaits, two steps of the ladder")

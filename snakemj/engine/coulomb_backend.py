@@ -174,12 +174,19 @@ def orbit_guess(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray
 
 def mirror_jacobian(gaits: np.ndarray, robot: Robot, x: np.ndarray, F: np.ndarray,
                     max_dt: np.ndarray, v_reg: float) -> np.ndarray:
-    """(B, 3, 3) Jacobian of the mirror map F(x) = MIRROR xi(T/2) - x, forward differences.
+    """Jacobian of the mirror map F(x) = MIRROR xi(T/2) - x by forward differences.
 
-    x (B, 3) is xi scaled by (1, 1, l), F (B, 3) the map there; each column costs one
-    half cycle of every gait (batched), with a step of GUESS_DIFF times max |x|. It is
-    the whole Jacobian, where Broyden's estimate knows only the directions of its own
-    steps, so MuJoCo's search needs fewer half cycles from it (docs/performance.md).
+    Each column costs one half cycle of every gait (batched), with a step of GUESS_DIFF
+    times max |x|. It is the whole Jacobian, where Broyden's estimate knows only the
+    directions of its own steps, so MuJoCo's search needs fewer half cycles from it
+    (docs/performance.md).
+
+    Args:
+        gaits: (B, 3). x: (B, 3) xi scaled by (1, 1, l) (m/s, m/s, m/s). F: (B, 3) the map
+            at x, m/s. max_dt: (B,) largest RK4 step, s. v_reg: the law's regularisation, m/s.
+
+    Returns:
+        (B, 3, 3) dF/dx, dimensionless.
     """
     B = len(gaits)
     dt, half, _ = step_plan(gaits, Simulation(), max_dt)

@@ -25,9 +25,11 @@ the map from another model; without one the first step is a plain half cycle (H 
 :func:`snakemj.engine.evaluate.evaluate` starts it on the perfect-tracking model's coarse
 orbit with the inverse of that model's differenced Jacobian
 (:func:`snakemj.engine.coulomb_backend.orbit_guess`): the joints on the reference, the body
-on that orbit, which lies within a few per cent of MuJoCo's. :func:`snakemj.engine.mujoco_backend.simulate` meters every half cycle of the search
-(:func:`measured_half_cycle`): the first that passes the steady test is the gait's measurement,
-and a gait whose search does not close is measured from the result as from any start.
+on that orbit, which lies within a few per cent of MuJoCo's.
+:func:`snakemj.engine.mujoco_backend.simulate` meters every half cycle of the search
+(:func:`measured_half_cycle`): the first that passes the steady test is the gait's
+measurement, and a gait whose search does not close is measured from the result as from any
+start.
 """
 
 from __future__ import annotations
