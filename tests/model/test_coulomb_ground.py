@@ -317,3 +317,25 @@ def test_an_older_mujoco_is_a_one_line_error():
     check_mujoco("4.0.1")
     with pytest.raises(ParameterError, match=r"needs MuJoCo >= 3\.3\.5 .*installed 3\.2\.7"):
         check_mujoco("3.2.7")
+
+
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+def test_the_energy_balance_measures_the_power_s_step_error(friction):
+    """The mean dissipation read off the contacts is nearly free of the step's error.
+
+    At the default step the sampled input power of fast, large-beta gaits is off by 1e-3 to
+    8e-3 against a quarter of the step; the dissipation (friction force times slip, summed
+    over the contacts) matches the quarter step's power within 2e-5 there, so the energy
+    balance power / dissipated - 1 is the power's step error, sign included.
+    """
+    G = gait_array((21, 168, 5.0), (78, 126, 5.0), (30, 60, 2.0))
+    robot = Robot(friction=friction)
+    coarse = evaluate(G, robot, ground="coulomb", nthread=1)
+    fine = evaluate(G, robot, ground="coulomb", nthread=1,
+                    sim=Simulation(timestep=Simulation().timestep / 4))
+    assert (coarse.status == "ok").all() and (fine.status == "ok").all()
+    step_error = coarse.power / fine.power - 1.0
+    assert (np.abs(step_error[:2]) > 1e-3).all(), step_error  # errors worth estimating
+    np.testing.assert_allclose(coarse.dissipated, fine.power, rtol=5e-5)
+    np.testing.assert_allclose(coarse.power / coarse.dissipated - 1.0, step_error,
+                               rtol=0.02, atol=2e-5)
