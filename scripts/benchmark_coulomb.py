@@ -12,7 +12,7 @@
 2. **The same power accuracy**: the sample on coulomb at the default step (1.75 ms at
    most) against the same gaits at a quarter of it, for both friction cases: the power and
    speed errors of the default settings and the share of gaits above the contact ground's
-   5e-4 target.
+   5e-4 target, and the power errors with ``step_control``.
 3. **Step convergence**: power and speed of a few gaits (alpha 30 deg, beta 60 deg at
    omega 0.5 and 2 rad/s, and two more across the bounds) for both friction pairs
    (mu_t, mu_n) = (0.1, 1.0) and the default (0.11, 0.20), at steps from 1.75 ms down to
@@ -57,11 +57,11 @@ def gaits_deg(rows) -> np.ndarray:
     return np.array([[np.radians(a), np.radians(b), w] for a, b, w in rows])
 
 
-def timed(gaits: np.ndarray, robot: Robot, ground: str, sim: Simulation
-          ) -> tuple[float, Evaluation]:
+def timed(gaits: np.ndarray, robot: Robot, ground: str, sim: Simulation,
+          step_control: bool = False) -> tuple[float, Evaluation]:
     """Wall s of one ``evaluate`` call on one thread, and its result."""
     t0 = time.perf_counter()
-    ev = evaluate(gaits, robot, ground=ground, sim=sim, nthread=1)
+    ev = evaluate(gaits, robot, ground=ground, sim=sim, nthread=1, step_control=step_control)
     return time.perf_counter() - t0, ev
 
 
@@ -108,6 +108,7 @@ def cost(sample: np.ndarray, repeats: int, log) -> dict:
     """CPU and wall s of the sample on contact and coulomb (three starts), interleaved."""
     runs = {"contact": ("contact", Simulation(), (False, False)),
             "coulomb": ("coulomb", Simulation(), (False, False)),
+            "coulomb_step_control": ("coulomb", Simulation(), (False, False)),
             "coulomb_measured_after_search": ("coulomb", Simulation(), (False, True)),
             "coulomb_search_from_rest": ("coulomb", Simulation(), (True, False)),
             "coulomb_from_rest": ("coulomb", Simulation(warm_start=False), (False, False))}
@@ -117,7 +118,8 @@ def cost(sample: np.ndarray, repeats: int, log) -> dict:
         for name, (ground, sim, rest) in runs.items():
             with counted_search(*rest) as maps:
                 c0 = time.process_time()
-                wall, ev = timed(sample, Robot(), ground, sim)
+                wall, ev = timed(sample, Robot(), ground, sim,
+                                 step_control=name == "coulomb_step_control")
                 cpu = time.process_time() - c0
             cpus[name].append(cpu)
             last[name] = {"ev": ev, "wall": wall, "maps": list(maps)}
@@ -146,7 +148,9 @@ def accuracy(sample: np.ndarray, log) -> dict:
         robot = Robot(friction=friction)
         _, ref = timed(sample, robot, "coulomb", fine)
         _, ev = timed(sample, robot, "coulomb", Simulation())
+        _, controlled = timed(sample, robot, "coulomb", Simulation(), step_control=True)
         ok = (ev.status == "ok") & (ref.status == "ok")
+        dc = np.abs(controlled.power / ref.power - 1.0)[ok & (controlled.status == "ok")]
         dp = np.abs(ev.power / ref.power - 1.0)[ok]
         moving = ok & (np.abs(ref.speed) >= 0.01 * np.abs(ref.speed).max())
         dv = np.abs(ev.speed / ref.speed - 1.0)[moving]
@@ -156,6 +160,9 @@ def accuracy(sample: np.ndarray, log) -> dict:
             "reference_timestep_s": fine.timestep, "gaits_compared": int(ok.sum()),
             "power_rel_err_max": float(dp.max()), "power_rel_err_median": float(np.median(dp)),
             "power_share_above_target": float((dp > Simulation().power_rtol).mean()),
+            "step_control_power_rel_err_max": float(dc.max()),
+            "step_control_power_rel_err_median": float(np.median(dc)),
+            "step_control_share_above_target": float((dc > Simulation().power_rtol).mean()),
             "speed_gaits_compared": int(moving.sum()),
             "speed_rel_err_max": float(dv.max()), "speed_rel_err_median": float(np.median(dv))}
     return out
@@ -190,7 +197,7 @@ def markdown(result: dict) -> str:
              "| run | CPU s per gait | orbit search: MuJoCo half cycles per gait | "
              "mean measured cycles | status | ratio to contact |",
              "|---|---|---|---|---|---|"]
-    for name in ("contact", "coulomb", "coulomb_measured_after_search",
+    for name in ("contact", "coulomb", "coulomb_step_control", "coulomb_measured_after_search",
                  "coulomb_search_from_rest", "coulomb_from_rest"):
         r = c[name]
         lo, hi = r["ratio_range"]
@@ -200,8 +207,10 @@ def markdown(result: dict) -> str:
     lines += ["", "coulomb: the search starts on the perfect-tracking model's coarse orbit with "
               "the inverse of its differenced Jacobian, and its last half cycle, the first to "
               "pass the steady "
-              "test, is the measurement (counted in both columns); "
-              "coulomb_measured_after_search: the same search, then a plain run (settle, one "
+              "test, is the measurement (counted in both columns); coulomb_step_control: "
+              "the same, and the gaits whose energy balance misses 5e-4 evaluated again at "
+              "smaller steps (`evaluate(..., step_control=True)`; its half-cycle count includes "
+              "the second evaluations); coulomb_measured_after_search: the same search, then a plain run (settle, one "
               "half cycle) measures from its result; coulomb_search_from_rest: at rest with "
               "H = -I; coulomb_from_rest: no search (measured from rest)."]
     lines += ["", f"Energy balance on coulomb (|dissipated / power - 1|, max): "
@@ -214,7 +223,10 @@ def markdown(result: dict) -> str:
             f"({r['power_rel_err_median']:.1e} median; "
             f"{100 * r['power_share_above_target']:.0f} % above the 5e-4 target), speed "
             f"{r['speed_rel_err_max']:.1e} max ({r['speed_rel_err_median']:.1e} median, "
-            f"{r['speed_gaits_compared']} gaits).")
+            f"{r['speed_gaits_compared']} gaits); with `step_control`: power "
+            f"{r['step_control_power_rel_err_max']:.1e} max "
+            f"({r['step_control_power_rel_err_median']:.1e} median; "
+            f"{100 * r['step_control_share_above_target']:.1f} % above).")
     lines += ["",
               "## Step convergence", "",
               "| mu_t, mu_n | gait (deg, deg, rad/s) | dt ms | power W | speed m/s | status |",

@@ -61,6 +61,7 @@ Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
 KINEMATIC_BATCH = 4096  # the perfect-tracking model's cost per gait falls with the batch
 FIRST_BATCH = 16  # gaits in the opening batch of a call of >= 96 gaits (see evaluate_batches)
+STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a dry gait whose energy balance misses the target
 
 # The step-sampled input power of the stiff closed loop (RK4) is off by about
 # C(omega) (P_peak / P) (dt / 1 ms)^4, relative: u = kp e + kd e' inherits the
@@ -193,6 +194,7 @@ def evaluate(
     nthread: int | None = None,
     batch_size: int | None = None,
     progress: Progress | None = None,
+    step_control: bool = False,
 ) -> Evaluation:
     """Score a batch of gaits by mean input power and forward speed.
 
@@ -214,17 +216,21 @@ def evaluate(
         batch_size: gaits simulated together (bounds memory; default 256, and
             4096 for ``kinematic``, whose per-step cost is mostly Python overhead).
         progress: called with the number of gaits finished after each batch.
+        step_control: MuJoCo's ``coulomb`` ground only: evaluate again, at smaller steps,
+            the gaits whose energy balance misses ``sim.power_rtol``
+            (:func:`controlled_steps`). Off by default.
 
     Returns:
         An :class:`Evaluation` in the order of ``gaits``.
 
     Raises:
-        ParameterError: for malformed gaits or an unknown backend or ground.
+        ParameterError: for malformed gaits, an unknown backend or ground, or
+            ``step_control`` off MuJoCo's ``coulomb`` ground.
     """
     indices, parts = [], []
     for idx, part in evaluate_batches(gaits, robot, backend=backend, ground=ground,
                                       controller=controller, sim=sim, nthread=nthread,
-                                      batch_size=batch_size):
+                                      batch_size=batch_size, step_control=step_control):
         indices.append(idx)
         parts.append(part)
         if progress is not None:
@@ -245,6 +251,7 @@ def evaluate_batches(
     sim: Simulation = Simulation(),
     nthread: int | None = None,
     batch_size: int | None = None,
+    step_control: bool = False,
 ) -> Iterator[tuple[np.ndarray, Evaluation]]:
     """:func:`evaluate` batch by batch: yields (indices into ``gaits``, their Evaluation).
 
@@ -261,6 +268,10 @@ def evaluate_batches(
     G = as_gait_array(gaits)
     check_backend(backend)
     check_ground(ground)
+    if step_control and (backend, ground) != ("mujoco", "coulomb"):
+        raise ParameterError("step_control needs backend 'mujoco' and ground 'coulomb' (its "
+                             f"error estimate is the dry ground's energy balance), got "
+                             f"{backend!r} and {ground!r}")
     if batch_size is None:
         batch_size = KINEMATIC_BATCH if backend == "kinematic" else DEFAULT_BATCH
     if batch_size < 1:
@@ -284,7 +295,44 @@ def evaluate_batches(
                                      controller, sim)
             out = _evaluate_batch(G[idx], y0, max_dt, robot, backend, ground, controller, sim,
                                   nthread, jac)
+            if step_control:
+                out = controlled_steps(G[idx], out, y0, max_dt, jac, robot, controller, sim,
+                                       nthread)
             yield idx, _as_evaluation(G[idx], out, backend, ground)
+
+
+def controlled_steps(G, out: dict, y0, max_dt, jac, robot: Robot, controller: Controller,
+                     sim: Simulation, nthread: int) -> dict:
+    """MuJoCo's ``coulomb`` results with the gaits above ``sim.power_rtol`` evaluated again.
+
+    On the dry ground the mean dissipation read off the contacts is nearly free of the
+    step's error, so the energy balance |power / dissipated - 1| estimates the power's step
+    error (docs/measurement.md). A steady gait above ``sim.power_rtol`` runs again from its
+    start with its step shrunk as dt^4 asks for half the target (at most 4 times smaller a
+    round, never below ``sim.min_timestep``), at most STEP_CONTROL_ROUNDS times.
+
+    Args:
+        G: (B, 3) gaits. out: their :func:`_evaluate_batch` results (updated in place).
+        y0, max_dt, jac: the batch's start (B, 2n+4), largest steps (B,) s and orbit
+            search Jacobians (B, 3, 3) or None, as :func:`_start` gave them.
+
+    Returns:
+        ``out``.
+    """
+    dt, _, _ = analytic_backend.step_plan(G, sim, max_dt)
+    for _ in range(STEP_CONTROL_ROUNDS):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            balance = np.abs(out["power"] / out["dissipated"] - 1.0)
+        rows = np.flatnonzero((balance > sim.power_rtol) & out["steady"] & ~out["unstable"])
+        if not rows.size or sim.power_rtol <= 0:
+            break
+        shrink = np.clip((0.5 * sim.power_rtol / balance[rows]) ** 0.25, 0.25, 1.0)
+        dt[rows] = np.maximum(dt[rows] * shrink, sim.min_timestep)
+        again = _evaluate_batch(G[rows], y0[rows], dt[rows], robot, "mujoco", "coulomb",
+                                controller, sim, nthread, None if jac is None else jac[rows])
+        for key, value in again.items():
+            out[key][rows] = value
+    return out
 
 
 def batch_plan(G: np.ndarray, backend: str, batch_size: int) -> list[np.ndarray]:
