@@ -61,7 +61,7 @@ Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
 KINEMATIC_BATCH = 4096  # the perfect-tracking model's cost per gait falls with the batch
 FIRST_BATCH = 16  # gaits in the opening batch of a call of >= 96 gaits (see evaluate_batches)
-STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a dry gait whose energy balance misses the target
+STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a dry gait off the power target
 
 # The step-sampled input power of the stiff closed loop (RK4) is off by about
 # C(omega) (P_peak / P) (dt / 1 ms)^4, relative: u = kp e + kd e' inherits the
@@ -315,6 +315,7 @@ def controlled_steps(G, out: dict, y0, max_dt, jac, robot: Robot, controller: Co
         G: (B, 3) gaits. out: their :func:`_evaluate_batch` results (updated in place).
         y0, max_dt, jac: the batch's start (B, 2n+4), largest steps (B,) s and orbit
             search Jacobians (B, 3, 3) or None, as :func:`_start` gave them.
+        robot, controller, sim, nthread: as for :func:`evaluate`.
 
     Returns:
         ``out``.
@@ -323,7 +324,8 @@ def controlled_steps(G, out: dict, y0, max_dt, jac, robot: Robot, controller: Co
     for _ in range(STEP_CONTROL_ROUNDS):
         with np.errstate(divide="ignore", invalid="ignore"):
             balance = np.abs(out["power"] / out["dissipated"] - 1.0)
-        rows = np.flatnonzero((balance > sim.power_rtol) & out["steady"] & ~out["unstable"])
+        rows = np.flatnonzero((balance > sim.power_rtol) & out["steady"] & ~out["unstable"]
+                              & (dt > sim.min_timestep))
         if not rows.size or sim.power_rtol <= 0:
             break
         shrink = np.clip((0.5 * sim.power_rtol / balance[rows]) ** 0.25, 0.25, 1.0)
