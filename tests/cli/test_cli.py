@@ -61,6 +61,8 @@ def test_evaluate_human_readable_mujoco_half_window(capsys):
         (["--alpha", "30", "--beta", "60", "--omega", "2", "--ct", "0"], "c_t must be > 0"),
         (["--alpha", "30", "--beta", "60", "--omega", "2", "--half-length", "-1"],
          "half_length must be > 0"),
+        (["--alpha", "30", "--beta", "60", "--omega", "2", "--step-control"],
+         "step_control needs backend 'mujoco' and ground 'coulomb'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, message, capsys):
@@ -250,3 +252,15 @@ def test_render_checks_every_output_path_before_simulating(tmp_path, capsys):
     assert main(["render", "--alpha", "30", "--beta", "60", "--omega", "2",
                  "--out", str(tmp_path / "x.gif"), "--strip", str(tmp_path / "no" / "s.png")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_step_control_on_the_dry_ground_meets_the_power_target(capsys):
+    """--step-control: a gait 2.2e-3 off at the default step ends within the target."""
+    args = ["evaluate", "--alpha", "21", "--beta", "168", "--omega", "5", "--ground", "coulomb",
+            "--json", "--threads", "1"]
+    assert main(args) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert main(args + ["--step-control"]) == 0
+    controlled = json.loads(capsys.readouterr().out)
+    assert abs(plain["power_W"] / plain["dissipated_W"] - 1) > 1e-3
+    assert abs(controlled["power_W"] / controlled["dissipated_W"] - 1) <= 5e-4
