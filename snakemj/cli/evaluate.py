@@ -66,10 +66,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="ground model: contact or viscous (the viscous law; they differ for "
                         "the mujoco backend only) or coulomb (dry friction, every backend)")
     p.add_argument("--json", action="store_true", help="one gait: print one JSON object")
-    p.add_argument("--step-control", action="store_true",
+    p.add_argument("--step-control", action=argparse.BooleanOptionalAction, default=None,
                    help="mujoco backend, coulomb ground: evaluate again, at smaller steps, the "
                         "gaits whose energy balance (power / dissipated - 1, their step error) "
-                        "misses the 5e-4 power target")
+                        "misses the 5e-4 power target (default: on there; --no-step-control "
+                        "keeps every gait at its planned step)")
     add_threads_option(p)
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help=f"send the batches to a Dask scheduler (or set {SCHEDULER_ENV}); "
@@ -126,12 +127,11 @@ def _evaluate(gaits, args: argparse.Namespace, robot: Robot, controller: Control
     options = dict(backend=args.backend, ground=args.ground, controller=controller)
     address = scheduler_address(args.scheduler)
     if address is not None:
-        if args.step_control:
-            raise ParameterError("--step-control runs on this machine only, not with --scheduler")
         require_extra("distributed", "dask", "--scheduler")
         from snakemj.engine.distributed import evaluate_distributed
 
-        return evaluate_distributed(gaits, robot, scheduler=address, progress=progress, **options)
+        return evaluate_distributed(gaits, robot, scheduler=address, progress=progress,
+                                    step_control=args.step_control, **options)
     return evaluate(gaits, robot, nthread=args.threads, progress=progress,
                     step_control=args.step_control, **options)
 

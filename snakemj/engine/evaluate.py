@@ -52,7 +52,7 @@ BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 RESULTS_REVISION = 7
 # Likewise for MuJoCo's coulomb ground alone, whose keys alone carry it (every other
 # stored result keeps its key).
-COULOMB_REVISION = 3
+COULOMB_REVISION = 4
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "mirror_error", "cycles",
@@ -194,7 +194,7 @@ def evaluate(
     nthread: int | None = None,
     batch_size: int | None = None,
     progress: Progress | None = None,
-    step_control: bool = False,
+    step_control: bool | None = None,
 ) -> Evaluation:
     """Score a batch of gaits by mean input power and forward speed.
 
@@ -218,7 +218,8 @@ def evaluate(
         progress: called with the number of gaits finished after each batch.
         step_control: MuJoCo's ``coulomb`` ground only: evaluate again, at smaller steps,
             the gaits whose energy balance misses ``sim.power_rtol``
-            (:func:`controlled_steps`). Off by default.
+            (:func:`controlled_steps`). None (the default): on for MuJoCo's ``coulomb``
+            ground, off elsewhere; False keeps every gait at its planned step.
 
     Returns:
         An :class:`Evaluation` in the order of ``gaits``.
@@ -251,7 +252,7 @@ def evaluate_batches(
     sim: Simulation = Simulation(),
     nthread: int | None = None,
     batch_size: int | None = None,
-    step_control: bool = False,
+    step_control: bool | None = None,
 ) -> Iterator[tuple[np.ndarray, Evaluation]]:
     """:func:`evaluate` batch by batch: yields (indices into ``gaits``, their Evaluation).
 
@@ -268,7 +269,10 @@ def evaluate_batches(
     G = as_gait_array(gaits)
     check_backend(backend)
     check_ground(ground)
-    if step_control and (backend, ground) != ("mujoco", "coulomb"):
+    dry_mujoco = (backend, ground) == ("mujoco", "coulomb")
+    if step_control is None:
+        step_control = dry_mujoco
+    if step_control and not dry_mujoco:
         raise ParameterError("step_control needs backend 'mujoco' and ground 'coulomb' (its "
                              f"error estimate is the dry ground's energy balance), got "
                              f"{backend!r} and {ground!r}")

@@ -255,12 +255,15 @@ def test_render_checks_every_output_path_before_simulating(tmp_path, capsys):
 
 
 def test_step_control_on_the_dry_ground_meets_the_power_target(capsys):
-    """--step-control: a gait 2.2e-3 off at the default step ends within the target."""
+    """The dry ground's step control is on by default: a gait 2.2e-3 off at its planned step
+    (--no-step-control) ends within the 5e-4 target, as with --step-control."""
     args = ["evaluate", "--alpha", "21", "--beta", "168", "--omega", "5", "--ground", "coulomb",
             "--json", "--threads", "1"]
-    assert main(args) == 0
-    plain = json.loads(capsys.readouterr().out)
-    assert main(args + ["--step-control"]) == 0
-    controlled = json.loads(capsys.readouterr().out)
+    records = []
+    for flag in (["--no-step-control"], [], ["--step-control"]):
+        assert main(args + flag) == 0
+        records.append(json.loads(capsys.readouterr().out))
+    plain, default, controlled = records
     assert abs(plain["power_W"] / plain["dissipated_W"] - 1) > 1e-3
     assert abs(controlled["power_W"] / controlled["dissipated_W"] - 1) <= 5e-4
+    assert default["power_W"] == controlled["power_W"]

@@ -342,21 +342,24 @@ def test_the_energy_balance_measures_the_power_s_step_error(friction):
 
 
 def test_step_control_brings_a_gait_within_the_target_and_leaves_the_others():
-    """evaluate(step_control=True) runs a gait off the power target again at smaller steps.
+    """The dry ground's step control runs a gait off the power target again at smaller steps.
 
-    21 deg, 168 deg, 5 rad/s is 2.2e-3 off a quarter of the step at the default one; with the
-    control it is within the 5e-4 target (up to the estimate's few per cent); 30 deg, 60 deg,
-    2 rad/s, within the target already, keeps its result bit for bit.
+    21 deg, 168 deg, 5 rad/s is 2.2e-3 off a quarter of the step at the planned one; with the
+    control (the default on MuJoCo's coulomb ground) it is within the 5e-4 target (up to the
+    estimate's few per cent); 30 deg, 60 deg, 2 rad/s, within the target already, keeps its
+    result bit for bit.
     """
     G = gait_array((21, 168, 5.0), (30, 60, 2.0))
     sim = Simulation()
-    plain = evaluate(G, Robot(), ground="coulomb", nthread=1)
-    controlled = evaluate(G, Robot(), ground="coulomb", nthread=1, step_control=True)
-    fine = evaluate(G, Robot(), ground="coulomb", nthread=1,
+    plain = evaluate(G, Robot(), ground="coulomb", nthread=1, step_control=False)
+    controlled = evaluate(G, Robot(), ground="coulomb", nthread=1)
+    fine = evaluate(G, Robot(), ground="coulomb", nthread=1, step_control=False,
                     sim=Simulation(timestep=sim.timestep / 4))
     error = np.abs(plain.power / fine.power - 1.0)
     assert error[0] > 4 * sim.power_rtol and error[1] < sim.power_rtol, error
     assert abs(controlled.power[0] / fine.power[0] - 1.0) < 1.1 * sim.power_rtol
     assert controlled.power[1] == plain.power[1] and controlled.speed[1] == plain.speed[1]
+    explicit = evaluate(G, Robot(), ground="coulomb", nthread=1, step_control=True)
+    np.testing.assert_array_equal(explicit.power, controlled.power)
     with pytest.raises(ParameterError, match="step_control"):
         evaluate(G, Robot(), ground="contact", step_control=True)
