@@ -3,16 +3,17 @@
 1. **Cost against ``contact``**: one seeded sample of the report's 9000-point grid,
    evaluated on one thread on the ``contact`` ground (its warm start from the viscous
    orbit, its per-gait step from the power error model at ``power_rtol`` 5e-4) and on the
-   ``coulomb`` ground (the orbit search of :mod:`snakemj.engine.dry_orbit` from the
-   perfect-tracking model's coarse orbit, its last half cycle the measurement, and, for
-   comparison, the same search measured by a plain run after it, the search from rest and
-   a plain run from rest), in that order within each repeat. Cost is the process's
+   ``coulomb`` ground (the default: the orbit search of :mod:`snakemj.engine.dry_orbit`
+   from the perfect-tracking model's coarse orbit, its last half cycle the measurement,
+   and the step control; and, for comparison and each at the planned step, the same
+   search, the search measured by a plain run after it, the search from rest and a plain
+   run from rest), in that order within each repeat. Cost is the process's
    CPU time (one thread: the wall time also counts what the host's other jobs take); the
    median ratio is the cost of a grid gait on coulomb as a multiple of one on contact.
-2. **The same power accuracy**: the sample on coulomb at the default step (1.75 ms at
+2. **The same power accuracy**: the sample on coulomb at its planned step (1.75 ms at
    most) against the same gaits at a quarter of it, for both friction cases: the power and
-   speed errors of the default settings and the share of gaits above the contact ground's
-   5e-4 target, and the power errors with ``step_control``.
+   speed errors and the share of gaits above the contact ground's 5e-4 target, and the
+   power errors with the step control (the default).
 3. **Step convergence**: power and speed of a few gaits (alpha 30 deg, beta 60 deg at
    omega 0.5 and 2 rad/s, and two more across the bounds) for both friction pairs
    (mu_t, mu_n) = (0.1, 1.0) and the default (0.11, 0.20), at steps from 1.75 ms down to
@@ -106,20 +107,20 @@ def _summary(wall: float, cpu: float, ev: Evaluation, maps: list[int]) -> dict:
 
 def cost(sample: np.ndarray, repeats: int, log) -> dict:
     """CPU and wall s of the sample on contact and coulomb (three starts), interleaved."""
-    runs = {"contact": ("contact", Simulation(), (False, False)),
-            "coulomb": ("coulomb", Simulation(), (False, False)),
-            "coulomb_step_control": ("coulomb", Simulation(), (False, False)),
-            "coulomb_measured_after_search": ("coulomb", Simulation(), (False, True)),
-            "coulomb_search_from_rest": ("coulomb", Simulation(), (True, False)),
-            "coulomb_from_rest": ("coulomb", Simulation(warm_start=False), (False, False))}
+    runs = {"contact": ("contact", Simulation(), (False, False), False),
+            "coulomb": ("coulomb", Simulation(), (False, False), True),
+            "coulomb_planned_step": ("coulomb", Simulation(), (False, False), False),
+            "coulomb_measured_after_search": ("coulomb", Simulation(), (False, True), False),
+            "coulomb_search_from_rest": ("coulomb", Simulation(), (True, False), False),
+            "coulomb_from_rest": ("coulomb", Simulation(warm_start=False), (False, False),
+                                  False)}
     cpus: dict[str, list[float]] = {k: [] for k in runs}
     last: dict[str, dict] = {}
     for r in range(repeats):
-        for name, (ground, sim, rest) in runs.items():
+        for name, (ground, sim, rest, control) in runs.items():
             with counted_search(*rest) as maps:
                 c0 = time.process_time()
-                wall, ev = timed(sample, Robot(), ground, sim,
-                                 step_control=name == "coulomb_step_control")
+                wall, ev = timed(sample, Robot(), ground, sim, step_control=control)
                 cpu = time.process_time() - c0
             cpus[name].append(cpu)
             last[name] = {"ev": ev, "wall": wall, "maps": list(maps)}
@@ -131,7 +132,7 @@ def cost(sample: np.ndarray, repeats: int, log) -> dict:
         ratios = [a / b for a, b in zip(cpus[name], cpus["contact"])]
         out[name]["ratio_to_contact"] = float(np.median(ratios))
         out[name]["ratio_range"] = [float(min(ratios)), float(max(ratios))]
-    dry = last["coulomb"]["ev"]
+    dry = last["coulomb_planned_step"]["ev"]
     out["energy_balance_max_rel"] = float(np.nanmax(np.abs(dry.dissipated / dry.power - 1.0)))
     return out
 
@@ -197,25 +198,26 @@ def markdown(result: dict) -> str:
              "| run | CPU s per gait | orbit search: MuJoCo half cycles per gait | "
              "mean measured cycles | status | ratio to contact |",
              "|---|---|---|---|---|---|"]
-    for name in ("contact", "coulomb", "coulomb_step_control", "coulomb_measured_after_search",
+    for name in ("contact", "coulomb", "coulomb_planned_step", "coulomb_measured_after_search",
                  "coulomb_search_from_rest", "coulomb_from_rest"):
         r = c[name]
         lo, hi = r["ratio_range"]
         lines.append(f"| {name} | {r['per_gait_s']:.2f} | {r['search_half_cycles']:.2f} | "
                      f"{r['mean_cycles']:.2f} | {r['status']} | "
                      f"{r['ratio_to_contact']:.2f} [{lo:.2f}, {hi:.2f}] |")
-    lines += ["", "coulomb: the search starts on the perfect-tracking model's coarse orbit with "
-              "the inverse of its differenced Jacobian, and its last half cycle, the first to "
-              "pass the steady "
-              "test, is the measurement (counted in both columns); coulomb_step_control: "
-              "the same, and the gaits whose energy balance misses 5e-4 evaluated again at "
-              "smaller steps (`evaluate(..., step_control=True)`; its half-cycle count includes "
-              "the second evaluations); coulomb_measured_after_search: the same search, then a plain run (settle, one "
+    lines += ["", "coulomb (the default settings): the search starts on the perfect-tracking "
+              "model's coarse orbit with the inverse of its differenced Jacobian, its last half "
+              "cycle, the first to pass the steady test, is the measurement (counted in both "
+              "columns), and the gaits whose energy balance misses 5e-4 are evaluated again at "
+              "smaller steps (step control; its half-cycle count includes the second "
+              "evaluations). The other coulomb rows keep every gait at its planned step "
+              "(`step_control=False`): coulomb_planned_step: the same search; "
+              "coulomb_measured_after_search: the same search, then a plain run (settle, one "
               "half cycle) measures from its result; coulomb_search_from_rest: at rest with "
               "H = -I; coulomb_from_rest: no search (measured from rest)."]
-    lines += ["", f"Energy balance on coulomb (|dissipated / power - 1|, max): "
+    lines += ["", f"Energy balance on coulomb_planned_step (|dissipated / power - 1|, max): "
                   f"{c['energy_balance_max_rel']:.1e}.", "",
-              "Default step against a quarter of it (power: every gait steady at both; speed: "
+              "Planned step against a quarter of it (power: every gait steady at both; speed: "
               "those faster than 1 % of the fastest):", ""]
     for friction, r in a.items():
         lines.append(
@@ -223,7 +225,7 @@ def markdown(result: dict) -> str:
             f"({r['power_rel_err_median']:.1e} median; "
             f"{100 * r['power_share_above_target']:.0f} % above the 5e-4 target), speed "
             f"{r['speed_rel_err_max']:.1e} max ({r['speed_rel_err_median']:.1e} median, "
-            f"{r['speed_gaits_compared']} gaits); with `step_control`: power "
+            f"{r['speed_gaits_compared']} gaits); with step control (the default): power "
             f"{r['step_control_power_rel_err_max']:.1e} max "
             f"({r['step_control_power_rel_err_median']:.1e} median; "
             f"{100 * r['step_control_share_above_target']:.1f} % above).")

@@ -169,8 +169,9 @@ def initial_mujoco_state(
 
     qpos = (link-0 centre x, y, theta_0, phi), qvel likewise; the activations of
     the kp and kd actuators hold the references phi_r(0) and phi_r'(0). On the
-    ``coulomb`` ground the root's vertical slide starts at the rest penetration, at rest,
-    so the chain is on the floor carrying its weight from the first step (no drop, no bounce).
+    ``coulomb`` ground the root's vertical slide starts at the rest penetration and the
+    links' own vertical slides at zero, all at rest, so the chain is on the floor carrying
+    its weight from the first step (no drop, no bounce).
     """
     n = robot.n_links
     ch = chain_matrices(robot)
@@ -186,16 +187,19 @@ def initial_mujoco_state(
     data = mujoco.MjData(model)
     states = np.empty((len(gaits), mujoco.mj_stateSize(model, STATE_SPEC)))
     lay = Layout(model, n)
-    resting = lay.contact_found.size > 0  # coulomb: a vertical slide after root_y
+    resting = lay.contact_found.size > 0  # coulomb: vertical slides, at rest from qpos0
     z_rest = dry_ground.rest_height(model) if resting else 0.0
+    planar = ["root_x", "root_y", "root_yaw"] + [f"joint{j}" for j in range(n - 1)]
+    planar_q = np.array([model.jnt_qposadr[model.joint(j).id] for j in planar])
+    planar_v = np.array([model.jnt_dofadr[model.joint(j).id] for j in planar])
     for b in range(len(gaits)):
         mujoco.mj_resetData(model, data)
         qpos = np.concatenate([[x0[b], y0_[b], theta[b, 0]], -(theta[b] @ ch.D.T)])
         qvel = np.concatenate([[xd0[b], yd0[b], theta_dot[b, 0]], -(theta_dot[b] @ ch.D.T)])
+        data.qpos[planar_q] = qpos
+        data.qvel[planar_v] = qvel
         if resting:
-            qpos, qvel = np.insert(qpos, 2, z_rest), np.insert(qvel, 2, 0.0)
-        data.qpos[:] = qpos
-        data.qvel[:] = qvel
+            data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = z_rest
         data.act[lay.kp_act] = phi_r[b]
         data.act[lay.kd_act] = phi_r_dot[b]
         mujoco.mj_getState(model, data, states[b], STATE_SPEC)

@@ -3,7 +3,8 @@
 Each link rests on the floor under gravity through one contact below its centre
 (the tilted collision capsule of :func:`snakemj.model.mjcf.contact_geom`; MuJoCo takes
 that capsule's axis projected on the plane, the link axis, as the first contact
-tangent). A vertical slide on the root lets the chain settle; it cannot tilt or roll.
+tangent). A vertical slide on every link lets each settle and carry its own weight; the
+chain cannot tilt or roll.
 The pair's ``friction`` is (mu_t, mu_n, mu_r) along the link, across it and about the
 normal (condim 4 when sliding, 3 when rolling), and MuJoCo's elliptic cone
 ``sum (f_k / mu_k)^2 <= N^2`` with the maximum-dissipation direction gives, for a link
@@ -25,20 +26,22 @@ the anisotropic Coulomb law. Hard friction needs three settings, each measured:
   mode of ``vertical_frequency`` whatever d is. ``impratio`` then brings the friction
   rows' regulariser down to ``friction_regulariser``, so that a contact that does not
   slip creeps at about mu m g R_f / b (1e-5 m/s).
-* **One regulariser for every contact.** The chain has one vertical degree of freedom,
-  so how its weight is shared among the n contacts is decided by their regularisers
-  alone (R = (1 - d) / d times MuJoCo's inverse weight of the link, which differs along
-  the chain); each pair gets the d that gives every contact the same R, and the same
-  reference stiffness K d: at rest every link carries exactly m g. In motion the push
-  above shifts weight towards the faster-slipping links: the spread is about
-  mu b dv / (g R m), ~1 % for mu = 1 (measured), and the mean is exact.
+* **Each link its own height.** The planar n-link model takes each link's normal force
+  as its weight. A chain rigid in height would have one vertical degree of freedom, and
+  how its weight is shared among the n contacts would be decided by their regularisers
+  alone; in motion the push above then shifts weight towards the faster-slipping links
+  (0.96-1.08 m g at alpha 60 deg, beta 30 deg, omega 5 rad/s, which cost 1.2 % of speed
+  and 1.8 % of power against the analytic model, measured). So every link has its own
+  vertical slide: the push lifts it a little, but its mean normal force over a period is
+  m g exactly. The pairs still share one regulariser R and one reference stiffness K d
+  (R = (1 - d) / d times MuJoCo's inverse weight of the link, which differs along the
+  chain, so each pair gets its own d): every contact is the same spring-damper.
 * **The friction damping b** (``solreffriction``): the friction force opposes
-  v + a / b, the slip a time 1 / b ahead, so a small b biases the direction (the speed
-  came out 0.4 % low at b = 300 /s, 0.07 % at 1143 /s on a mu = 0.1 / 1.0 gait against
-  the exact law), while the push above grows with b (the power came out 0.08 % high at
-  300 /s and 0.14 % at 1143 /s). A stuck contact relaxes at the rate b, which the
-  explicit integrator resolves for b dt < 2.8 (RK4); ``friction_damping`` = 1000 /s is
-  stable up to 2.8 ms.
+  v + a / b, the slip a time 1 / b ahead, so a small b biases the direction and lowers
+  the speed, by about 1.4 % at b = 1400 /s on the fastest large-amplitude gaits (the
+  loss shrinks as 1 / b, measured). A stuck contact relaxes at the rate b, which the
+  explicit integrator resolves for b dt < 2.8 (RK4): ``friction_damping`` = 1400 /s is
+  stable up to 2.0 ms, above the ground's largest step (1.75 ms).
 
 Why not MuJoCo's noslip solver (hard friction after the main solve, normal forces
 untouched): it removes the push, but its per-contact QCQP stops after 20 Newton
@@ -65,7 +68,7 @@ class DryContact:
 
     impedance: float = 1.2e-4  # solimp d of the link with the smallest inverse weight (>= 1e-4)
     vertical_frequency: float = 100.0  # rad/s, critically damped; rest penetration g / w^2 = 1 mm
-    friction_damping: float = 1.0e3  # 1/s, b of the friction rows (solreffriction)
+    friction_damping: float = 1.4e3  # 1/s, b of the friction rows (solreffriction)
     friction_regulariser: float = 1.0e-3  # 1/kg, R of the friction rows (sets impratio)
 
     def __post_init__(self) -> None:

@@ -3,8 +3,8 @@
 The fixed part of the scene is ``snakemj/model/xml/snake_base.xml`` (package data); :func:`build_mjcf`
 adds, in a loop, the links (capsules with an explicit inertia J = m l^2/3), a
 planar root (slide x, slide y, hinge z on link 0; on the ``coulomb`` ground also a
-vertical slide), hinge joints at the link ends, the joint actuators, one of three
-ground models, and sensors.
+vertical slide, and one on every other link), hinge joints at the link ends, the joint
+actuators, one of three ground models, and sensors.
 
 Joint actuators (two per joint, both ``dyntype="integrator"``):
 
@@ -235,6 +235,9 @@ def _add_links(root, robot: Robot, ground: str, law: ContactLaw) -> None:
             body.add("joint", name="root_yaw", type="hinge", axis=[0, 0, 1])
         else:
             body.add("joint", name=f"joint{i - 1}", pos=[-l, 0, 0])
+            if ground == "coulomb":
+                # Each link its own height, so that each carries its own weight.
+                body.add("joint", name=f"link{i}_z", type="slide", axis=[0, 0, 1])
         # Explicit inertia: MuJoCo's own capsule inertia would be 0.357, not m l^2/3.
         body.add(
             "inertial",

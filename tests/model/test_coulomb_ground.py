@@ -101,7 +101,7 @@ def test_committed_models_equal_the_builder_output(friction):
 
 
 def test_every_link_carries_its_weight_at_rest():
-    """One regulariser for all contacts: the chain's weight is shared exactly."""
+    """Each link on its own vertical slide, one regulariser for all: each carries m g."""
     robot = Robot(n_links=5, mass=2.0)
     model = _model(robot)
     data = mujoco.MjData(model)
@@ -109,14 +109,18 @@ def test_every_link_carries_its_weight_at_rest():
     mujoco.mj_forward(model, data)
     N, _, _ = _contact_forces(model, data)
     np.testing.assert_allclose(N, robot.mass * GRAVITY, rtol=1e-9)
-    assert abs(data.qacc[model.jnt_dofadr[model.joint("root_z").id]]) < 1e-9
+    assert np.abs(data.qacc[[model.jnt_dofadr[j] for j in range(model.njnt)
+                             if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE
+                             and model.jnt_axis[j][2] == 1.0]]).max() < 1e-9
     assert dry.rest_height(model) == pytest.approx(-dry.DryContact().rest_depth(), rel=1e-9)
 
 
-def test_in_motion_the_weight_is_shared_within_two_percent():
-    """Slipping shifts weight towards the faster links (MuJoCo's cone); measured spread 1.1 %.
+def test_in_motion_each_link_carries_its_own_weight():
+    """Each link has its own height, so slipping cannot shift weight between the links.
 
-    The sum stays n m g (the chain does not move vertically), and no contact is ever lost.
+    MuJoCo's cone pushes a slipping link up a little; on its own slide that moves the link,
+    not the load: each link's normal force stays within 5.1e-5 of m g (measured; 1.7 % on
+    a chain with one vertical slide), and no contact is ever lost.
     """
     robot = SMALL
     loads, found = [], []
@@ -128,15 +132,15 @@ def test_in_motion_the_weight_is_shared_within_two_percent():
     _walk(robot, (30, 60, 2.0), 1200, sample)
     N = np.array(loads[200:]) / (robot.mass * GRAVITY)
     assert min(found) == max(found) == robot.n_links
-    np.testing.assert_allclose(N.sum(axis=1), robot.n_links, rtol=1e-4)
-    assert np.abs(N - 1.0).max() < 0.02
+    assert np.abs(N - 1.0).max() < 1e-3
 
 
 def test_first_tangent_lies_along_the_link():
     model = _model(Robot(n_links=4))
     data = mujoco.MjData(model)
     data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = dry.rest_height(model)
-    data.qpos[-3:] = [0.7, -0.4, 1.1]  # a bent chain
+    for j, angle in enumerate([0.7, -0.4, 1.1]):  # a bent chain
+        data.qpos[model.jnt_qposadr[model.joint(f"joint{j}").id]] = angle
     mujoco.mj_forward(model, data)
     assert data.ncon == 4
     for c in data.contact[:data.ncon]:
@@ -147,10 +151,10 @@ def test_first_tangent_lies_along_the_link():
 
 
 def test_a_slipping_contact_obeys_the_elliptic_coulomb_law():
-    """|f / mu| = N on the cone (to rounding), along -mu^2 u / |mu u| within 2 % of mu N.
+    """|f / mu| = N on the cone (to rounding), along -mu^2 u / |mu u| within 1 % of mu N.
 
-    The direction is that of the slip a time 1 / b ahead (b the friction damping), and the
-    weight shift above: measured 0.9 % at most on this gait (median 0.1 %).
+    The direction is that of the slip a time 1 / b ahead (b the friction damping): measured
+    0.52 % at most on this gait (median 0.06 %).
     """
     robot = SMALL
     mu = np.array([robot.mu_t, robot.mu_n, robot.mu_r])
@@ -171,7 +175,7 @@ def test_a_slipping_contact_obeys_the_elliptic_coulomb_law():
     _walk(robot, (30, 60, 2.0), 1000, sample)
     assert slipping > 1000
     assert worst_cone < 1e-9
-    assert worst_law < 0.02
+    assert worst_law < 0.01
 
 
 def test_isotropic_friction_hardly_propels():
@@ -323,15 +327,15 @@ def test_an_older_mujoco_is_a_one_line_error():
 def test_the_energy_balance_measures_the_power_s_step_error(friction):
     """The mean dissipation read off the contacts is nearly free of the step's error.
 
-    At the default step the sampled input power of fast, large-beta gaits is off by 1e-3 to
+    At the planned step the sampled input power of fast, large-beta gaits is off by 1e-3 to
     8e-3 against a quarter of the step; the dissipation (friction force times slip, summed
     over the contacts) matches the quarter step's power within 2e-5 there, so the energy
     balance power / dissipated - 1 is the power's step error, sign included.
     """
     G = gait_array((21, 168, 5.0), (78, 126, 5.0), (30, 60, 2.0))
     robot = Robot(friction=friction)
-    coarse = evaluate(G, robot, ground="coulomb", nthread=1)
-    fine = evaluate(G, robot, ground="coulomb", nthread=1,
+    coarse = evaluate(G, robot, ground="coulomb", nthread=1, step_control=False)
+    fine = evaluate(G, robot, ground="coulomb", nthread=1, step_control=False,
                     sim=Simulation(timestep=Simulation().timestep / 4))
     assert (coarse.status == "ok").all() and (fine.status == "ok").all()
     step_error = coarse.power / fine.power - 1.0

@@ -3,7 +3,7 @@
      'bent' (a bent pose held by the PD loop); `snakemj view` drives a gait live. -->
 <mujoco model="snake6_coulomb_rolling">
   <compiler autolimits="true" angle="radian"/>
-  <option timestep="0.002" impratio="2690204.2022791943" gravity="0 0 -9.8100000000000005" integrator="RK4" cone="elliptic" jacobian="dense">
+  <option timestep="0.002" impratio="5004741.2393162316" gravity="0 0 -9.8100000000000005" integrator="RK4" cone="elliptic" jacobian="dense">
     <flag energy="disable"/>
   </option>
   <size memory="4M"/>
@@ -45,30 +45,35 @@
       <geom name="link0_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
       <body name="link1" childclass="snake" pos="2 0 0">
         <joint name="joint0" pos="-1 0 0"/>
+        <joint name="link1_z" type="slide" axis="0 0 1"/>
         <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
         <geom name="link1_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
         <site name="link1_centre" pos="0 0 0"/>
         <geom name="link1_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
         <body name="link2" childclass="snake" pos="2 0 0">
           <joint name="joint1" pos="-1 0 0"/>
+          <joint name="link2_z" type="slide" axis="0 0 1"/>
           <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
           <geom name="link2_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
           <site name="link2_centre" pos="0 0 0"/>
           <geom name="link2_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
           <body name="link3" childclass="snake" pos="2 0 0">
             <joint name="joint2" pos="-1 0 0"/>
+            <joint name="link3_z" type="slide" axis="0 0 1"/>
             <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
             <geom name="link3_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
             <site name="link3_centre" pos="0 0 0"/>
             <geom name="link3_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
             <body name="link4" childclass="snake" pos="2 0 0">
               <joint name="joint3" pos="-1 0 0"/>
+              <joint name="link4_z" type="slide" axis="0 0 1"/>
               <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
               <geom name="link4_visual" size="0.050000000000000003" material="link" fromto="-1 0 0 1 0 0"/>
               <site name="link4_centre" pos="0 0 0"/>
               <geom name="link4_contact" class="contact" size="0.050000000000000003" fromto="0 0 0 0.050000000000000003 0 0.050000000000000003"/>
               <body name="link5" childclass="snake" pos="2 0 0">
                 <joint name="joint4" pos="-1 0 0"/>
+                <joint name="link5_z" type="slide" axis="0 0 1"/>
                 <inertial pos="0 0 0" mass="1" diaginertia="0.00033333333333333332 0.33333333333333331 0.33333333333333331"/>
                 <geom name="link5_visual" size="0.050000000000000003" material="head" fromto="-1 0 0 1 0 0"/>
                 <site name="link5_centre" pos="0 0 0"/>
@@ -83,12 +88,12 @@
     <camera name="top" class="/" pos="0 0 24" mode="trackcom"/>
   </worldbody>
   <contact>
-    <pair name="ground0" class="/" geom1="floor" geom2="link0_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-3997.2692209972865 -79.945384419945725" solreffriction="-1.0000000000000001e-09 -0.14858608939837059" solimp="0.0001485860893983706 0.0001485860893983706 0.001 0.5 2" margin="0"/>
-    <pair name="ground1" class="/" geom1="floor" geom2="link1_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-3279.5146893421261 -65.590293786842508" solreffriction="-1.0000000000000001e-09 -0.12190579014647497" solimp="0.00012190579014647498 0.00012190579014647498 0.001 0.5 2" margin="0"/>
-    <pair name="ground2" class="/" geom1="floor" geom2="link2_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-3228.2450427350336 -64.564900854700667" solreffriction="-1.0000000000000001e-09 -0.12000000000000001" solimp="0.00012 0.00012 0.001 0.5 2" margin="0"/>
-    <pair name="ground3" class="/" geom1="floor" geom2="link3_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-3228.2450427350423 -64.564900854700838" solreffriction="-1.0000000000000001e-09 -0.12000000000000033" solimp="0.00012000000000000033 0.00012000000000000033 0.001 0.5 2" margin="0"/>
-    <pair name="ground4" class="/" geom1="floor" geom2="link4_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-3279.5146893421484 -65.590293786842949" solreffriction="-1.0000000000000001e-09 -0.1219057901464758" solimp="0.0001219057901464758 0.0001219057901464758 0.001 0.5 2" margin="0"/>
-    <pair name="ground5" class="/" geom1="floor" geom2="link5_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-3997.2692209972997 -79.945384419945981" solreffriction="-1.0000000000000001e-09 -0.14858608939837109" solimp="0.00014858608939837109 0.00014858608939837109 0.001 0.5 2" margin="0"/>
+    <pair name="ground0" class="/" geom1="floor" geom2="link0_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6774.7238334317026 -135.49447666863406" solreffriction="-1.0000000000000001e-09 -0.18951256245368264" solimp="0.00013536611603834475 0.00013536611603834475 0.001 0.5 2" margin="0"/>
+    <pair name="ground1" class="/" geom1="floor" geom2="link1_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6056.9591789794904 -121.13918357958983" solreffriction="-1.0000000000000001e-09 -0.16943419140146845" solimp="0.00012102442242962032 0.00012102442242962032 0.001 0.5 2" margin="0"/>
+    <pair name="ground2" class="/" geom1="floor" geom2="link2_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6005.6894871794757 -120.11378974358952" solreffriction="-1.0000000000000001e-09 -0.16799999999999995" solimp="0.00011999999999999998 0.00011999999999999998 0.001 0.5 2" margin="0"/>
+    <pair name="ground3" class="/" geom1="floor" geom2="link3_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6005.6894871794866 -120.11378974358973" solreffriction="-1.0000000000000001e-09 -0.16800000000000026" solimp="0.00012000000000000018 0.00012000000000000018 0.001 0.5 2" margin="0"/>
+    <pair name="ground4" class="/" geom1="floor" geom2="link4_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6056.9591789795131 -121.13918357959027" solreffriction="-1.0000000000000001e-09 -0.16943419140146906" solimp="0.00012102442242962077 0.00012102442242962077 0.001 0.5 2" margin="0"/>
+    <pair name="ground5" class="/" geom1="floor" geom2="link5_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6774.7238334317162 -135.49447666863432" solreffriction="-1.0000000000000001e-09 -0.18951256245368303" solimp="0.00013536611603834502 0.00013536611603834502 0.001 0.5 2" margin="0"/>
   </contact>
   <actuator>
     <general name="kp0" class="snake" joint="joint0" dyntype="integrator" biastype="affine" gainprm="100000" biasprm="0 -100000 0"/>
@@ -147,6 +152,6 @@
     <gyro name="link5_rate" site="link5_centre"/>
   </sensor>
   <keyframe>
-    <key name="bent" qpos="0 0 -0.0009810000000000001 0 0.29389262614623657 0.47552825814757682 6.123233995736766e-17 -0.47552825814757677 -0.29389262614623668" act="0.29389262614623657 0 0.47552825814757682 0 6.123233995736766e-17 0 -0.47552825814757677 0 -0.29389262614623668 0"/>
+    <key name="bent" qpos="0 0 -0.0009810000000000001 0 0.29389262614623657 0 0.47552825814757682 0 6.123233995736766e-17 0 -0.47552825814757677 0 -0.29389262614623668 0" act="0.29389262614623657 0 0.47552825814757682 0 6.123233995736766e-17 0 -0.47552825814757677 0 -0.29389262614623668 0"/>
   </keyframe>
 </mujoco>
