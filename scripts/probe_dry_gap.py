@@ -7,6 +7,9 @@ model under the PD loop (``evaluate(backend="analytic", ground="coulomb")``):
 
 * the time step (MuJoCo's, and the analytic regularisation v_reg, which sets its step);
 * the friction rows' regulariser (``DryContact.friction_regulariser``, through impratio);
+* the chain's heights (``DryContact.own_heights``): a vertical slide on every link (the
+  ground's setting) or on the root only, the chain rigid in height, whose weight is then
+  shared among the contacts by their regularisers;
 * the normal rows' regulariser R: MuJoCo clamps the impedance at 1e-4, so R is raised here by
   scaling the link bodies' ``body_invweight0`` (from which MuJoCo forms R) by ``R x``, with the
   pairs' direct ``solref`` and ``impratio`` scaled alike, so that the normal spring-damper and
@@ -19,10 +22,10 @@ from the solver (``efc_force``) with its slip (``efc_vel``) and its constraint-s
 acceleration J qacc, and compared with the elliptic law at the slip and at the slip 1/b ahead,
 v + J qacc / b; (2) the analytic perfect-tracking model is run with each link's normal force
 N_i(t) as MuJoCo has it on its orbit (interpolated over the half cycle; N is mirror-invariant),
-instead of m g, which shows what the weight shift alone does to speed and power.
+instead of m g, which shows what a weight shift alone does to speed and power.
 
 Usage: ``python scripts/probe_dry_gap.py [--out DIR]``; writes ``dry_gap.{md,json}`` to
-``renders/benchmarks/`` (one thread, about 3 minutes of CPU).
+``renders/benchmarks/`` (one thread, about 4 minutes of CPU).
 """
 
 from __future__ import annotations
@@ -198,18 +201,20 @@ def main() -> None:
     fine = coulomb_backend.simulate_kinematic(G, ROBOT, Simulation(), v_reg=3.0e-4)
     add("analytic, perfect tracking, v_reg 3e-4 m/s (step / 3.3)", fine["power"], fine["speed"],
         np.where(fine["steady"], "ok", "not_steady"))
+    one_slide = DryContact(own_heights=False)
     cases = [
-        ("MuJoCo, default (R x1, b 1000 /s, dt 1.75 ms)", DryContact(), 1.0, 1.75e-3),
+        ("MuJoCo, default (own heights, b 1400 /s, dt 1.75 ms)", DryContact(), 1.0, 1.75e-3),
         ("MuJoCo, dt 0.4375 ms", DryContact(), 1.0, 0.4375e-3),
         ("MuJoCo, friction regulariser 1e-4 /kg (x 1/10)",
          DryContact(friction_regulariser=1.0e-4), 1.0, 1.75e-3),
-        ("MuJoCo, R x30 (push removed)", DryContact(), 30.0, 1.75e-3),
-        ("MuJoCo, R x30, b 300 /s", DryContact(friction_damping=300.0), 30.0, 1.75e-3),
-        ("MuJoCo, R x30, b 3000 /s, dt 0.5 ms", DryContact(friction_damping=3000.0), 30.0, 0.5e-3),
-        ("MuJoCo, R x100, b 10000 /s, dt 0.2 ms", DryContact(friction_damping=1.0e4), 100.0,
-         0.2e-3),
-        ("MuJoCo, R x30, b 1500 /s (proposal, dt 1.75 ms)", DryContact(friction_damping=1500.0),
-         30.0, 1.75e-3),
+        ("MuJoCo, R x30", DryContact(), 30.0, 1.75e-3),
+        ("MuJoCo, b 1000 /s", DryContact(friction_damping=1000.0), 1.0, 1.75e-3),
+        ("MuJoCo, b 3000 /s, dt 0.5 ms", DryContact(friction_damping=3000.0), 1.0, 0.5e-3),
+        ("MuJoCo, b 10000 /s, dt 0.2 ms", DryContact(friction_damping=1.0e4), 1.0, 0.2e-3),
+        ("MuJoCo, one vertical slide", one_slide, 1.0, 1.75e-3),
+        ("MuJoCo, one vertical slide, b 1000 /s",
+         DryContact(own_heights=False, friction_damping=1000.0), 1.0, 1.75e-3),
+        ("MuJoCo, one vertical slide, R x30", one_slide, 30.0, 1.75e-3),
     ]
     for label, dry, r_scale, dt in cases:
         e, cpu = run_mujoco(G, dry, r_scale, dt)
@@ -218,7 +223,7 @@ def main() -> None:
     probes = []
     for gait, deg in zip(G, GAITS_DEG):
         entry = {"gait_deg": deg}
-        for tag, dry, r_scale in (("default", DryContact(), 1.0), ("R x30", DryContact(), 30.0)):
+        for tag, dry, r_scale in (("default", DryContact(), 1.0), ("one slide", one_slide, 1.0)):
             s = orbit_samples(gait, dry, r_scale)
             weight = ROBOT.mass * GRAVITY
             entry[tag] = {
@@ -227,14 +232,14 @@ def main() -> None:
                 "N_mean_per_link_over_mg": [float(x) for x in s["N"].mean(0) / weight],
                 **force_errors(s),
             }
-            if tag == "default":  # with R x30 the normal forces stay within 0.3 % of m g
-                with_n = kinematic_with_normals(gait, s)
-                i = len(probes)
-                entry[tag]["kinematic_with_mujoco_N"] = {"power": float(with_n["power"][0]),
-                                                         "speed": float(with_n["speed"][0])}
-                entry[tag]["kinematic_with_mujoco_N_vs_kinematic"] = {
-                    "dP": float(with_n["power"][0] / kin.power[i] - 1),
-                    "dv": float(with_n["speed"][0] / kin.speed[i] - 1)}
+            # What MuJoCo's normal forces alone do to the perfect-tracking model.
+            with_n = kinematic_with_normals(gait, s)
+            i = len(probes)
+            entry[tag]["kinematic_with_mujoco_N"] = {"power": float(with_n["power"][0]),
+                                                     "speed": float(with_n["speed"][0])}
+            entry[tag]["kinematic_with_mujoco_N_vs_kinematic"] = {
+                "dP": float(with_n["power"][0] / kin.power[i] - 1),
+                "dv": float(with_n["speed"][0] / kin.speed[i] - 1)}
             print(deg, tag, {k: v for k, v in entry[tag].items()
                              if k != "N_mean_per_link_over_mg"}, flush=True)
         probes.append(entry)
@@ -261,7 +266,8 @@ def markdown(r: dict) -> str:
          "omega rad/s. dv, dP: speed and power relative to the analytic model under the PD loop "
          "(first row), in %. R x: the normal rows' regulariser scaled (MuJoCo's impedance floor "
          "of 1e-4 bypassed through body_invweight0, normal spring-damper and friction rows' "
-         "regulariser unchanged); b: friction damping."),
+         "regulariser unchanged); b: friction damping; one vertical slide: the chain rigid in "
+         "height (DryContact(own_heights=False))."),
         "",
         "| case | " + " | ".join(f"dv {n}" for n in names) + " | "
         + " | ".join(f"dP {n}" for n in names) + " | CPU s |",
@@ -278,12 +284,12 @@ def markdown(r: dict) -> str:
          "and the analytic perfect-tracking model run with MuJoCo's N_i(t) instead of m g "
          "(relative to the same model with m g, in %)."),
         "",
-        ("| gait | MuJoCo R | N / mg min..max | law(v): mean, p95 | law(v + a/b): mean, max "
+        ("| gait | MuJoCo heights | N / mg min..max | law(v): mean, p95 | law(v + a/b): mean, max "
          "| dv with MuJoCo's N | dP with MuJoCo's N |"),
         "|---|---|---|---|---|---|---|",
     ]
     for p, n in zip(r["orbit_probes"], names):
-        for tag in ("default", "R x30"):
+        for tag in ("default", "one slide"):
             q = p[tag]
             d = q.get("kinematic_with_mujoco_N_vs_kinematic")
             shift = (f"| {100 * d['dv']:+.2f} | {100 * d['dP']:+.2f} |" if d else "| | |")

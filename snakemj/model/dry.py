@@ -70,6 +70,7 @@ class DryContact:
     vertical_frequency: float = 100.0  # rad/s, critically damped; rest penetration g / w^2 = 1 mm
     friction_damping: float = 1.4e3  # 1/s, b of the friction rows (solreffriction)
     friction_regulariser: float = 1.0e-3  # 1/kg, R of the friction rows (sets impratio)
+    own_heights: bool = True  # a vertical slide on every link (False: on the root only)
 
     def __post_init__(self) -> None:
         for name in ("vertical_frequency", "friction_damping", "friction_regulariser"):

@@ -194,7 +194,7 @@ def build_mjcf(
     regulariser = (1.0 - d[0]) / d[0]  # times link 0's inverse weight: set below
     if ground == "coulomb":
         root.option.gravity = [0.0, 0.0, -GRAVITY]
-    _add_links(root, robot, ground, law)
+    _add_links(root, robot, ground, law, dry.own_heights)
     if ground == "coulomb":
         weight0 = _inverse_weights(root, robot)
         regulariser *= weight0[0]
@@ -217,8 +217,12 @@ def build_mjcf(
     return root
 
 
-def _add_links(root, robot: Robot, ground: str, law: ContactLaw) -> None:
-    """The chain of links: bodies, joints, inertia, visual capsules, centre sites, contact capsules."""
+def _add_links(root, robot: Robot, ground: str, law: ContactLaw, own_heights: bool) -> None:
+    """The chain of links: bodies, joints, inertia, visual capsules, centre sites, contact capsules.
+
+    On the ``coulomb`` ground every link but the first gets its own vertical slide when
+    ``own_heights`` (:class:`~snakemj.model.dry.DryContact`).
+    """
     n, l, r = robot.n_links, robot.half_length, robot.radius
     z0 = r - law.depth if ground == "contact" else r
     inertia = robot.inertia
@@ -235,7 +239,7 @@ def _add_links(root, robot: Robot, ground: str, law: ContactLaw) -> None:
             body.add("joint", name="root_yaw", type="hinge", axis=[0, 0, 1])
         else:
             body.add("joint", name=f"joint{i - 1}", pos=[-l, 0, 0])
-            if ground == "coulomb":
+            if ground == "coulomb" and own_heights:
                 # Each link its own height, so that each carries its own weight.
                 body.add("joint", name=f"link{i}_z", type="slide", axis=[0, 0, 1])
         # Explicit inertia: MuJoCo's own capsule inertia would be 0.357, not m l^2/3.

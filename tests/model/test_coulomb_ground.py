@@ -53,10 +53,11 @@ def _contact_forces(model, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return N, F, U
 
 
-def _walk(robot: Robot, gait_deg, steps: int, sample):
+def _walk(robot: Robot, gait_deg, steps: int, sample, model: mujoco.MjModel | None = None):
     """Step a gait from the backend's start (at rest on the floor) and call sample(k, m, d)."""
     G = gait_array(gait_deg)
-    model = mujoco_backend.compiled_model(robot, "coulomb", Controller(), "RK4")
+    if model is None:
+        model = mujoco_backend.compiled_model(robot, "coulomb", Controller(), "RK4")
     dt = math.pi / G[0, 2] / math.ceil(math.pi / G[0, 2] / 1.75e-3)
     model = __import__("copy").copy(model)
     model.opt.timestep = dt
@@ -133,6 +134,24 @@ def test_in_motion_each_link_carries_its_own_weight():
     N = np.array(loads[200:]) / (robot.mass * GRAVITY)
     assert min(found) == max(found) == robot.n_links
     assert np.abs(N - 1.0).max() < 1e-3
+
+
+def test_a_chain_rigid_in_height_shifts_weight_between_its_links():
+    """What the links' own slides remove: with one vertical slide (on the root) the n contacts
+    share one degree of freedom, and the slip moves weight between them (measured 1.7 % at
+    most on the gait above), while the chain's total load stays n m g."""
+    robot = SMALL
+    model = compile_model(scene(robot, ground="coulomb", dry=dry.DryContact(own_heights=False)))
+    slides = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE]
+    assert len(slides) == 3 and model.nv == robot.n_links + 3  # x, y, z, yaw and the joints
+    own = _model(robot)
+    assert own.nv == 2 * robot.n_links + 2  # one more vertical slide per link
+    loads = []
+    _walk(robot, (30, 60, 2.0), 1200, lambda k, m, d: loads.append(_contact_forces(m, d)[0]),
+          model=model)
+    N = np.array(loads[200:]) / (robot.mass * GRAVITY)
+    np.testing.assert_allclose(N.sum(axis=1), robot.n_links, rtol=1e-4)
+    assert np.abs(N - 1.0).max() > 0.01
 
 
 def test_first_tangent_lies_along_the_link():
