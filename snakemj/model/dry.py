@@ -43,6 +43,14 @@ the anisotropic Coulomb law. Hard friction needs three settings, each measured:
   explicit integrator resolves for b dt < 2.8 (RK4): ``friction_damping`` = 1400 /s is
   stable up to 2.0 ms, above the ground's largest step (1.75 ms).
 
+**The solver.** MuJoCo's conjugate-gradient solver at a tolerance of 1e-10: over a half
+cycle from the same state it stays within 1.7e-6 in power of the Newton solver at 1e-12, where
+Newton at MuJoCo's default 1e-8 was 2e-5 off on a fast large-beta gait and CG at 1e-8 1e-4
+off on a slow one whose contacts stick. On 256 grid gaits (one thread) it took 23 % less CPU
+time than Newton at 1e-8 when sliding and the same when rolling (measured); a looser CG
+tolerance cost more, its less exact orbits needing more search half cycles (1e-8: 2.3 times
+the time, rolling).
+
 Why not MuJoCo's noslip solver (hard friction after the main solve, normal forces
 untouched): it removes the push, but its per-contact QCQP stops after 20 Newton
 iterations, too few for a slipping contact whose multiplier is 1e4 times the smallest
@@ -71,12 +79,17 @@ class DryContact:
     friction_damping: float = 1.4e3  # 1/s, b of the friction rows (solreffriction)
     friction_regulariser: float = 1.0e-3  # 1/kg, R of the friction rows (sets impratio)
     own_heights: bool = True  # a vertical slide on every link (False: on the root only)
+    solver: str = "CG"  # MuJoCo's constraint solver on this ground
+    tolerance: float = 1.0e-10  # and its tolerance
 
     def __post_init__(self) -> None:
-        for name in ("vertical_frequency", "friction_damping", "friction_regulariser"):
+        for name in ("vertical_frequency", "friction_damping", "friction_regulariser",
+                     "tolerance"):
             value = float(getattr(self, name))
             if not (np.isfinite(value) and value > 0):
                 raise ParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.solver not in ("PGS", "CG", "Newton"):
+            raise ParameterError(f"solver must be PGS, CG or Newton, got {self.solver!r}")
         if not MIN_IMPEDANCE <= self.impedance < 1.0:
             raise ParameterError(
                 f"impedance must be in [{MIN_IMPEDANCE:g}, 1), got {self.impedance!r}")

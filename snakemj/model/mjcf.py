@@ -194,6 +194,7 @@ def build_mjcf(
     regulariser = (1.0 - d[0]) / d[0]  # times link 0's inverse weight: set below
     if ground == "coulomb":
         root.option.gravity = [0.0, 0.0, -GRAVITY]
+        root.option.solver, root.option.tolerance = dry.solver, dry.tolerance
     _add_links(root, robot, ground, law, dry.own_heights)
     if ground == "coulomb":
         weight0 = _inverse_weights(root, robot)

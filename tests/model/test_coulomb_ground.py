@@ -386,3 +386,19 @@ def test_step_control_brings_a_gait_within_the_target_and_leaves_the_others():
     np.testing.assert_array_equal(explicit.power, controlled.power)
     with pytest.raises(ParameterError, match="step_control"):
         evaluate(G, Robot(), ground="contact", step_control=True)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("friction_damping", 0.0, "friction_damping must be > 0"),
+    ("tolerance", float("nan"), "tolerance must be > 0"),
+    ("impedance", 5e-5, "impedance must be in"),
+    ("solver", "Jacobi", "solver must be PGS, CG or Newton"),
+])
+def test_bad_dry_contact_settings_are_refused(field, value, message):
+    with pytest.raises(ParameterError, match=message):
+        dry.DryContact(**{field: value})
+
+
+def test_the_dry_ground_compiles_with_its_solver():
+    model = _model(SMALL)
+    assert model.opt.solver == mujoco.mjtSolver.mjSOL_CG and model.opt.tolerance == 1e-10

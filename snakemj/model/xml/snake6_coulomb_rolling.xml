@@ -3,7 +3,7 @@
      'bent' (a bent pose held by the PD loop); `snakemj view` drives a gait live. -->
 <mujoco model="snake6_coulomb_rolling">
   <compiler autolimits="true" angle="radian"/>
-  <option timestep="0.002" impratio="5004741.2393162316" gravity="0 0 -9.8100000000000005" integrator="RK4" cone="elliptic" jacobian="dense">
+  <option timestep="0.002" impratio="5004741.2393162316" tolerance="1e-10" gravity="0 0 -9.8100000000000005" integrator="RK4" cone="elliptic" jacobian="dense" solver="CG">
     <flag energy="disable"/>
   </option>
   <size memory="4M"/>
