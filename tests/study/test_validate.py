@@ -68,14 +68,13 @@ def test_validate_command_over_the_whole_bounds(capsys):
         return float(part[1].split(f"{what} ")[1].split(",")[0].split(")")[0])
 
     assert worst(lines[0], "power") < 1e-4 and worst(lines[1], "power") < 1e-2
-    # MuJoCo's dry contacts against the analytic dry model: power within the 2 % target; speed
-    # within 2 % but on the two fastest large-amplitude rolling gaits (2.0 % at 45/120/2.5;
-    # 3.2 % at 60/30/5, whose analytic run is left out as not steady although its speed equals
-    # the steady perfect-tracking orbit's within 3e-5): the friction damping's lag and the
-    # weight shift of MuJoCo's soft contact, measured by scripts/probe_dry_gap.py. Hence the
-    # looser bound on the worst speed, over the steady gaits and over those left out.
-    assert worst(lines[3], "power") < 0.02 and worst(lines[3], "speed") < 0.04
-    assert unsteady(lines[3], "power") < 0.02 and unsteady(lines[3], "speed") < 0.04
+    # MuJoCo's dry contacts against the analytic dry model, both within the 2 % target over the
+    # steady gaits (measured 0.040 % and 1.6 %: the friction damping's lag, which
+    # scripts/probe_dry_gap.py measures). Of the rows left out, sliding 60/30/5 is compared with
+    # an analytic run still relaxing (3.9 %; 1.3 % against the converged perfect-tracking
+    # orbit, which takes 56.5 cycles), hence the looser bound on speed there.
+    assert worst(lines[3], "power") < 0.02 and worst(lines[3], "speed") < 0.02
+    assert unsteady(lines[3], "power") < 0.02 and unsteady(lines[3], "speed") < 0.05
     assert out.count("normal force per link") == 2 and out.count("regularisation") == 8
 
 
@@ -85,8 +84,8 @@ def test_normal_forces_carry_the_weight_of_each_link():
         nf = normal_forces(Gait.from_degrees(30.0, 60.0, 2.0), Robot(friction=friction),
                            seconds=2.0)
         assert nf.total == pytest.approx(1.0, abs=1e-5)  # the chain's weight, all of it
-        assert all(abs(m - 1.0) < 0.01 for m in nf.mean)  # each link its own
-        assert 0.9 < nf.low <= nf.high < 1.1  # and never far from it (no hopping)
+        assert all(abs(m - 1.0) < 1e-3 for m in nf.mean)  # each link its own
+        assert 0.99 < nf.low <= nf.high < 1.01  # and never far from it (no hopping)
 
 
 def test_validate_json_is_strict(monkeypatch, capsys):
