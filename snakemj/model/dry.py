@@ -30,16 +30,17 @@ the anisotropic Coulomb law. Hard friction needs three settings, each measured:
   as its weight. A chain rigid in height would have one vertical degree of freedom, and
   how its weight is shared among the n contacts would be decided by their regularisers
   alone; in motion the push above then shifts weight towards the faster-slipping links
-  (0.96-1.08 m g at alpha 60 deg, beta 30 deg, omega 5 rad/s, which cost 1.2 % of speed
-  and 1.8 % of power against the analytic model, measured). So every link has its own
+  (0.94-1.11 m g at alpha 60 deg, beta 30 deg, omega 5 rad/s, rolling, with which the
+  analytic model moves 1.7 % slower and takes 2.5 % more power: measured by
+  ``scripts/probe_dry_gap.py``). So every link has its own
   vertical slide: the push lifts it a little, but its mean normal force over a period is
   m g exactly. The pairs still share one regulariser R and one reference stiffness K d
   (R = (1 - d) / d times MuJoCo's inverse weight of the link, which differs along the
   chain, so each pair gets its own d): every contact is the same spring-damper.
 * **The friction damping b** (``solreffriction``): the friction force opposes
   v + a / b, the slip a time 1 / b ahead, so a small b biases the direction and lowers
-  the speed, by about 1.4 % at b = 1400 /s on the fastest large-amplitude gaits (the
-  loss shrinks as 1 / b, measured). A stuck contact relaxes at the rate b, which the
+  the speed, by 1.4-1.6 % at b = 1400 /s on the validation's two worst gaits (the loss
+  shrinks as 1 / b, measured). A stuck contact relaxes at the rate b, which the
   explicit integrator resolves for b dt < 2.8 (RK4): ``friction_damping`` = 1400 /s is
   stable up to 2.0 ms, above the ground's largest step (1.75 ms).
 
