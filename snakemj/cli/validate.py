@@ -70,6 +70,21 @@ def _viscous(robot, controller, args: argparse.Namespace) -> list[dict]:
     return [r.as_dict() for r in rows]
 
 
+def _print_left_out(rows) -> None:
+    """MuJoCo against the steady perfect-tracking orbit on the rows left out as not steady."""
+    from snakemj.study.validate import STEADY_CYCLES, worst_case
+
+    left = [r for r in rows if abs(r.speed["analytic"]) > 0.01
+            and not r.steady("mujoco-coulomb", "analytic")]
+    if not left:
+        return
+    w = worst_case(left, "mujoco-coulomb", "kinematic-steady", min_speed=0.01)
+    unsteady = f" ({w['unsteady']} still not steady)" if w["unsteady"] else ""
+    print(f"worst |relative difference| mujoco-coulomb vs kinematic run to its steady state "
+          f"(up to {STEADY_CYCLES:g} cycles) over the {len(left)} gaits left out above"
+          f"{unsteady}: power {w['power']:.2e}, speed {w['speed']:.2e}")
+
+
 def _coulomb(robot, controller, args: argparse.Namespace) -> dict:
     import dataclasses
 
@@ -96,6 +111,7 @@ def _coulomb(robot, controller, args: argparse.Namespace) -> dict:
                     if w["unsteady"] else "")
             print(f"worst |relative difference| {label} vs analytic over {w['rows']} moving "
                   f"steady gaits{left}: power {w['power']:.2e}, speed {w['speed']:.2e}")
+        _print_left_out(rows)
         for nf in forces:
             print(f"normal force per link / m g ({nf.friction}, alpha 30 beta 60 omega 2): "
                   f"mean {min(nf.mean):.4f}-{max(nf.mean):.4f}, instantaneous "

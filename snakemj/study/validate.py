@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import types
 
 import numpy as np
 
@@ -146,7 +147,8 @@ def worst_case(rows: list[ValidationRow], a: str, b: str, *, min_speed: float = 
 
 # --- the dry coulomb ground -----------------------------------------------------------------
 
-COULOMB_LABELS = ("mujoco-coulomb", "analytic", "kinematic")
+COULOMB_LABELS = ("mujoco-coulomb", "analytic", "kinematic", "kinematic-steady")
+STEADY_CYCLES = 80.0  # cycles at most for the perfect-tracking runs that were not steady
 
 
 def coulomb_validation(
@@ -169,7 +171,9 @@ def coulomb_validation(
         dissipated by friction - 1|, ``status`` each run's. A dry gait can relax slowly
         (alpha 60 deg, beta 30 deg, omega 5 rad/s when sliding: the perfect-tracking model
         is steady only after 56.5 cycles), so a run may end ``not_steady`` within
-        ``sim.max_cycles``; :func:`worst_case` leaves such rows out.
+        ``sim.max_cycles``; :func:`worst_case` leaves such rows out. ``kinematic-steady``
+        is the perfect-tracking model run again, where it was not steady, for up to
+        STEADY_CYCLES cycles: the steady value those rows can be compared with.
     """
     gaits = [Gait.from_degrees(*g) for g in gaits_deg]
     rows: list[ValidationRow] = []
@@ -181,6 +185,7 @@ def coulomb_validation(
             "analytic": evaluate(gaits, r, backend="analytic", ground="coulomb", **loop),
             "kinematic": evaluate(gaits, r, backend="kinematic", ground="coulomb", sim=sim),
         }
+        runs["kinematic-steady"] = _steady_kinematic(gaits, r, sim, runs["kinematic"])
         mj = runs["mujoco-coulomb"]
         for i, g in enumerate(gaits_deg):
             rows.append(ValidationRow(
@@ -190,6 +195,19 @@ def coulomb_validation(
                 balance=float(abs(mj.power[i] / mj.dissipated[i] - 1.0)),
                 status={k: str(v.status[i]) for k, v in runs.items()}))
     return rows
+
+
+def _steady_kinematic(gaits, robot: Robot, sim: Simulation, kinematic):
+    """``kinematic`` with its unsteady gaits run again for up to STEADY_CYCLES cycles."""
+    again = np.flatnonzero(kinematic.status == "not_steady")
+    if not again.size:
+        return kinematic
+    longer = dataclasses.replace(sim, max_cycles=max(sim.max_cycles, STEADY_CYCLES))
+    redo = evaluate([gaits[i] for i in again], robot, backend="kinematic", ground="coulomb",
+                    sim=longer)
+    power, speed, status = kinematic.power.copy(), kinematic.speed.copy(), kinematic.status.copy()
+    power[again], speed[again], status[again] = redo.power, redo.speed, redo.status
+    return types.SimpleNamespace(power=power, speed=speed, status=status)
 
 
 def format_coulomb_table(rows: list[ValidationRow]) -> str:

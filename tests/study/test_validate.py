@@ -56,7 +56,7 @@ def test_validate_command_over_the_whole_bounds(capsys):
     assert main(["validate"]) == 0
     out = capsys.readouterr().out
     lines = [ln for ln in out.splitlines() if ln.startswith("worst")]
-    assert len(lines) == 5
+    assert len(lines) == 6
 
     def worst(line: str, what: str) -> float:  # over the steady gaits: the line's last figure
         return float(line.rsplit(f"{what} ", 1)[1].split(",")[0])
@@ -71,10 +71,13 @@ def test_validate_command_over_the_whole_bounds(capsys):
     # MuJoCo's dry contacts against the analytic dry model, both within the 2 % target over the
     # steady gaits (measured 0.040 % and 1.6 %: the friction damping's lag, which
     # scripts/probe_dry_gap.py measures). Of the rows left out, sliding 60/30/5 is compared with
-    # an analytic run still relaxing (3.9 %; 1.3 % against the converged perfect-tracking
-    # orbit, which takes 56.5 cycles), hence the looser bound on speed there.
+    # an analytic run still relaxing (3.9 % in speed), hence the looser bound there; against
+    # the perfect-tracking model run to its steady state (56.5 cycles for that gait) the rows
+    # left out are within the target too (measured 0.56 % and 1.4 %).
     assert worst(lines[3], "power") < 0.02 and worst(lines[3], "speed") < 0.02
     assert unsteady(lines[3], "power") < 0.02 and unsteady(lines[3], "speed") < 0.05
+    assert "gaits left out above: " in lines[5] and "still not steady" not in lines[5]
+    assert worst(lines[5], "power") < 0.02 and worst(lines[5], "speed") < 0.02
     assert out.count("normal force per link") == 2 and out.count("regularisation") == 8
 
 
@@ -106,3 +109,28 @@ def test_validate_json_is_strict(monkeypatch, capsys):
     rows = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
     assert rows[0]["balance"] is None and rows[1]["balance"] < 5e-4
     assert set(rows[0]["power"]) == set(LABELS)
+
+
+def test_an_unsteady_perfect_tracking_run_is_run_again_until_steady():
+    """The dry block's ``kinematic-steady``: only the gaits whose run was not steady are run
+    again, for longer, and their steady values replace the unsteady ones."""
+    import types
+
+    import numpy as np
+
+    from snakemj.engine.evaluate import evaluate
+    from snakemj.params import Simulation
+    from snakemj.study import validate
+
+    robot = Robot(n_links=3, mu_t=0.1, mu_n=1.0)
+    gaits = [Gait.from_degrees(30.0, 60.0, 5.0), Gait.from_degrees(20.0, 90.0, 4.0)]
+    sim = Simulation()
+    plain = evaluate(gaits, robot, backend="kinematic", ground="coulomb", sim=sim)
+    assert list(plain.status) == ["ok", "ok"]
+    marked = types.SimpleNamespace(power=plain.power + 1.0, speed=plain.speed.copy(),
+                                   status=np.array(["ok", "not_steady"]))
+    again = validate._steady_kinematic(gaits, robot, sim, marked)
+    assert list(again.status) == ["ok", "ok"]
+    assert again.power[0] == plain.power[0] + 1.0  # a steady run is kept as it is
+    np.testing.assert_allclose(again.power[1], plain.power[1], rtol=1e-4)  # the other redone
+    assert validate._steady_kinematic(gaits, robot, sim, plain) is plain
