@@ -257,8 +257,17 @@ def test_render_checks_every_output_path_before_simulating(tmp_path, capsys):
 def test_step_control_on_the_dry_ground_meets_the_power_target(capsys):
     """The dry ground's step control is on by default: a gait 2.2e-3 off at its planned step
     (--no-step-control) ends within the 5e-4 target, as with --step-control."""
+    import mujoco
+
+    from snakemj.model.dry import MIN_MUJOCO
+
     args = ["evaluate", "--alpha", "21", "--beta", "168", "--omega", "5", "--ground", "coulomb",
             "--json", "--threads", "1"]
+    version = tuple(int(p) for p in mujoco.__version__.split(".")[:3])
+    if version < MIN_MUJOCO:  # the lowest supported MuJoCo has no contact sensors
+        assert main(args) == 2
+        assert "the coulomb ground needs MuJoCo >= 3.3.5" in capsys.readouterr().err
+        return
     records = []
     for flag in (["--no-step-control"], [], ["--step-control"]):
         assert main(args + flag) == 0
