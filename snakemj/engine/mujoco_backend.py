@@ -167,11 +167,10 @@ def initial_mujoco_state(
 ) -> np.ndarray:
     """Map analytic full states (B, 2n+4) at t = 0 to MuJoCo FULLPHYSICS states (B, nstate).
 
-    qpos = (link-0 centre x, y, theta_0, phi), qvel likewise; the activations of
-    the kp and kd actuators hold the references phi_r(0) and phi_r'(0). On the
-    ``coulomb`` ground the root's vertical slide starts at the rest penetration and the
-    links' own vertical slides at zero, all at rest, so the chain is on the floor carrying
-    its weight from the first step (no drop, no bounce).
+    qpos = (link-0 centre x, y, theta_0, phi), qvel likewise; the kp and kd actuators'
+    activations hold phi_r(0) and phi_r'(0). On the ``coulomb`` ground the chain starts at
+    rest on the floor carrying its weight (the root at its rest height, the links' own
+    slides at 0): no drop, no bounce.
     """
     n = robot.n_links
     ch = chain_matrices(robot)
@@ -187,19 +186,17 @@ def initial_mujoco_state(
     data = mujoco.MjData(model)
     states = np.empty((len(gaits), mujoco.mj_stateSize(model, STATE_SPEC)))
     lay = Layout(model, n)
-    resting = lay.contact_found.size > 0  # coulomb: vertical slides, at rest from qpos0
-    z_rest = dry_ground.rest_height(model) if resting else 0.0
-    planar = ["root_x", "root_y", "root_yaw"] + [f"joint{j}" for j in range(n - 1)]
-    planar_q = np.array([model.jnt_qposadr[model.joint(j).id] for j in planar])
-    planar_v = np.array([model.jnt_dofadr[model.joint(j).id] for j in planar])
+    at = [model.joint(j) for j in ("root_x", "root_y", "root_yaw",
+                                   *(f"joint{k}" for k in range(n - 1)))]
+    qpos, qvel = np.tile(model.qpos0, (len(gaits), 1)), np.zeros((len(gaits), model.nv))
+    qpos[:, [j.qposadr[0] for j in at]] = np.column_stack([x0, y0_, theta[:, 0], -(theta @ ch.D.T)])
+    qvel[:, [j.dofadr[0] for j in at]] = np.column_stack(
+        [xd0, yd0, theta_dot[:, 0], -(theta_dot @ ch.D.T)])
+    if lay.contact_found.size:  # coulomb: the root at rest height, the links' own slides at 0
+        qpos[:, model.joint("root_z").qposadr[0]] = dry_ground.rest_height(model)
     for b in range(len(gaits)):
         mujoco.mj_resetData(model, data)
-        qpos = np.concatenate([[x0[b], y0_[b], theta[b, 0]], -(theta[b] @ ch.D.T)])
-        qvel = np.concatenate([[xd0[b], yd0[b], theta_dot[b, 0]], -(theta_dot[b] @ ch.D.T)])
-        data.qpos[planar_q] = qpos
-        data.qvel[planar_v] = qvel
-        if resting:
-            data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = z_rest
+        data.qpos[:], data.qvel[:] = qpos[b], qvel[b]
         data.act[lay.kp_act] = phi_r[b]
         data.act[lay.kd_act] = phi_r_dot[b]
         mujoco.mj_getState(model, data, states[b], STATE_SPEC)
