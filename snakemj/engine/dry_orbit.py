@@ -201,7 +201,7 @@ def orbit_search(models, datas, pool, lay, gaits: np.ndarray, dt: np.ndarray, ha
 
     Args:
         models: one model per gait (its step dt). datas: rollout MjData. pool: the rollout pool.
-        lay: the model's :class:`~snakemj.engine.mujoco_backend.Layout`.
+        lay: the model's :class:`~snakemj.engine.layout.Layout`.
         gaits: (B, 3). dt: (B,) s. half: (B,) steps per half cycle.
         state: (B, nstate) start at t = 0. rtol: the steady test's tolerance.
         lever: m, the rate's weight in the mismatch (the link half-length).
