@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import types
 
 import numpy as np
 
-from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluate import Evaluation, evaluate
 from snakemj.params import FRICTION_CASES, Controller, Gait, Robot, Simulation
 
 # Gaits spread over the bounds of eq. 24 (corners, centre and typical optima).
@@ -185,7 +184,7 @@ def coulomb_validation(
             "analytic": evaluate(gaits, r, backend="analytic", ground="coulomb", **loop),
             "kinematic": evaluate(gaits, r, backend="kinematic", ground="coulomb", sim=sim),
         }
-        runs["kinematic-steady"] = _steady_kinematic(gaits, r, sim, runs["kinematic"])
+        runs["kinematic-steady"] = _steady_kinematic(r, sim, runs["kinematic"])
         mj = runs["mujoco-coulomb"]
         for i, g in enumerate(gaits_deg):
             rows.append(ValidationRow(
@@ -197,17 +196,17 @@ def coulomb_validation(
     return rows
 
 
-def _steady_kinematic(gaits, robot: Robot, sim: Simulation, kinematic):
+def _steady_kinematic(robot: Robot, sim: Simulation, kinematic: Evaluation) -> Evaluation:
     """``kinematic`` with its unsteady gaits run again for up to STEADY_CYCLES cycles."""
     again = np.flatnonzero(kinematic.status == "not_steady")
     if not again.size:
         return kinematic
     longer = dataclasses.replace(sim, max_cycles=max(sim.max_cycles, STEADY_CYCLES))
-    redo = evaluate([gaits[i] for i in again], robot, backend="kinematic", ground="coulomb",
+    redo = evaluate(kinematic.gaits[again], robot, backend="kinematic", ground="coulomb",
                     sim=longer)
-    power, speed, status = kinematic.power.copy(), kinematic.speed.copy(), kinematic.status.copy()
-    power[again], speed[again], status[again] = redo.power, redo.speed, redo.status
-    return types.SimpleNamespace(power=power, speed=speed, status=status)
+    keep = np.flatnonzero(kinematic.status != "not_steady")
+    order = np.argsort(np.concatenate([keep, again]))
+    return Evaluation.concatenate([kinematic.take(keep), redo]).take(order)
 
 
 def format_coulomb_table(rows: list[ValidationRow]) -> str:

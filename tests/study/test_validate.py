@@ -114,7 +114,7 @@ def test_validate_json_is_strict(monkeypatch, capsys):
 def test_an_unsteady_perfect_tracking_run_is_run_again_until_steady():
     """The dry block's ``kinematic-steady``: only the gaits whose run was not steady are run
     again, for longer, and their steady values replace the unsteady ones."""
-    import types
+    import dataclasses
 
     import numpy as np
 
@@ -127,10 +127,11 @@ def test_an_unsteady_perfect_tracking_run_is_run_again_until_steady():
     sim = Simulation()
     plain = evaluate(gaits, robot, backend="kinematic", ground="coulomb", sim=sim)
     assert list(plain.status) == ["ok", "ok"]
-    marked = types.SimpleNamespace(power=plain.power + 1.0, speed=plain.speed.copy(),
-                                   status=np.array(["ok", "not_steady"]))
-    again = validate._steady_kinematic(gaits, robot, sim, marked)
+    marked = dataclasses.replace(plain, power=plain.power + 1.0,
+                                 status=np.array(["ok", "not_steady"]))
+    again = validate._steady_kinematic(robot, sim, marked)
     assert list(again.status) == ["ok", "ok"]
+    np.testing.assert_array_equal(again.gaits, plain.gaits)  # in the batch's order
     assert again.power[0] == plain.power[0] + 1.0  # a steady run is kept as it is
     np.testing.assert_allclose(again.power[1], plain.power[1], rtol=1e-4)  # the other redone
-    assert validate._steady_kinematic(gaits, robot, sim, plain) is plain
+    assert validate._steady_kinematic(robot, sim, plain) is plain
