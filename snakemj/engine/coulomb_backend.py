@@ -46,7 +46,9 @@ from snakemj.physics.analytic import (
 )
 from snakemj.physics.gait import joint_reference
 
-ORBIT_HALVES = 16  # half-cycle maps at most per orbit solve (the first is a plain step)
+ORBIT_ITERATIONS = 16  # damped Newton steps at most per orbit solve
+DESCENT = 1.0e-4  # the fall of |F| a damped step must give, per unit of its length
+MIN_DAMPING = 1.0 / 16.0  # below this step length a Newton step gives way to a plain half cycle
 ORBIT_TOL = 0.1  # orbit solved to ORBIT_TOL * steady_rtol of the body speed
 COARSE_FACTOR = 10.0  # the first solve's v_reg, as a multiple of the model's
 COARSE_STEPS = 64  # RK4 steps per half cycle at least in the first solve
@@ -204,20 +206,21 @@ def kinematic_orbit(
     robot: Robot,
     sim: Simulation,
     v_reg: float = coulomb.V_REG,
-    halves: int = ORBIT_HALVES,
+    iterations: int = ORBIT_ITERATIONS,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The symmetric periodic orbit of the perfect-tracking model on the Coulomb ground.
 
     Solves F(xi) = MIRROR xi(T/2) - xi = 0 for the body velocity xi at t = 0 (the
-    ``half`` window's mirror test, :mod:`snakemj.engine.measure`) by Broyden's
-    method (:func:`_broyden`), twice: first with the law regularised COARSE_FACTOR
-    times more coarsely, at its own larger step (at least COARSE_STEPS per half
-    cycle), to COARSE_TOL from :func:`viscous_guess` and H = -I; then at v_reg from
-    that orbit and its inverse Jacobian, to ORBIT_TOL steady_rtol |xi| + 1e-10 m/s.
+    ``half`` window's mirror test, :mod:`snakemj.engine.measure`) by a damped Newton
+    method (:func:`damped_newton`), twice: first with the law regularised COARSE_FACTOR
+    times more coarsely, at its own larger step (at least COARSE_STEPS per half cycle),
+    from :func:`viscous_guess`, with the Jacobian differenced at every accepted point, to
+    COARSE_TOL; then at v_reg from that orbit, with Broyden's updates of the coarse
+    Jacobian, to ORBIT_TOL steady_rtol |xi| + 1e-10 m/s.
 
     Args:
         gaits: (B, 3). sim: its time step and steady_rtol. v_reg: m/s.
-        halves: half-cycle maps at most, per solve.
+        iterations: Newton steps at most, per solve.
 
     Returns:
         xi (B, 3) at t = 0 (m/s, m/s, rad/s), the residual max |F| (B,) m/s (the rate
@@ -229,12 +232,100 @@ def kinematic_orbit(
     half_period = np.pi / gaits[:, 2]
     dt_coarse = np.minimum(coulomb.max_step(robot, coarse), half_period / COARSE_STEPS)
     H = np.broadcast_to(-np.eye(3), (B, 3, 3)).copy()
-    x, _, _, _ = _broyden(gaits, robot, viscous_guess(gaits, robot) * scale, H, dt_coarse,
-                          coarse, COARSE_TOL, halves)
-    dt = max_steps(gaits, robot, sim, v_reg)
-    x, residual, ratio, _ = _broyden(gaits, robot, x, H, dt, v_reg,
-                                     ORBIT_TOL * sim.steady_rtol, halves)
+    x, _, _, H = damped_newton(gaits, robot, viscous_guess(gaits, robot) * scale, H,
+                               dt_coarse, coarse, COARSE_TOL, iterations, differenced=True)
+    x, residual, ratio, _ = damped_newton(gaits, robot, x, H, max_steps(gaits, robot, sim, v_reg),
+                                          v_reg, ORBIT_TOL * sim.steady_rtol, iterations)
     return x / scale, residual, ratio
+
+
+def _mirror_residual(gaits, robot, x, dt, half, v_reg, scale):
+    """F(x) = MIRROR xi(T/2) - x (B, 3) in xi scaled by ``scale``, and peak / mean power (B,)."""
+    end, power, peak = _half_map(gaits, robot, x / scale, dt, half, v_reg)
+    return MIRROR * end * scale - x, peak / np.maximum(np.abs(power), 1e-300)
+
+
+def _inverse(J: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Inverses of J (b, 3, 3), ``fallback`` (b, 3, 3) where J is singular or not finite."""
+    out = fallback.copy()
+    ok = np.flatnonzero(np.isfinite(J).all(axis=(1, 2)))
+    ok = ok[np.linalg.cond(J[ok]) < 1e12]
+    out[ok] = np.linalg.inv(J[ok])
+    return out
+
+
+def damped_newton(
+    gaits: np.ndarray,
+    robot: Robot,
+    x: np.ndarray,
+    H: np.ndarray,
+    max_dt: np.ndarray,
+    v_reg: float,
+    rtol: float,
+    iterations: int,
+    *,
+    differenced: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A damped (quasi-)Newton method on the mirror map F, in xi scaled by (1, 1, l).
+
+    Each iteration maps one trial point x + lam s per live gait, s = -H F. A trial
+    is accepted where |F| falls, |F(trial)| <= (1 - DESCENT lam) |F(x)|; else lam halves,
+    and below MIN_DAMPING the gait takes a plain half cycle (x <- MIRROR xi(T/2), the
+    time evolution itself, which contracts onto a stable orbit) and restarts at lam = 1.
+    H, the inverse Jacobian, is differenced afresh (:func:`mirror_jacobian`) at every
+    accepted point with ``differenced``, else updated by Broyden's rule from every trial.
+    A gait stops once max |F| and the Newton step max |H F| are <= rtol |u| + 1e-10 m/s.
+
+    Args:
+        x: (B, 3) start. H: (B, 3, 3) its inverse Jacobian (-I: plain half cycles).
+        max_dt: (B,) largest RK4 step, s. v_reg: m/s. rtol: relative tolerance.
+        iterations: trial maps at most (the start's map and Jacobian come first).
+
+    Returns:
+        x (B, 3), its max |F| (B,) m/s, the peak / mean power (B,) of its half cycle,
+        and H (B, 3, 3) there.
+    """
+    dt, half, _ = step_plan(gaits, Simulation(), max_dt)
+    scale = np.array([1.0, 1.0, robot.half_length])
+    x, H = x.copy(), H.copy()
+    F, ratio = _mirror_residual(gaits, robot, x, dt, half, v_reg, scale)
+    if differenced:
+        H = _inverse(mirror_jacobian(gaits, robot, x, F, max_dt, v_reg), H)
+    lam = np.ones(len(gaits))
+    live = np.flatnonzero(~_converged(x, F, H, rtol))
+    for _ in range(iterations):
+        if not live.size:
+            break
+        plain = lam[live] < MIN_DAMPING
+        s = -np.einsum("bij,bj->bi", H[live], F[live])
+        s[plain] = F[live[plain]]
+        lam[live[plain]] = 1.0
+        trial = x[live] + lam[live, None] * s
+        F_t, ratio_t = _mirror_residual(gaits[live], robot, trial, dt[live], half[live], v_reg,
+                                        scale)
+        norm = np.linalg.norm(F[live], axis=1)
+        accept = plain | (np.linalg.norm(F_t, axis=1) <= (1.0 - DESCENT * lam[live]) * norm)
+        H[live] = broyden_update(H[live], trial - x[live], F_t - F[live])
+        rows = live[accept]
+        x[rows], F[rows], ratio[rows] = trial[accept], F_t[accept], ratio_t[accept]
+        lam[rows] = 1.0
+        lam[live[~accept]] *= 0.5
+        if differenced and rows.size:
+            J = mirror_jacobian(gaits[rows], robot, x[rows], F[rows], max_dt[rows], v_reg)
+            H[rows] = _inverse(J, H[rows])
+        live = live[~_converged(x[live], F[live], H[live], rtol)]
+    return x, np.abs(F).max(axis=1), ratio, H
+
+
+def _converged(x: np.ndarray, F: np.ndarray, H: np.ndarray, rtol: float) -> np.ndarray:
+    """(b,) both max |F| and max |H F| <= rtol |u| + 1e-10 m/s.
+
+    H F, the Newton step, estimates the distance to the orbit: a slowly contracting map
+    (a disturbance lasting many cycles) hides a far larger error behind a small |F|.
+    """
+    step = np.einsum("bij,bj->bi", H, F)
+    error = np.maximum(np.abs(F).max(axis=1), np.abs(step).max(axis=1))
+    return error <= rtol * np.hypot(x[:, 0], x[:, 1]) + 1e-10
 
 
 def broyden_update(H: np.ndarray, dx: np.ndarray, dF: np.ndarray) -> np.ndarray:
