@@ -52,7 +52,7 @@ BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 RESULTS_REVISION = 7
 # Likewise for MuJoCo's coulomb ground alone, whose keys alone carry it (every other
 # stored result keeps its key).
-COULOMB_REVISION = 6
+COULOMB_REVISION = 7
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "mirror_error", "cycles",

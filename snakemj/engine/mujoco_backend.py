@@ -47,8 +47,16 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 def compiled_model(
     robot: Robot, ground: str, controller: Controller, integrator: str
 ) -> mujoco.MjModel:
-    """The calibrated, compiled model (cached per robot, ground, controller and integrator)."""
-    return compile_model(scene(robot, ground=ground, controller=controller, integrator=integrator))
+    """The calibrated, compiled model (cached per robot, ground, controller and integrator).
+
+    On the ``coulomb`` ground the compiled model's normal regulariser is raised past
+    MuJoCo's impedance floor (:func:`snakemj.model.dry.regularise`).
+    """
+    model = compile_model(scene(robot, ground=ground, controller=controller,
+                                integrator=integrator))
+    if ground == "coulomb":
+        dry_ground.regularise(model, robot, dry_ground.DryContact())
+    return model
 
 
 @functools.lru_cache(maxsize=8)

@@ -12,37 +12,55 @@ that slips at u = (v_t, v_n, r),
 
     f_k = -N mu_k^2 u_k / sqrt(sum_j mu_j^2 u_j^2),
 
-the anisotropic Coulomb law. Hard friction needs three settings, each measured:
+the anisotropic Coulomb law. MuJoCo's soft contact does not give that law as it stands;
+four settings, each measured, make it do so:
 
-* **The normal rows are soft, the friction rows hard.** MuJoCo's convex contact model
-  couples the normal force to the slip through the cone: a slipping contact pushes the
-  bodies apart by about mu b v / K (friction damping b, slip speed v, normal stiffness K),
-  and where that exceeds the contact's penetration the contact is lost; with MuJoCo's
-  defaults the chain hops a few millimetres and loses its contacts half of every cycle.
-  The push moves the penetration by the fraction mu b v / (m g R) of its rest value, R
-  the normal rows' regulariser, so R is made as large as MuJoCo allows (impedance d near
-  its minimum 1e-4: R m ~ 2700 for the default robot) and the normal stiffness and
-  damping are set directly (negative ``solref``) to give a critically damped vertical
-  mode of ``vertical_frequency`` whatever d is. ``impratio`` then brings the friction
-  rows' regulariser down to ``friction_regulariser``, so that a contact that does not
-  slip creeps at about mu m g R_f / b (1e-5 m/s).
+* **The friction acts on a biased slip, by J' q' / b.** On a slipping contact MuJoCo's
+  friction force is the elliptic law taken at u + J q'' / b (b the friction damping of
+  ``solreffriction``): the solver drives each friction row's acceleration J q'' towards
+  the reference -b u. J q'' is the slip's rate of change less J' q', the part of the
+  contact point's acceleration that the joints' rates make alone: the centripetal
+  acceleration c_i = sum_j (N_ij - N_0j) theta_j'^2 e_j of link i's centre relative to the
+  root (link 0), seen in the contact frame (e_j the link directions, N the chain matrix of
+  eq. 11). So the friction opposes u - c / b, not u: the law's direction is biased by
+  l theta'^2 / b against slips of order l theta', which costs speed (27 % on a slow
+  rolling gait, 3.4 % at alpha 70 deg, beta 100 deg, omega 5 rad/s, at b = 1400 /s).
+  The perfect-tracking model given the same bias reproduces MuJoCo's speed to a median
+  0.02 % (sliding) and 0.07 % (rolling) over 64 gaits; the contact frame's own turning
+  (the rest of J' q') and the slip's rate u' / b (a time shift) change it by less
+  (``scripts/probe_dry_gap.py``, measured). Hence ``friction_damping`` = 1e6 /s, which
+  makes the bias 1e-4 of what it was.
+* **The friction rows' regulariser sets the stick.** A stuck contact obeys
+  f = -(b u + J q'') / R_f: a viscous core f = -(b / R_f) u, which reaches the cone at the
+  slip ``core_speed``, and relaxes at the rate b A / (A + R_f) (A the contact's inverse
+  inertia). With R_f = b mu_max v_c / (m g mu_t^2) (:func:`friction_regulariser`, MuJoCo
+  scales the rows as 1 / mu_k^2) the core is the analytic model's regularised law at small
+  slip, f_k = -m g mu_k^2 u_k / (mu_max v_c), and its fastest rate is g mu_max / v_c,
+  whatever b: ``core_speed`` = 1.5e-3 m/s gives 1300 /s, which RK4 resolves up to 2.1 ms
+  (``Simulation.timestep`` is 1.75 ms at most), where the analytic model has
+  v_reg = 1e-3 m/s and the same rate law.
+* **The normal rows are soft.** MuJoCo's convex contact model couples the normal force to
+  the slip through the cone: a slipping contact pushes the bodies apart by the share
+  b |(mu_t v_t, mu_n v_n)| / (m g R) of its weight, R the normal rows' regulariser, and
+  where that exceeds the contact's penetration the contact is lost. So R is raised with b
+  to keep that share at ``push`` per m/s of weighted slip: R = b / (m g push). MuJoCo's
+  impedance floor (1e-4) caps R at about 1e4 times the link's inverse weight, so the MJCF
+  sets it as large as MuJoCo allows (impedance d near 1e-4) and :func:`regularise` raises
+  it on the compiled model, scaling ``body_invweight0`` (from which MuJoCo forms R) with
+  the pairs' direct ``solref`` and ``impratio``: the normal spring-damper (a critically
+  damped vertical mode of ``vertical_frequency``, set directly whatever d is) and the
+  friction rows' R_f stay as they are, and only the push shrinks. The file under
+  ``snakemj/model/xml/`` is the MJCF before that step: loaded on its own, its contacts
+  push b / (m g R) = 20 times harder.
 * **Each link its own height.** The planar n-link model takes each link's normal force
   as its weight. A chain rigid in height would have one vertical degree of freedom, and
   how its weight is shared among the n contacts would be decided by their regularisers
   alone; in motion the push above then shifts weight towards the faster-slipping links
-  (0.94-1.11 m g at alpha 60 deg, beta 30 deg, omega 5 rad/s, rolling, with which the
-  analytic model moves 1.7 % slower and takes 2.5 % more power: measured by
-  ``scripts/probe_dry_gap.py``). So every link has its own
+  (``scripts/probe_dry_gap.py`` measures what that does). So every link has its own
   vertical slide: the push lifts it a little, but its mean normal force over a period is
-  m g exactly. The pairs still share one regulariser R and one reference stiffness K d
+  m g exactly. The pairs share one regulariser R and one reference stiffness K d
   (R = (1 - d) / d times MuJoCo's inverse weight of the link, which differs along the
   chain, so each pair gets its own d): every contact is the same spring-damper.
-* **The friction damping b** (``solreffriction``): the friction force opposes
-  v + a / b, the slip a time 1 / b ahead, so a small b biases the direction and lowers
-  the speed, by 1.4-1.6 % at b = 1400 /s on the validation's two worst gaits (the loss
-  shrinks as 1 / b, measured). A stuck contact relaxes at the rate b, which the
-  explicit integrator resolves for b dt < 2.8 (RK4): ``friction_damping`` = 1400 /s is
-  stable up to 2.0 ms, above the ground's largest step (1.75 ms).
 
 **The solver.** MuJoCo's conjugate-gradient solver at a tolerance of 1e-10: over a half
 cycle from the same state it stays within 1.7e-6 in power of the Newton solver at 1e-12, where
@@ -77,14 +95,15 @@ class DryContact:
 
     impedance: float = 1.2e-4  # solimp d of the link with the smallest inverse weight (>= 1e-4)
     vertical_frequency: float = 100.0  # rad/s, critically damped; rest penetration g / w^2 = 1 mm
-    friction_damping: float = 1.4e3  # 1/s, b of the friction rows (solreffriction)
-    friction_regulariser: float = 1.0e-3  # 1/kg, R of the friction rows (sets impratio)
+    friction_damping: float = 1.0e6  # 1/s, b of the friction rows (solreffriction)
+    core_speed: float = 1.5e-3  # m/s, slip at which a stuck contact's viscous core meets the cone
+    push: float = 0.025  # s/m, share of the weight the cone's push takes per m/s of weighted slip
     own_heights: bool = True  # a vertical slide on every link (False: on the root only)
     solver: str = "CG"  # MuJoCo's constraint solver on this ground
     tolerance: float = 1.0e-10  # and its tolerance
 
     def __post_init__(self) -> None:
-        for name in ("vertical_frequency", "friction_damping", "friction_regulariser",
+        for name in ("vertical_frequency", "friction_damping", "core_speed", "push",
                      "tolerance"):
             value = float(getattr(self, name))
             if not (np.isfinite(value) and value > 0):
@@ -98,6 +117,31 @@ class DryContact:
     def rest_depth(self) -> float:
         """Penetration of every contact at rest, m: g / w^2."""
         return GRAVITY / self.vertical_frequency**2
+
+    def stick_rate(self, robot: Robot) -> float:
+        """Fastest relaxation of a stuck contact, 1/s: g mu_max / ``core_speed``.
+
+        For an inverse inertia of 1/m at the contact, the link's own; a chain's stuck
+        contacts relax at most this fast (their inverse inertia is at most 1/m).
+        """
+        return GRAVITY * max(robot.mu_t, robot.mu_n) / self.core_speed
+
+
+def friction_regulariser(robot: Robot, dry: DryContact) -> float:
+    """R_f, the regulariser of a contact's first friction row (along the link), 1/kg.
+
+    b mu_max v_c / (m g mu_t^2): MuJoCo gives row k the regulariser R_f mu_t^2 / mu_k^2,
+    so a stuck contact's force -(b / R_k) u_k is the analytic law's core at small slip,
+    -m g mu_k^2 u_k / (mu_max v_c), on every row (the torsional one too).
+    """
+    mu_max = max(robot.mu_t, robot.mu_n)
+    return (dry.friction_damping * mu_max * dry.core_speed
+            / (robot.mass * GRAVITY * robot.mu_t**2))
+
+
+def normal_regulariser(robot: Robot, dry: DryContact) -> float:
+    """R of the normal rows, 1/kg: b / (m g push), the cone's push kept at ``dry.push``."""
+    return dry.friction_damping / (robot.mass * GRAVITY * dry.push)
 
 
 def pair_friction(robot: Robot) -> list[float]:
@@ -148,6 +192,33 @@ def add_pairs(root, robot: Robot, dry: DryContact, impedance: np.ndarray, regula
             solreffriction=[-1.0e-9, -dry.friction_damping * d],
             margin=0.0,
         )
+
+
+def regularise(model: mujoco.MjModel, robot: Robot, dry: DryContact) -> float:
+    """Raise the compiled model's normal regulariser R to :func:`normal_regulariser`, in place.
+
+    MuJoCo forms each contact's R from its bodies' ``body_invweight0``; scaling every
+    body's by k scales every constraint row's R by k. The pairs' direct ``solref`` is scaled
+    with it (the normal rows act as solref / R: the spring-damper stays) and ``impratio``
+    too (the friction rows' R / impratio: R_f stays), so only the cone's push shrinks.
+    Nothing is changed where the MJCF's R is already as large.
+
+    Returns:
+        k, the factor applied (1 where nothing changed).
+
+    Raises:
+        RuntimeError: if the model's pairs do not share one normal regulariser.
+    """
+    d = model.pair_solimp[:, 0]
+    weights = model.body_invweight0[model.geom_bodyid[model.pair_geom2], 0]
+    now = (1.0 - d) / d * weights
+    if not np.allclose(now, now[0], rtol=1e-9):
+        raise RuntimeError(f"the contacts' normal regularisers differ: {now}")
+    k = max(1.0, normal_regulariser(robot, dry) / float(now[0]))
+    model.body_invweight0[:] *= k
+    model.pair_solref[:] *= k
+    model.opt.impratio *= k
+    return k
 
 
 MIN_MUJOCO = (3, 3, 5)  # the first MuJoCo with the contact sensor the ground reads

@@ -200,7 +200,7 @@ def build_mjcf(
         weight0 = _inverse_weights(root, robot)
         regulariser *= weight0[0]
         # impratio = R / R_f: the friction rows' regulariser is R_f on every contact.
-        root.option.impratio = regulariser / dry.friction_regulariser
+        root.option.impratio = regulariser / dry_ground.friction_regulariser(robot, dry)
         dry_ground.add_pairs(root, robot, dry, d, regulariser)
     elif ground == "contact":
         _add_contact_pairs(root, robot, law, friction_damping)

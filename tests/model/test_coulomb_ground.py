@@ -34,8 +34,11 @@ SMALL = Robot(n_links=4, mu_t=0.1, mu_n=1.0)
 SHORT = Simulation(settle_time=0.3, min_cycles=0.5, max_cycles=3)
 
 
-def _model(robot: Robot) -> mujoco.MjModel:
-    return compile_model(scene(robot, ground="coulomb"))
+def _model(robot: Robot, settings: dry.DryContact = dry.DryContact()) -> mujoco.MjModel:
+    """The coulomb model with ``settings``, its normal regulariser raised as the backend's."""
+    model = compile_model(scene(robot, ground="coulomb", dry=settings))
+    dry.regularise(model, robot, settings)
+    return model
 
 
 def _contact_forces(model, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -141,7 +144,7 @@ def test_a_chain_rigid_in_height_shifts_weight_between_its_links():
     share one degree of freedom, and the slip moves weight between them (measured 1.7 % at
     most on the gait above), while the chain's total load stays n m g."""
     robot = SMALL
-    model = compile_model(scene(robot, ground="coulomb", dry=dry.DryContact(own_heights=False)))
+    model = _model(robot, dry.DryContact(own_heights=False))
     slides = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE]
     assert len(slides) == 3 and model.nv == robot.n_links + 3  # x, y, z, yaw and the joints
     own = _model(robot)

@@ -3,7 +3,7 @@
      'bent' (a bent pose held by the PD loop); `snakemj view` drives a gait live. -->
 <mujoco model="snake6_coulomb_rolling">
   <compiler autolimits="true" angle="radian"/>
-  <option timestep="0.002" impratio="5004741.2393162316" tolerance="1e-10" gravity="0 0 -9.8100000000000005" integrator="RK4" cone="elliptic" jacobian="dense" solver="CG">
+  <option timestep="0.002" impratio="1.9802259661602533" tolerance="1e-10" gravity="0 0 -9.8100000000000005" integrator="RK4" cone="elliptic" jacobian="dense" solver="CG">
     <flag energy="disable"/>
   </option>
   <size memory="4M"/>
@@ -88,12 +88,12 @@
     <camera name="top" class="/" pos="0 0 24" mode="trackcom"/>
   </worldbody>
   <contact>
-    <pair name="ground0" class="/" geom1="floor" geom2="link0_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6774.7238334317026 -135.49447666863406" solreffriction="-1.0000000000000001e-09 -0.18951256245368264" solimp="0.00013536611603834475 0.00013536611603834475 0.001 0.5 2" margin="0"/>
-    <pair name="ground1" class="/" geom1="floor" geom2="link1_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6056.9591789794904 -121.13918357958983" solreffriction="-1.0000000000000001e-09 -0.16943419140146845" solimp="0.00012102442242962032 0.00012102442242962032 0.001 0.5 2" margin="0"/>
-    <pair name="ground2" class="/" geom1="floor" geom2="link2_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6005.6894871794757 -120.11378974358952" solreffriction="-1.0000000000000001e-09 -0.16799999999999995" solimp="0.00011999999999999998 0.00011999999999999998 0.001 0.5 2" margin="0"/>
-    <pair name="ground3" class="/" geom1="floor" geom2="link3_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6005.6894871794866 -120.11378974358973" solreffriction="-1.0000000000000001e-09 -0.16800000000000026" solimp="0.00012000000000000018 0.00012000000000000018 0.001 0.5 2" margin="0"/>
-    <pair name="ground4" class="/" geom1="floor" geom2="link4_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6056.9591789795131 -121.13918357959027" solreffriction="-1.0000000000000001e-09 -0.16943419140146906" solimp="0.00012102442242962077 0.00012102442242962077 0.001 0.5 2" margin="0"/>
-    <pair name="ground5" class="/" geom1="floor" geom2="link5_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6774.7238334317162 -135.49447666863432" solreffriction="-1.0000000000000001e-09 -0.18951256245368303" solimp="0.00013536611603834502 0.00013536611603834502 0.001 0.5 2" margin="0"/>
+    <pair name="ground0" class="/" geom1="floor" geom2="link0_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6774.7238334317026 -135.49447666863406" solreffriction="-1.0000000000000001e-09 -135.36611603834476" solimp="0.00013536611603834475 0.00013536611603834475 0.001 0.5 2" margin="0"/>
+    <pair name="ground1" class="/" geom1="floor" geom2="link1_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6056.9591789794904 -121.13918357958983" solreffriction="-1.0000000000000001e-09 -121.02442242962032" solimp="0.00012102442242962032 0.00012102442242962032 0.001 0.5 2" margin="0"/>
+    <pair name="ground2" class="/" geom1="floor" geom2="link2_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6005.6894871794757 -120.11378974358952" solreffriction="-1.0000000000000001e-09 -119.99999999999997" solimp="0.00011999999999999998 0.00011999999999999998 0.001 0.5 2" margin="0"/>
+    <pair name="ground3" class="/" geom1="floor" geom2="link3_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6005.6894871794866 -120.11378974358973" solreffriction="-1.0000000000000001e-09 -120.00000000000018" solimp="0.00012000000000000018 0.00012000000000000018 0.001 0.5 2" margin="0"/>
+    <pair name="ground4" class="/" geom1="floor" geom2="link4_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6056.9591789795131 -121.13918357959027" solreffriction="-1.0000000000000001e-09 -121.02442242962077" solimp="0.00012102442242962077 0.00012102442242962077 0.001 0.5 2" margin="0"/>
+    <pair name="ground5" class="/" geom1="floor" geom2="link5_contact" condim="3" friction="0.11 0.20000000000000001 0 0 0" solref="-6774.7238334317162 -135.49447666863432" solreffriction="-1.0000000000000001e-09 -135.36611603834501" solimp="0.00013536611603834502 0.00013536611603834502 0.001 0.5 2" margin="0"/>
   </contact>
   <actuator>
     <general name="kp0" class="snake" joint="joint0" dyntype="integrator" biastype="affine" gainprm="100000" biasprm="0 -100000 0"/>
