@@ -42,6 +42,7 @@ import dataclasses
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
+from scipy.optimize import minimize
 
 from snakemj.params import ParameterError
 from snakemj.study.metrics import _check_front, hypervolume
@@ -51,6 +52,7 @@ LOW_FRACTION = 0.05  # v_lo / v_top of the window
 N_SAMPLES = 101  # reference samples across the window for IGD+ and epsilon
 EXCESS_RTOL = 1.0e-3  # a point counts as below or above the reference beyond 0.1 %
 HV_MARGIN = 0.1  # the hypervolume reference power is (1 + margin) times the window's top
+GD_SAMPLES = 2001  # reference samples across the window on which GD+ finds each nearest point
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,6 +137,49 @@ def igd_plus(front: np.ndarray, samples: np.ndarray, scale: np.ndarray) -> float
     return float(np.sqrt((worse**2).sum(axis=2)).min(axis=1).mean())
 
 
+def gd_plus(front: np.ndarray, reference: np.ndarray, window: Window, scale: np.ndarray,
+            n_samples: int = GD_SAMPLES) -> float:
+    """GD+ of a front to the reference curve in (P, -v) divided by ``scale``.
+
+    Each front point a = (P_a, v_a) inside the window is matched with the point z of the
+    reference curve (PCHIP in (log v, log P), :func:`reference_power`) that minimises
+    d+(z, a) = sqrt((max(P_a - P_z, 0) / s_P)^2 + (max(v_z - v_a, 0) / s_v)^2). A point on or
+    below the curve scores 0 (z at its own speed); one above it is matched along the curve
+    at its own speed and faster, sampled at ``n_samples`` speeds of the window. Points faster
+    than the window's top score 0 (they beat the reference), slower ones are left out, as for
+    the power excess.
+
+    Args:
+        front: (N, 2) [P W, v m/s].
+        reference: (M, 2) reference front [P W, v m/s].
+        window: The comparison window.
+        scale: (2,) [W, m/s] dividing each objective.
+        n_samples: Reference samples across the window.
+
+    Returns:
+        GD+, dimensionless; NaN when no front point lies inside the window or above it.
+    """
+    front = _check_front("front", front)
+    a = front[front[:, 1] >= window.v_lo]
+    if not len(a):
+        return float("nan")
+    inside = a[:, 1] <= window.v_hi
+    d = np.zeros(len(a))
+    P_own = reference_power(reference, a[inside, 1])
+    above = np.flatnonzero(inside)[a[inside, 0] > P_own]
+    if above.size:
+        s_p, s_v = (float(x) for x in scale)
+        curve = resample(reference, window, n_samples)
+        for chunk in np.array_split(above, max(1, above.size // 256)):
+            pa, va = a[chunk, 0][:, None], a[chunk, 1][:, None]
+            dp = np.maximum(pa - curve[None, :, 0], 0.0) / s_p
+            dv = (curve[None, :, 1] - va) / s_v
+            dist = np.where(dv >= 0.0, np.hypot(dp, dv), np.inf).min(axis=1)
+            own = (a[chunk, 0] - reference_power(reference, a[chunk, 1])) / s_p
+            d[chunk] = np.minimum(dist, own)
+    return float(d.mean())
+
+
 def epsilon_multiplicative(front: np.ndarray, samples: np.ndarray) -> float:
     """Multiplicative epsilon of a front to reference samples (powers and speeds > 0).
 
@@ -173,6 +218,7 @@ class ReferenceMetrics:
     """A front scored against a reference front over the window (see the module docstring)."""
 
     igd_plus: float  # dimensionless (fraction of the reference's range)
+    gd_plus: float  # dimensionless, the same units; NaN without a point inside the window
     epsilon: float  # dimensionless, >= 1 unless the front beats the reference
     hv_ratio: float  # front's hypervolume over the reference's
     excess_median_pct: float  # %, median power excess at matched speed (NaN: no point inside)
@@ -216,6 +262,7 @@ class ReferenceScorer:
         n = excess.size
         return ReferenceMetrics(
             igd_plus=igd_plus(front, self.samples, self.scale),
+            gd_plus=gd_plus(front, self.reference, self.window, self.scale),
             epsilon=epsilon_multiplicative(front, self.points),
             hv_ratio=_hv(front, self.hv_point) / self.hv_reference,
             excess_median_pct=float(100 * np.median(excess)) if n else float("nan"),
@@ -227,8 +274,70 @@ class ReferenceScorer:
         )
 
 
-def reference_metrics(front: np.ndarray, reference: np.ndarray, *,
-                      window: Window | None = None, rtol: float = EXCESS_RTOL
-                      ) -> ReferenceMetrics:
-    """Score one front against a reference front (see :class:`ReferenceScorer`)."""
-    return ReferenceScorer(reference, window=window, rtol=rtol)(front)
+def _front_hv(front: np.ndarray, ref_point: np.ndarray) -> float:
+    """Hypervolume in (P, -v) of points sorted by speed along a monotone front (fast path)."""
+    P = np.minimum(front[:, 0], ref_point[0])
+    v = np.maximum(front[:, 1], ref_point[1])
+    steps = np.diff(np.concatenate([[ref_point[1]], v]))
+    return float(np.sum((ref_point[0] - P) * np.maximum(steps, 0.0)))
+
+
+def _even_arc(dense: np.ndarray, scale: np.ndarray, k: int) -> np.ndarray:
+    """``k`` speeds spaced evenly along a curve's arc length in the scaled objectives."""
+    scaled = dense / scale
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(scaled, axis=0).T))])
+    return np.interp(np.linspace(0.0, arc[-1], k), arc, dense[:, 1])
+
+
+def point_floor(scorer: ReferenceScorer, k: int) -> dict[str, float]:
+    """The best each indicator can read for a front of ``k`` points, all on the reference.
+
+    IGD+ and the hypervolume reward the number of points: ``k`` points on the reference
+    leave gaps that IGD+ counts against its samples and the hypervolume misses. Their
+    floors are found by placing the ``k`` points on the reference and optimising their
+    speeds by L-BFGS-B (from an even spread in speed for IGD+, along the arc length in the
+    scaled objectives for the hypervolume). A front of ``k`` points can reach the values
+    returned; the optimiser stops at a local optimum of a non-smooth function, so the best
+    placement may read slightly better (a few per cent of the floor). With ``k`` at or
+    above the number of IGD+ samples the points sit on the samples and IGD+ is 0. GD+ and the power excess measure convergence alone: any points on the reference
+    read 0.
+
+    Args:
+        scorer: The reference and its window.
+        k: Number of front points, >= 1.
+
+    Returns:
+        ``{"igd_plus", "gd_plus", "excess_median_pct", "hv_ratio"}``: the lowest IGD+, GD+
+        and excess and the highest hypervolume ratio found for ``k`` points.
+
+    Raises:
+        ParameterError: if ``k`` is not a positive integer.
+    """
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+        raise ParameterError(f"k must be a positive integer, got {k!r}")
+    w = scorer.window
+    dense = resample(scorer.reference, w, 20001)  # the curve the points are placed on
+
+    def on_curve(v: np.ndarray) -> np.ndarray:
+        v = np.sort(np.clip(v, w.v_lo, w.v_hi))
+        return np.column_stack([np.interp(v, dense[:, 1], dense[:, 0]), v])
+
+    def igd(v: np.ndarray) -> float:
+        return igd_plus(on_curve(v), scorer.samples, scorer.scale)
+
+    def hv(v: np.ndarray) -> float:
+        return -_front_hv(on_curve(v), scorer.hv_point) / scorer.hv_reference
+
+    # IGD+'s samples are even in speed, the hypervolume weighs the arc: each starts there.
+    starts = {"igd_plus": np.linspace(w.v_lo, w.v_hi, k),
+              "hv_ratio": _even_arc(dense, scorer.scale, k)}
+    best = {}
+    for name, f in (("igd_plus", igd), ("hv_ratio", hv)):
+        if name == "igd_plus" and k >= len(scorer.samples):
+            best[name] = 0.0
+            continue
+        res = minimize(f, starts[name], method="L-BFGS-B", bounds=[(w.v_lo, w.v_hi)] * k,
+                       options={"maxiter": 100, "eps": 1e-6 * (w.v_hi - w.v_lo)})
+        best[name] = min(f(starts[name]), float(res.fun))
+    return {"igd_plus": float(best["igd_plus"]), "gd_plus": 0.0, "excess_median_pct": 0.0,
+            "hv_ratio": float(-best["hv_ratio"])}

@@ -8,7 +8,9 @@ from snakemj.params import ParameterError
 from snakemj.study.indicators import (
     ReferenceScorer,
     epsilon_multiplicative,
+    gd_plus,
     igd_plus,
+    point_floor,
     reference_power,
     window_of,
 )
@@ -89,3 +91,70 @@ def test_window_and_errors():
         ReferenceScorer(np.array([[1.0, 1.0]]))
     with pytest.raises(ParameterError, match="low_fraction"):
         window_of(ref, low_fraction=1.0)
+
+
+def _gd_plus_brute(front, ref, window, scale):
+    """GD+ by a direct minimisation over the reference curve (bounded scalar search per
+    point, started at its own speed), an implementation independent of the sampled one."""
+    from scipy.optimize import minimize_scalar
+
+    out = []
+    for p, v in front:
+        if v < window.v_lo:
+            continue
+        if v > window.v_hi:
+            out.append(0.0)
+            continue
+
+        def d(s, p=p, v=v):
+            z = reference_power(ref, np.array([s]))[0]
+            return np.hypot(max(p - z, 0.0) / scale[0], max(s - v, 0.0) / scale[1])
+
+        best = minimize_scalar(d, bounds=(v, window.v_hi), method="bounded",
+                               options={"xatol": 1e-10})
+        out.append(min(d(v), best.fun))
+    return float(np.mean(out))
+
+
+def test_gd_plus_against_a_direct_minimisation():
+    ref = _power_law(np.linspace(0.1, 7.0, 80))
+    scorer = ReferenceScorer(ref)
+    rng = np.random.default_rng(5)
+    v = np.sort(rng.uniform(0.4, 6.9, 30))
+    front = np.column_stack([3.0 * v**2 * rng.uniform(1.0, 1.3, v.size), v])
+    expected = _gd_plus_brute(front, scorer.reference, scorer.window, scorer.scale)
+    got = gd_plus(front, scorer.reference, scorer.window, scorer.scale)
+    assert got == pytest.approx(expected, rel=2e-3)
+    assert scorer(front).gd_plus == pytest.approx(got, rel=1e-12)
+
+
+def test_gd_plus_measures_convergence_not_number_of_points():
+    ref = _power_law(np.linspace(0.1, 7.0, 80))
+    scorer = ReferenceScorer(ref)
+    few = _power_law(np.array([1.0, 3.0, 5.0]))  # three points on the reference
+    assert scorer(few).gd_plus == pytest.approx(0.0, abs=1e-12)
+    assert scorer(few).igd_plus > 0.05  # IGD+ counts the gaps between them
+    assert scorer(few * [0.9, 1.0]).gd_plus == 0.0  # below the reference: no deficit
+    # 5 % more power: the deficit of each point is its power excess, or less by moving
+    # along the curve to a faster point of the same power.
+    worse = scorer(few * [1.05, 1.0]).gd_plus
+    own = np.mean(0.05 * few[:, 0]) / scorer.scale[0]
+    assert 0.0 < worse <= own
+
+
+def test_point_floor_bounds_what_k_points_can_read():
+    ref = _power_law(np.linspace(0.1, 7.0, 80))
+    scorer = ReferenceScorer(ref)
+    w = scorer.window
+    floor48 = point_floor(scorer, 48)
+    even = _power_law(np.linspace(w.v_lo, w.v_hi, 48))
+    assert 0.0 < floor48["igd_plus"] <= scorer(even).igd_plus
+    assert floor48["hv_ratio"] >= scorer(even).hv_ratio - 1e-9
+    assert floor48["gd_plus"] == 0.0 and floor48["excess_median_pct"] == 0.0
+    floor200 = point_floor(scorer, 200)  # more points than IGD+ samples: they sit on them
+    assert floor200["igd_plus"] == 0.0
+    # The reference's own hypervolume is that of its finite samples and points, so points
+    # spread along the curve between them can read slightly above 1.
+    assert floor48["hv_ratio"] < floor200["hv_ratio"] <= 1.01
+    with pytest.raises(ParameterError):
+        point_floor(scorer, 0)
