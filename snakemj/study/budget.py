@@ -6,9 +6,12 @@ point each:
 
 * **grids** of increasing resolution (:data:`BUDGET_GRIDS`): a grid of N gaits costs N
   simulations; its error is its front's against the reference;
-* **NSGA-II** on the simulation: one run per seed records the front of its population after
-  every generation, so a run of ``n_gen`` generations of ``pop_size`` gives its error at
-  every budget ``pop_size * g``; runs of all seeds advance together, one batch of
+* **NSGA-II** on the simulation: one run per seed records, after every generation, the
+  front of its population and the values of the gaits it simulated, so a run of ``n_gen``
+  generations of ``pop_size`` gives its error at every budget ``pop_size * g`` in two
+  readouts: ``population`` (the non-dominated set of the population, at most ``pop_size``
+  points, as the report reads NSGA-II) and ``archive`` (the non-dominated set of every gait
+  the run has simulated so far, as a grid is read); runs of all seeds advance together, one batch of
   simulations per generation (pymoo's ask and tell, each run with its own seeded random
   generator, so every run is the run :func:`snakemj.study.optimize.run_nsga2` makes alone);
 * **PA**: NSGA-II on the cubic surrogate of each grid, its front re-simulated; its cost is
@@ -54,18 +57,41 @@ def grid_spec(nodes: tuple[int, int, int], space: SearchSpace = SearchSpace()) -
                     omega_step=np.ptp(space.omega) / (nw - 1), space=space)
 
 
+READOUTS = ("population", "archive")
+"""How an NSGA-II run is read: its population's front, or the front of every gait it simulated."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Generation:
-    """The front of one run's population after one generation."""
+    """One generation of a run: its population's front and the gaits it simulated."""
 
     evaluations: int  # gaits simulated by the run so far
-    power: np.ndarray  # (M,) W, sorted by speed
+    power: np.ndarray  # (M,) W, the population's front, sorted by speed
     speed: np.ndarray  # (M,) m/s
+    simulated: np.ndarray  # (B, 2) [power W, speed m/s] of this generation's gaits, NaN failed
 
     @property
     def front(self) -> np.ndarray:
         """(M, 2) [power W, speed m/s]."""
         return np.column_stack([self.power, self.speed])
+
+
+def archive_front(simulated: Sequence[np.ndarray]) -> np.ndarray:
+    """The non-dominated set of every gait simulated in the given generations, (M, 2).
+
+    Args:
+        simulated: Per generation, (B, 2) [power W, speed m/s] (NaN for a failed gait).
+
+    Returns:
+        (M, 2) [P W, v m/s] sorted by speed; empty when no gait succeeded.
+    """
+    parts = [np.asarray(s, dtype=float).reshape(-1, 2) for s in simulated]
+    F = np.vstack(parts) if parts else np.zeros((0, 2))
+    F = F[np.isfinite(F).all(axis=1)]
+    if not len(F):
+        return np.zeros((0, 2))
+    idx = front_indices(F[:, 0], F[:, 1])
+    return F[idx]
 
 
 class _Answers:
@@ -102,7 +128,8 @@ def nsga2_histories(
         on_generation: Called with the generation number after each generation.
 
     Returns:
-        Per seed, the n_gen generations' fronts (failed gaits never on them).
+        Per seed, the n_gen generations (population fronts without failed gaits, and the
+        gaits each generation simulated).
 
     Raises:
         ParameterError: on invalid sizes or seeds.
@@ -131,7 +158,8 @@ def nsga2_histories(
             start = stop
             algorithm.evaluator.eval(problem, pop, algorithm=algorithm)
             algorithm.tell(infills=pop)
-            histories[i].append(_generation(algorithm, problem))
+            histories[i].append(_generation(algorithm, problem, np.column_stack(
+                [power[stop - len(rows):stop], speed[stop - len(rows):stop]])))
         generation += 1
         if on_generation is not None:
             on_generation(generation)
@@ -179,12 +207,13 @@ def _histories_of(make_objective: Callable[[], BatchObjective], seeds: list[int]
     return nsga2_histories(make_objective(), seeds=seeds, **options)
 
 
-def _generation(algorithm: object, problem: GaitProblem) -> Generation:
+def _generation(algorithm: object, problem: GaitProblem, simulated: np.ndarray) -> Generation:
     pop = algorithm.pop  # type: ignore[attr-defined]
     power = np.asarray(pop.get("power"), dtype=float).reshape(-1)
     speed = np.asarray(pop.get("speed"), dtype=float).reshape(-1)
     idx = front_indices(power, speed)
-    return Generation(evaluations=problem.n_evaluations, power=power[idx], speed=speed[idx])
+    return Generation(evaluations=problem.n_evaluations, power=power[idx], speed=speed[idx],
+                      simulated=simulated)
 
 
 @dataclasses.dataclass(frozen=True)

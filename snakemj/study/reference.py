@@ -100,6 +100,22 @@ class ReferenceFront:
     moves: tuple[float, ...]  # per pass after the first: how far it moved the front
     converged: bool
     n_simulated: int  # gaits the refinement simulated (seeds not counted)
+    # Densification (snakemj.study.optimality): its searches and every round's dense check;
+    # empty for a front refined at its targets only.
+    dense: tuple[SearchResult, ...] = ()
+    checks: tuple[dict, ...] = ()
+
+    @property
+    def optimality(self) -> dict:
+        """The front's own dense check (the last round's), {} if it was not densified."""
+        return dict(self.checks[-1]) if self.checks else {}
+
+    def optima(self, rtol: float = 1.0e-3) -> list[SearchResult]:
+        """The searches of the last pass and of the densification that met their target
+        speed within ``rtol``, sorted by speed: the front's optimal points."""
+        found = [r for r in (*self.passes[-1], *self.dense) if np.isfinite(r.target)
+                 and np.isfinite(r.power) and abs(r.speed / r.target - 1.0) <= rtol]
+        return sorted(found, key=lambda r: r.speed)
 
     @property
     def front(self) -> np.ndarray:

@@ -7,6 +7,7 @@ import pytest
 
 from snakemj.params import Controller, ParameterError, Robot, Simulation
 from snakemj.study.budget import (
+    archive_front,
     curve,
     evaluations_to_match,
     grid_spec,
@@ -30,6 +31,27 @@ def test_histories_are_the_runs_made_alone():
         assert [g.evaluations for g in h] == [12 * (k + 1) for k in range(9)]
         assert np.array_equal(h[-1].power, alone.power)
         assert np.array_equal(h[-1].speed, alone.speed)
+
+
+def test_archive_holds_every_simulated_gait_and_dominates_the_population():
+    """The archive readout is the front of every gait the run simulated: its size grows with
+    the budget and each population front is weakly dominated by it (every member of a
+    population was simulated), which the population readout at most 12 points cannot be."""
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+
+    h = nsga2_histories(objective, seeds=[1], pop_size=12, n_gen=15)[0]
+    assert all(len(g.simulated) == 12 for g in h)
+    for k, g in enumerate(h):
+        archive = archive_front([x.simulated for x in h[:k + 1]])
+        sim = np.vstack([x.simulated for x in h[:k + 1]])
+        # Exactly the non-dominated set of the simulated gaits, by pymoo's own sorting.
+        flip = np.array([1.0, -1.0])
+        first = NonDominatedSorting().do(np.unique(sim, axis=0) * flip,
+                                         only_non_dominated_front=True)
+        assert len(archive) == len(first)
+        for p, v in g.front:
+            assert np.any((archive[:, 0] <= p) & (archive[:, 1] >= v))
+    assert len(archive_front([x.simulated for x in h])) > len(h[-1].power)
 
 
 def test_histories_split_over_processes_are_the_histories_of_one():
