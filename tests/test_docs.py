@@ -24,6 +24,7 @@ import re
 import shlex
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -207,24 +208,38 @@ def results_table(summary: dict) -> str:
 
     def igd(f: str, c: dict) -> str:
         t = c["table1_reference"]
-        return f"{t['grid']['igd_plus']:.3g} / {t['AS'][0]['igd_plus']:.3g}"
+        return (f"{t['grid']['igd_plus']:.3g} / {t['AS'][0]['igd_plus']:.3g} / "
+                f"{t['AS_archive'][0]['igd_plus']:.3g}")
 
     def excess(f: str, c: dict) -> str:
         t = c["table1_reference"]
-        return f"{t['grid']['excess_median_pct']:.2f} % / {t['AS'][0]['excess_median_pct']:.2f} %"
+        return (f"{t['grid']['excess_median_pct']:.2f} % / {t['AS'][0]['excess_median_pct']:.2f} %"
+                f" / {t['AS_archive'][0]['excess_median_pct']:.2f} %")
 
-    def match(f: str, c: dict) -> str:
-        m = c["budget"]["as_to_match_grid9000"]
-        if not m or m["evaluations"] is None:
-            return "not reached"
-        lo, hi = m["ci"]
-        return f"{m['evaluations']} ({lo}-{'beyond' if hi is None else hi})"
+    def match(readout: str, metric: str) -> Callable:
+        def cell(f: str, c: dict) -> str:
+            m = c["budget"]["match_grid9000"][readout][metric]
+            if m["evaluations"] is None:
+                return f"not reached ({100 * m['reached_share']:.0f} % of resamples)"
+            lo, hi = m["ci"]
+            return f"{m['evaluations']} ({lo}-{'beyond' if hi is None else hi})"
+        return cell
+
+    def floor(f: str, c: dict) -> str:
+        b = c["budget"]
+        return f"{b['floor']['igd_plus']['48']:.3g} / {b['grid9000']['igd_plus']:.3g}"
+
+    def optimality(f: str, c: dict) -> str:
+        k, m = c["reference"]["kinematic"]["optimality"], c["reference"]["optimality"]
+        return f"{k['worst_excess_pct']:.2f} % / {m['worst_excess_pct']:.2f} %"
 
     def slope(f: str, c: dict) -> str:
         s = c["reference"]["slope"]
-        if s["value"] is None:
+        w, i = s["whole"], s["interior"]
+        if w["value"] is None or i["value"] is None:
             return "n/a"
-        return f"{s['value']:.3f} ({s['ci'][0]:.3f}-{s['ci'][1]:.3f})"
+        return (f"{w['value']:.2f} ({w['spread'][0]:.2f}-{w['spread'][1]:.2f}) / "
+                f"{i['value']:.2f} ({i['spread'][0]:.2f}-{i['spread'][1]:.2f})")
 
     rs, rn = report["study"], report["evaluations"]
     lines = [
@@ -249,12 +264,24 @@ def results_table(summary: dict) -> str:
     if all("reference" in cases[f] for f in CASES):
         lines += [
             row("reference front: points / top speed (m/s)", reference, lambda f: "-"),
-            row("IGD+ to the reference: grid / AS seed 0", igd, lambda f: "-"),
-            row("median power excess over it: grid / AS seed 0", excess, lambda f: "-"),
-            row("NSGA-II simulations to match the grid's IGD+ (95 % CI)", match,
-                lambda f: "3840 (its claim)"),
-            row("slope on the reference front (95 % CI)", slope,
-                lambda f: f"{report['slope']['PA'][f]:g}"),
+            row("lowest gait found below it, dense check: kinematic / MuJoCo", optimality,
+                lambda f: "-"),
+            row("IGD+ to the reference: grid / AS seed 0 population / archive", igd,
+                lambda f: "-"),
+            row("median power excess over it: grid / AS seed 0 population / archive", excess,
+                lambda f: "-"),
+            row("IGD+: best of 48 points on the reference / 9000-gait grid", floor,
+                lambda f: "-"),
+            row("NSGA-II simulations to match the grid, IGD+, population (95 % CI)",
+                match("population", "igd_plus"), lambda f: "3840 (its claim)"),
+            row("NSGA-II simulations to match the grid, IGD+, archive (95 % CI)",
+                match("archive", "igd_plus"), lambda f: "3840 (its claim)"),
+            row("NSGA-II simulations to match the grid, GD+, archive (95 % CI)",
+                match("archive", "gd_plus"), lambda f: "-"),
+            row("NSGA-II simulations to match the grid, median excess, archive (95 % CI)",
+                match("archive", "excess_median"), lambda f: "-"),
+            row("slope on the reference: whole front / interior (spread over speed ranges)",
+                slope, lambda f: f"{report['slope']['PA'][f]:g}"),
         ]
     return "\n".join(lines)
 

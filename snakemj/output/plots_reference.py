@@ -2,7 +2,9 @@
 
 * ``reference_fronts``: each case's reference front with the grid, PA and AS fronts, and
   their power excess over it at matched speed;
-* ``budget``: front error (IGD+) against simulations spent, for grids, NSGA-II and PA;
+* ``budget``: IGD+, GD+, the median power excess and the hypervolume ratio against
+  simulations spent, for grids, NSGA-II (population and archive readouts) and PA;
+* ``slope_local``: the local slope d(omega)/d(v_x) along each reference front;
 * ``omega_profile``: the least power at fixed speed and fixed omega, relative to the optimum;
 * ``study_seeds``: the parametrization study over seeds, against the grid and the reference;
 * ``robots``: top speed and optimal shape against the number of links.
@@ -65,43 +67,83 @@ def reference_fronts(cases: Mapping, references: Mapping) -> Figure:
     return fig
 
 
+BUDGET_PANELS = (("igd_plus", "igd_plus", "IGD+ (fraction of the reference's range)", True),
+                 ("gd_plus", "gd_plus", "GD+ (same units)", True),
+                 ("excess_median_pct", "excess_median", "median power excess, %", False),
+                 ("hv_ratio", "hv_ratio", "hypervolume ratio", False))
+
+
+def _budget_curve(b: Mapping, metric: str, method: str) -> list:
+    if metric == b["metric"]:
+        return b.get(method, [])
+    return b.get("other_metrics", {}).get(metric, {}).get(method, [])
+
+
 def budget(summary_cases: Mapping) -> Figure:
-    """IGD+ against simulations (log axis): grids, NSGA-II (median, IQR over seeds), PA."""
-    fig, axes = _axes(len(summary_cases), height=4.2, width=5.8)
-    for ax, (f, c) in zip(axes, summary_cases.items()):
+    """Each metric against simulations (log axis), one row per case: grids, NSGA-II read by
+    its population and by its archive (median, IQR over seeds), PA, and the best a front of
+    48 points on the reference can read."""
+    fig, grid = plt.subplots(len(summary_cases), len(BUDGET_PANELS),
+                             figsize=(4.6 * len(BUDGET_PANELS), 3.8 * len(summary_cases)),
+                             squeeze=False)
+    for row, (f, c) in zip(grid, summary_cases.items()):
         b = c["budget"]
-        g = b["grid"]
-        ax.plot([p["evaluations"] for p in g], [p["median"] for p in g], "o-", color="C0",
-                label="grid (graphical method)")
-        a = b["as"]
-        n = [p["evaluations"] for p in a]
-        ax.plot(n, [p["median"] for p in a], "-", color="C2",
-                label=f"NSGA-II on the simulation (median of {a[0]['seeds'] if a else 0} seeds)")
-        ax.fill_between(n, [p["q25"] for p in a], [p["q75"] for p in a], color="C2", alpha=0.25,
-                        lw=0)
-        pa = b["pa"]
-        ax.errorbar([p["evaluations"] for p in pa], [p["median"] for p in pa],
-                    yerr=[[p["median"] - p["q25"] for p in pa], [p["q75"] - p["median"] for p in pa]],
-                    fmt="s", color="C1", ms=4, label="PA (surrogate of each grid)")
-        t = c.get("table1_reference")
-        if t:  # the check on the run's own model, against its own reference
-            e = c["evaluations"]
-            ax.plot([e["grid"]] + [e["AS_per_seed"][0]] * len(t["AS"]),
-                    [t["grid"]["igd_plus"]] + [m["igd_plus"] for m in t["AS"]], "kx", ms=7,
-                    label="grid and NSGA-II on the run's model")
-        for x, name in ((3840, "3840"), (9000, "9000")):
-            ax.axvline(x, color="0.6", lw=0.8, ls="--")
-            ax.text(x, 1.0, name, transform=ax.get_xaxis_transform(), fontsize=7,
-                    ha="center", va="bottom", color="0.4")
-        match = b.get("as_to_match_grid9000") or {}
-        if match.get("evaluations"):
-            ax.axvline(match["evaluations"], color="C2", lw=1.0, ls=":")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("simulations spent")
-        ax.set_ylabel("IGD+ to the reference (fraction of its range)")
-        ax.set_title(f"{f} ({b['model']} model)")
-        ax.legend(fontsize=7)
+        for ax, (metric, key, label, log_y) in zip(row, BUDGET_PANELS):
+            g = _budget_curve(b, metric, "grid")
+            ax.plot([p["evaluations"] for p in g], [p["median"] for p in g], "o-", color="C0",
+                    ms=4, label="grid (every gait)")
+            for method, color, name in (("as", "C2", "NSGA-II population"),
+                                        ("as_archive", "C3", "NSGA-II archive")):
+                a = _budget_curve(b, metric, method)
+                n = [p["evaluations"] for p in a]
+                ax.plot(n, [p["median"] for p in a], "-", color=color, label=name)
+                ax.fill_between(n, [p["q25"] for p in a], [p["q75"] for p in a], color=color,
+                                alpha=0.2, lw=0)
+            pa = _budget_curve(b, metric, "pa")
+            ax.plot([p["evaluations"] for p in pa], [p["median"] for p in pa], "s", color="C1",
+                    ms=4, label="PA (surrogate of each grid)")
+            floor = (b.get("floor") or {}).get(key, {}).get("48")
+            if floor is not None and floor > 0:
+                ax.axhline(floor, color="C2", lw=0.9, ls=":", label="best of 48 points")
+            for x in (3840, 9000):
+                ax.axvline(x, color="0.6", lw=0.8, ls="--")
+            ax.set_xscale("log")
+            if log_y:
+                ax.set_yscale("log")
+            elif metric == "excess_median_pct":
+                ax.set_yscale("symlog", linthresh=0.1)
+            ax.set_xlabel("simulations spent")
+            ax.set_ylabel(label)
+            ax.set_title(f"{f} ({b['model']} model)", fontsize=9)
+        row[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def slope_local(summary_cases: Mapping) -> Figure:
+    """The local slope d(omega)/d(v_x) along each reference front, and the optimal omega."""
+    fig, axes = _axes(2, height=3.6, width=5.4)
+    for f, c in summary_cases.items():
+        sl = c["reference"]["slope"]
+        local = sl.get("local") or {}
+        if not local:
+            continue
+        v = np.array(local["speed"], dtype=float)
+        k = np.array([np.nan if x is None else x for x in local["slope"]], dtype=float)
+        axes[0].plot(v, k, "-o", ms=3, label=f)
+    axes[0].axhline(0.85, color="0.5", ls="--", lw=0.8, label="report: 0.85")
+    axes[0].set_xlabel("forward speed v_x, m/s")
+    axes[0].set_ylabel("local d(omega)/d(v_x), (rad/s)/(m/s)")
+    axes[0].set_title("local slope (least squares over +-10 % of the top speed)", fontsize=9)
+    axes[0].legend(fontsize=8)
+    for f, c in summary_cases.items():
+        pts = c["reference"]["model"].get("optimal_omega") or {}
+        if pts:
+            axes[1].plot(pts["speed"], pts["omega"], ".", ms=3, label=f)
+    axes[1].set_xlabel("forward speed v_x, m/s")
+    axes[1].set_ylabel("optimal omega, rad/s")
+    axes[1].set_title("the reference front's optimal points", fontsize=9)
+    axes[1].legend(fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -182,6 +224,7 @@ def all_figures(summary: Mapping, cases: Mapping, references: Mapping) -> dict[s
     if studied:
         figs.update(budget=budget(studied), omega_profile=omega_profile(studied),
                     study_seeds=study_seeds(studied))
+    figs["slope_local"] = slope_local(sc)
     if summary.get("robots"):
         figs["robots"] = robots(summary["robots"])
     return figs

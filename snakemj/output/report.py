@@ -144,6 +144,8 @@ def _write_fronts(result: ReproduceResult, folder: Path) -> dict[str, Path]:
         items = [(f"{f}_grid_{backend}", case.known.X, case.known.power, case.known.speed)]
         items += [(f"{f}_pa_seed{r.seed}", r.X, r.power, r.speed) for r in case.pa]
         items += [(f"{f}_as_seed{r.seed}", r.X, r.power, r.speed) for r in case.as_runs]
+        items += [(f"{f}_as_archive_seed{a.seed}", a.X, a.power, a.speed)
+                  for a in case.as_archives]
         if case.compare_known is not None:
             k = case.compare_known
             items.append((f"{f}_grid_{result.config.compare_backend}", k.X, k.power, k.speed))
@@ -317,8 +319,9 @@ def _slopes_md(cases, omega_bounds: Sequence[float]) -> list[str]:
         out.append("Slopes differing by more than 5 %: " + "; ".join(notes) + ". How well a "
                    "slope is determined at all is measured in the section on the optimal omega "
                    "(the range of omega within 1 % and 2 % of the least power at each speed, and "
-                   "a bootstrap interval of the slope on the reference front); its dependence on "
-                   "the number of links is in the section on the robot.")
+                   "the slope of the reference front by two definitions over several speed "
+                   "ranges); its dependence on the number of links is in the section on the "
+                   "robot.")
     out.append("")
     return out
 

@@ -18,7 +18,11 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 FRONT_HEADER = ("alpha_deg", "beta_deg", "omega_rad_s", "power_W", "speed_m_s")
-METRIC_COLUMNS = ("mse", "di", "s", "igd_plus", "epsilon", "hv_ratio", "excess_median_pct",
+METHOD_NAMES = {"grid": "grid", "as": "nsga2_population", "as_archive": "nsga2_archive",
+                "pa": "pa"}
+METRIC_LABELS = {"igd_plus": "IGD+", "gd_plus": "GD+", "excess_median": "median excess",
+                 "hv_ratio": "HV ratio"}
+METRIC_COLUMNS = ("mse", "di", "s", "igd_plus", "gd_plus", "epsilon", "hv_ratio", "excess_median_pct",
                   "excess_p95_pct", "share_below", "share_above", "n_inside")
 
 
@@ -80,6 +84,7 @@ def _table1_rows(cases: Mapping) -> tuple[Sequence[str], list]:
         entries += [("PA_predicted", i, m) for i, m in enumerate(t["PA_predicted"])]
         entries += [("PA_resimulated", i, m) for i, m in enumerate(t["PA_resimulated"])]
         entries += [("AS", i, m) for i, m in enumerate(t["AS"])]
+        entries += [("AS_archive", i, m) for i, m in enumerate(t.get("AS_archive", []))]
         for method, seed, m in entries:
             rows.append([f, method, seed] + [m.get(k) for k in METRIC_COLUMNS])
     return ("friction", "front", "seed") + METRIC_COLUMNS, rows
@@ -91,12 +96,15 @@ def _budget_rows(cases: Mapping) -> tuple[Sequence[str], list]:
         b = c.get("budget")
         if not b:
             continue
-        for method in ("grid", "as", "pa"):
-            for p in b[method]:
-                rows.append([f, method, p["evaluations"], p["seeds"], p["median"], p["q25"],
-                             p["q75"]])
-    return ("friction", "method", "evaluations", "seeds", "igd_plus_median", "igd_plus_q25",
-            "igd_plus_q75"), rows
+        curves = {b["metric"]: {m: b.get(m, []) for m in ("grid", "as", "as_archive", "pa")}}
+        curves.update(b.get("other_metrics", {}))
+        for metric, by_method in curves.items():
+            for method in ("grid", "as", "as_archive", "pa"):
+                for p in by_method.get(method, []):
+                    rows.append([f, METHOD_NAMES[method], metric, p["evaluations"], p["seeds"],
+                                 p["median"], p["q25"], p["q75"]])
+    return ("friction", "method", "metric", "evaluations", "seeds", "median", "q25",
+            "q75"), rows
 
 
 def _omega_rows(cases: Mapping) -> tuple[Sequence[str], list]:
@@ -118,75 +126,138 @@ def _robot_rows(robots: Mapping) -> tuple[Sequence[str], list]:
         for r in by_n:
             mid = r["shapes"]["50pct"]
             sl = r["slope"]
+            whole = sl["whole"]
             rows.append([f, r["n_links"], r["top_speed"], mid["alpha_deg"], mid["beta_deg"],
-                         mid["omega"], sl.get("value"), *(sl.get("ci") or [None, None]),
-                         r["all_consistent"]])
+                         mid["omega"], whole["value"], *whole["spread"],
+                         sl["interior"]["value"], r["all_consistent"]])
     return ("friction", "n_links", "top_speed_m_s", "alpha_at_half_deg", "beta_at_half_deg",
-            "omega_at_half_rad_s", "slope", "slope_ci_low", "slope_ci_high",
-            "consistent_with_report"), rows
+            "omega_at_half_rad_s", "slope_whole", "slope_whole_range_low",
+            "slope_whole_range_high", "slope_interior", "consistent_with_report"), rows
 
 
 # --- report.md ----------------------------------------------------------------------------
+
+REPORT_BUDGET = 3840  # simulations of the report's NSGA-II run (48 x 80)
+
 
 def _at(points: list, evaluations: int) -> dict | None:
     near = [p for p in points if p["evaluations"] <= evaluations]
     return near[-1] if near else None
 
 
+def _need(m: Mapping | None) -> str:
+    """Simulations to match the grid, with the bootstrap interval over seeds."""
+    if not m:
+        return "n/a"
+    if m["evaluations"] is None:
+        return f"not reached ({_pct(m['reached_share'])} of resamples reach it)"
+    lo, hi = m["ci"]
+    share = "" if m["reached_share"] >= 0.999 else f", {_pct(m['reached_share'])} reach it"
+    return f"{m['evaluations']} ({fmt(lo)}-{'beyond' if hi is None else fmt(hi)}{share})"
+
+
 def answer_md(cases: Mapping, backend: str) -> list[str]:
-    """The one-sentence answer per case, with its uncertainty."""
+    """The answer per case: both readouts of NSGA-II, every metric, and the K-point floors."""
     out = ["## The report's question: is NSGA-II as accurate as the grid with fewer "
-           "simulations?", ""]
+           "simulations?", "",
+           "NSGA-II can be read two ways. The report reads its **population** (the "
+           "non-dominated set of the final population: at most 48 points); a grid is read by "
+           "the non-dominated set of **every gait it simulated**, and so is NSGA-II's "
+           "**archive** (every gait the run simulated up to that budget). IGD+ and the "
+           "hypervolume also reward the number of points, so the best a front of K points on "
+           "the reference can read is given beside them; GD+ and the median power excess "
+           "measure convergence alone (0 for any points on the reference). Errors are against "
+           "the perfect-tracking model's reference front, densified until a dense check "
+           "finds no gait below it by more than 0.2 %; 'simulations to match' is the budget "
+           "at which NSGA-II's median over seeds first reaches the 9000-gait grid's value, "
+           "with a bootstrap 95 % interval over seeds.", ""]
+    rows = ["| friction | metric | 9000-gait grid | best of 48 points | NSGA-II population at "
+            "3840 | to match: population | NSGA-II archive at 3840 | to match: archive |",
+            "|---|---|---|---|---|---|---|---|"]
+    verdicts = []
     for f, c in cases.items():
         b = c.get("budget")
-        if not b:
+        if not b or "match_grid9000" not in b:
             continue
-        match = b.get("as_to_match_grid9000")
         grid = b.get("grid9000") or {}
-        at = _at(b["as"], 3840)
-        seeds = at["seeds"] if at else 0
-        if match and match["evaluations"] is not None:
-            lo, hi = match["ci"]
-            need = (f"NSGA-II (population {b['nsga2']['pop_size']}) needs about "
-                    f"{match['evaluations']} simulations (95 % interval over seeds "
-                    f"{fmt(lo)}-{'beyond the largest budget' if hi is None else fmt(hi)}) "
-                    "to match the front error of the report's 9000-gait grid")
-        else:
-            need = ("NSGA-II (median over seeds) never reaches the front error of the report's "
-                    "9000-gait grid within the budgets run")
-        if at and grid.get("igd_plus") is not None:
-            enough = at["median"] <= grid["igd_plus"]
-            three = (f"at 3840 simulations its median IGD+ is {fmt(at['median'], 3)} "
-                     f"(interquartile {fmt(at['q25'], 3)}-{fmt(at['q75'], 3)}, {seeds} seeds) "
-                     f"against the grid's {fmt(grid['igd_plus'], 3)}, so 3840 is "
-                     f"{'enough' if enough else 'not enough'}")
-        else:
-            three = "no run reached 3840 simulations"
-        out.append(f"- **{f}** (kinematic model, error = IGD+ to its converged reference): "
-                   f"{need}; {three}.")
+        for key, label in METRIC_LABELS.items():
+            metric = {"excess_median": "excess_median_pct"}.get(key, key)
+            pop = _curve(b, metric, "as")
+            arc = _curve(b, metric, "as_archive")
+            at_p, at_a = _at(pop, REPORT_BUDGET), _at(arc, REPORT_BUDGET)
+            unit = " %" if key == "excess_median" else ""
+            rows.append(
+                f"| {f} | {label} | {fmt(grid.get(metric), 3)}{unit} | "
+                f"{fmt(b['floor'][key].get('48'), 3)}{unit} | "
+                f"{fmt(at_p['median'], 3) if at_p else 'n/a'}{unit} | "
+                f"{_need(b['match_grid9000']['population'][key])} | "
+                f"{fmt(at_a['median'], 3) if at_a else 'n/a'}{unit} | "
+                f"{_need(b['match_grid9000']['archive'][key])} |")
+        verdicts.append(_verdict(f, b))
+    out += rows + [""] + verdicts + [""]
+    for f, c in cases.items():
         t = c.get("table1_reference") or {}
         if t:
             e = c["evaluations"]
-            as_igd = ", ".join(fmt(m["igd_plus"], 3) for m in t["AS"])
-            out.append(f"  On the run's model (`{backend}`), against its own reference: the "
-                       f"{e['grid']}-gait grid's IGD+ is {fmt(t['grid']['igd_plus'], 3)}, the "
-                       f"NSGA-II runs' ({e['AS_per_seed'][0]} simulations each) {as_igd}.")
+            pop = ", ".join(fmt(m["igd_plus"], 3) for m in t["AS"])
+            arc = ", ".join(fmt(m["igd_plus"], 3) for m in t.get("AS_archive", []))
+            out.append(f"- {f}, on the run's model (`{backend}`) against its own reference: "
+                       f"the {e['grid']}-gait grid's IGD+ is {fmt(t['grid']['igd_plus'], 3)}; "
+                       f"the NSGA-II runs' ({e['AS_per_seed'][0]} simulations each) {pop} "
+                       f"read by their population and {arc} by their archive.")
     out.append("")
     return out
 
 
+def _curve(b: Mapping, metric: str, method: str) -> list:
+    if metric == b["metric"]:
+        return b.get(method, [])
+    return b.get("other_metrics", {}).get(metric, {}).get(method, [])
+
+
+def _verdict(f: str, b: Mapping) -> str:
+    """One sentence per case: what the 3840-simulation claim holds for, per readout."""
+    parts = []
+    for readout in ("population", "archive"):
+        hits = [label for key, label in METRIC_LABELS.items()
+                if (m := b["match_grid9000"][readout][key])["evaluations"] is not None
+                and m["evaluations"] <= REPORT_BUDGET]
+        misses = [label for label in METRIC_LABELS.values() if label not in hits]
+        if not hits:
+            text = (f"read by its {readout}, NSGA-II matches the 9000-gait grid within 3840 "
+                    f"simulations in none of {', '.join(misses)}")
+        else:
+            text = (f"read by its {readout}, NSGA-II matches the 9000-gait grid within 3840 "
+                    f"simulations in {', '.join(hits)}"
+                    + (f" but not in {', '.join(misses)}" if misses else ""))
+        parts.append(text)
+    floor = b["floor"]["igd_plus"].get("48")
+    grid = (b.get("grid9000") or {}).get("igd_plus")
+    cap = ""
+    if floor is not None and grid is not None and floor > grid:
+        cap = (f"; 48 points on the reference cannot read an IGD+ below {fmt(floor, 3)}, "
+               f"above the grid's {fmt(grid, 3)}, so the population readout cannot match "
+               "the grid in IGD+ whatever the search does")
+    return f"- **{f}**: " + "; ".join(parts) + cap + "."
+
+
 def reference_md(cases: Mapping) -> list[str]:
     out = ["## Reference fronts", "",
-           "Built from every gait the run simulated, then refined by the epsilon-constraint "
-           "method (minimise P subject to v_x = v* at evenly spaced target speeds, and maximise "
-           "v_x) with SLSQP, pass after pass until a pass moves the front by at most 0.1 %: its "
-           "power at every target speed (PCHIP in log v, log P between its points) and its top "
-           "speed change by at most 0.1 %. The front keeps the best of every pass; the searches' own "
-           "largest change in the last pass (power at a target met on both passes, or top "
-           "speed) is given beside it.", "",
-           "| friction | model | points | targets met | passes | front's change in the last "
-           "pass | searches' change | converged | simulations | top speed (m/s) |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+           "Built from every gait the run simulated, refined by the epsilon-constraint method "
+           "(minimise P subject to v_x = v* at target speeds, and maximise v_x) with SLSQP, "
+           "pass after pass until a pass moves the front by at most 0.1 % (its power at every "
+           "target speed, PCHIP in log v, log P between its points, and its top speed), then "
+           "**densified**: targets are added wherever neighbouring optimal points are more "
+           "than 1 % apart in speed and at the speed of every gait a dense perturbation check "
+           "found below the front, and the check is repeated with a fresh seed until it finds "
+           "no gait more than 0.2 % below the front anywhere from 10 % to 99 % of the top "
+           "speed. Points above the chord of close neighbours (non-optimal gaits between "
+           "optimal ones) are dropped. The model's front starts its densification from the "
+           "perfect-tracking front's optimal points re-simulated.", "",
+           "| friction | model | points | optimal points | passes | last pass's move | "
+           "densifying searches | check rounds | checked gaits | worst below the front | "
+           "share > 0.2 % below | optimal at 0.2 % | simulations | top speed (m/s) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for f, c in cases.items():
         r = c.get("reference")
         if not r:
@@ -196,10 +267,12 @@ def reference_md(cases: Mapping) -> list[str]:
                 continue
             m = r[name]
             move = m["moves"][-1] if m["moves"] else None
-            searches = m["search_moves"][-1] if m.get("search_moves") else None
-            out.append(f"| {f} | {name} | {m['points']} | {m['targets_met']} of {m['targets']} "
-                       f"| {m['passes']} | {_pct_small(move)} | {_pct_small(searches)} | "
-                       f"{m['converged']} | "
+            o = m.get("optimality") or {}
+            out.append(f"| {f} | {name} | {m['points']} | {m.get('optimal_points', 'n/a')} | "
+                       f"{m['passes']} | {_pct_small(move)} | {m.get('dense_searches', 0)} | "
+                       f"{len(m.get('checks', []))} | {o.get('checked', 'n/a')} | "
+                       f"{_pc(o.get('worst_excess_pct'))} | "
+                       f"{_pct(o.get('share_below_0_2pct'))} | {o.get('passed', 'n/a')} | "
                        f"{m['n_simulated']} | {fmt(m['top_speed'])} |")
     out.append("")
     for f, c in cases.items():
@@ -225,9 +298,13 @@ def table1_md(cases: Mapping) -> list[str]:
            "the reference as the known front; IGD+ is in units of the reference's range "
            "(0: as good); epsilon is multiplicative (1: as good, below 1: better); HV ratio is "
            "the hypervolume over the reference's; excess is the power over the reference at "
-           "the same speed. PA is shown as the surrogate predicts it and re-simulated.", "",
-           "| friction | front | MSE (W) | DI | S | IGD+ | epsilon | HV ratio | excess median "
-           "| excess p95 | below / above |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "the same speed; GD+ is the mean distance of the front's points to the reference, "
+           "in the units of IGD+ (0: every point on it). PA is shown as the surrogate "
+           "predicts it and re-simulated; AS by its final population and by its archive (every "
+           "gait the run simulated).", "",
+           "| friction | front | MSE (W) | DI | S | IGD+ | GD+ | epsilon | HV ratio | excess "
+           "median | excess p95 | below / above |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for f, c in cases.items():
         t = c.get("table1_reference")
         if not t:
@@ -235,10 +312,12 @@ def table1_md(cases: Mapping) -> list[str]:
         rows = [("grid", t["grid"])]
         rows += [(f"PA seed {i} (predicted)", m) for i, m in enumerate(t["PA_predicted"][:1])]
         rows += [(f"PA seed {i} (re-simulated)", m) for i, m in enumerate(t["PA_resimulated"][:1])]
-        rows += [(f"AS seed {i}", m) for i, m in enumerate(t["AS"])]
+        rows += [(f"AS seed {i} (population)", m) for i, m in enumerate(t["AS"])]
+        rows += [(f"AS seed {i} (archive)", m) for i, m in enumerate(t.get("AS_archive", []))]
         for name, m in rows:
             out.append(f"| {f} | {name} | {fmt(m.get('mse'))} | {fmt(m.get('di'))} | "
-                       f"{fmt(m.get('s'))} | {fmt(m['igd_plus'], 3)} | {fmt(m['epsilon'])} | "
+                       f"{fmt(m.get('s'))} | {fmt(m['igd_plus'], 3)} | "
+                       f"{fmt(m.get('gd_plus'), 3)} | {fmt(m['epsilon'])} | "
                        f"{fmt(m['hv_ratio'])} | {_pc(m['excess_median_pct'])} | "
                        f"{_pc(m['excess_p95_pct'])} | {_pct(m['share_below'])} / "
                        f"{_pct(m['share_above'])} |")
@@ -248,8 +327,8 @@ def table1_md(cases: Mapping) -> list[str]:
 
 def budget_md(cases: Mapping) -> list[str]:
     out = ["## Front error against simulations spent (kinematic model)", "",
-           "| friction | simulations | grid IGD+ | NSGA-II IGD+ median (IQR) | PA IGD+ median |",
-           "|---|---|---|---|---|"]
+           "| friction | simulations | grid IGD+ | NSGA-II population IGD+ median (IQR) | "
+           "NSGA-II archive IGD+ median (IQR) | PA IGD+ median |", "|---|---|---|---|---|---|"]
     for f, c in cases.items():
         b = c.get("budget")
         if not b:
@@ -257,18 +336,47 @@ def budget_md(cases: Mapping) -> list[str]:
         pa = {p["evaluations"]: p for p in b["pa"]}
         for g in b["grid"]:
             n = g["evaluations"]
-            a = _at(b["as"], n)
-            a_txt = (f"{fmt(a['median'], 3)} ({fmt(a['q25'], 3)}-{fmt(a['q75'], 3)}) at {a['evaluations']}"
-                     if a else "n/a")
+            cells = []
+            for method in ("as", "as_archive"):
+                a = _at(b.get(method, []), n)
+                cells.append(f"{fmt(a['median'], 3)} ({fmt(a['q25'], 3)}-{fmt(a['q75'], 3)}) "
+                             f"at {a['evaluations']}" if a else "n/a")
             p = pa.get(n)
-            out.append(f"| {f} | {n} | {fmt(g['median'], 3)} | {a_txt} | "
+            out.append(f"| {f} | {n} | {fmt(g['median'], 3)} | {cells[0]} | {cells[1]} | "
                        f"{fmt(p['median'], 3) if p else 'n/a'} |")
     out.append("")
-    out.append("NSGA-II is read at the last generation within each grid's budget; its full "
-               "curve, and HV ratio, power excess and epsilon for every method, are in "
-               "`budget.csv` and `summary.json` (see the figure `budget`).")
+    out.append("NSGA-II (population 48) is read at the last generation within each grid's "
+               "budget; its full curves for IGD+, GD+, the median power excess and the HV "
+               "ratio, in both readouts, are in `budget.csv` and `summary.json` (see the figure "
+               "`budget`). The best a front of K points on the reference can read: " + "; ".join(
+                   f"{f} IGD+ {fmt(c['budget']['floor']['igd_plus'].get('48'), 3)} (K = 48), "
+                   f"{fmt(c['budget']['floor']['igd_plus'].get('grid'), 3)} (K = "
+                   f"{c['budget']['floor_points'].get('grid')}, the grid front's points), "
+                   f"HV ratio {fmt(c['budget']['floor']['hv_ratio'].get('48'), 4)} and "
+                   f"{fmt(c['budget']['floor']['hv_ratio'].get('grid'), 4)}"
+                   for f, c in cases.items() if c.get("budget", {}).get("floor")) + ".")
     out.append("")
+    out += sweep_md(cases)
     return out
+
+
+def sweep_md(cases: Mapping) -> list[str]:
+    """NSGA-II at equal budgets with different populations (kinematic model)."""
+    rows = []
+    for f, c in cases.items():
+        for r in (c.get("budget") or {}).get("population_sweep", []):
+            p, a = r["population"], r["archive"]
+            rows.append(f"| {f} | {r['pop_size']} x {r['n_gen']} | {r['evaluations']} | "
+                        f"{r['seeds']} | {fmt(p['igd_plus'], 3)} / {fmt(a['igd_plus'], 3)} | "
+                        f"{fmt(p['gd_plus'], 3)} / {fmt(a['gd_plus'], 3)} | "
+                        f"{_pc(p['excess_median_pct'])} / {_pc(a['excess_median_pct'])} | "
+                        f"{fmt(p['hv_ratio'], 4)} / {fmt(a['hv_ratio'], 4)} |")
+    if not rows:
+        return []
+    return ["## Population against generations at equal budgets (kinematic model)", "",
+            "Medians over seeds, read by the final population / by the archive.", "",
+            "| friction | population x generations | simulations | seeds | IGD+ | GD+ | "
+            "median excess | HV ratio |", "|---|---|---|---|---|---|---|---|", *rows, ""]
 
 
 def study_md(cases: Mapping) -> list[str]:
@@ -311,20 +419,39 @@ def omega_md(cases: Mapping) -> list[str]:
             out.append(f"| {f} | {fmt(r['speed'], 3)} | {fmt(r['omega_opt'], 3)} | "
                        f"{fmt(w1[0], 3)}-{fmt(w1[1], 3)} | {fmt(w2[0], 3)}-{fmt(w2[1], 3)} |")
     out.append("")
+    out += slope_md(cases)
+    return out
+
+
+def _range_text(d: Mapping) -> str:
+    return ", ".join(f"{fmt(x['value'], 3)} ({round(100 * x['range'][0])}-"
+                     f"{round(100 * x['range'][1])} %)" for x in d.get("by_range", [])
+                     if x["value"] is not None)
+
+
+def slope_md(cases: Mapping) -> list[str]:
+    """The reference front's slope by its two definitions, over several speed ranges."""
+    out = ["### The slope d(omega)/d(v_x) of the reference front", "",
+           "Fitted by least squares with v_x as the abscissa on the front's optimal points: "
+           "'whole' takes every one from 5 % of the top speed up, points on omega's bounds "
+           "included, as a fit over a whole front (the report's) does; 'interior' leaves out "
+           "those on a bound. Each is also fitted over parts of the speed range (in % of the "
+           "top speed); 0.85 'fits' a definition when it lies within the spread of those fits. "
+           "The points are deterministic optima, so no interval over samples is given; the "
+           "local slope along the front is in the figure `slope_local`.", "",
+           "| friction | definition | points | slope | over parts of the speed range | spread "
+           "| 0.85 fits |", "|---|---|---|---|---|---|---|"]
     for f, c in cases.items():
         r = c.get("reference")
         if not r:
             continue
-        s = r["slope"]
-        if s["value"] is None:
-            out.append(f"- {f}: too few interior points for a slope ({s['n_points']}).")
-            continue
-        out.append(f"- {f}: slope d(omega)/d(v_x) on the reference ({s['interior']}, "
-                   f"{s['n_points']} points, v_x {fmt(s['speed_range'][0], 3)}-"
-                   f"{fmt(s['speed_range'][1], 3)} m/s; {s['n_on_bounds']} targets on a bound) "
-                   f"= {fmt(s['value'], 3)}, 95 % bootstrap interval {fmt(s['ci'][0], 3)}-"
-                   f"{fmt(s['ci'][1], 3)}: 0.85 is "
-                   f"{'inside' if s.get('contains_report') else 'outside'} it.")
+        sl = r["slope"]
+        for name in ("whole", "interior"):
+            d = sl[name]
+            lo, hi = d.get("spread", [None, None])
+            out.append(f"| {f} | {name} | {d.get('n_points')} | {fmt(d['value'], 3)} | "
+                       f"{_range_text(d)} | {fmt(lo, 3)}-{fmt(hi, 3)} | "
+                       f"{'yes' if d.get('fits_report') else 'no'} |")
     out.append("")
     return out
 
@@ -336,13 +463,14 @@ def robots_md(robots: Mapping) -> list[str]:
            "Kinematic reference fronts for n links (the report does not state n). The report: "
            "top speed 7-7.5 m/s, alpha 15-25 deg, beta ~60 deg (sliding) / ~70 deg (rolling), "
            "slope 0.85. Shapes are read at half the top speed.", "",
-           "| friction | n | top speed (m/s) | alpha (deg) | beta (deg) | omega (rad/s) | slope "
-           "(95 % CI) | consistent |", "|---|---|---|---|---|---|---|---|"]
+           "| friction | n | top speed (m/s) | alpha (deg) | beta (deg) | omega (rad/s) | slope, "
+           "whole front (spread over speed ranges) | consistent |",
+           "|---|---|---|---|---|---|---|---|"]
     matches = {}
     for f, rows in robots.items():
         for r in rows:
-            m, s = r["shapes"]["50pct"], r["slope"]
-            ci = s.get("ci") or [None, None]
+            m, s = r["shapes"]["50pct"], r["slope"]["whole"]
+            ci = s.get("spread") or [None, None]
             flags = ", ".join(k for k, v in r["consistent"].items() if v) or "none"
             out.append(f"| {f} | {r['n_links']} | {fmt(r['top_speed'], 3)} | "
                        f"{fmt(m['alpha_deg'], 3)} | {fmt(m['beta_deg'], 3)} | "

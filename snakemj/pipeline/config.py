@@ -154,6 +154,28 @@ class ReproduceConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class ArchiveFront:
+    """The non-dominated set of every gait one NSGA-II run simulated (its archive readout)."""
+
+    seed: int
+    X: np.ndarray  # (M, 3) alpha rad, beta rad, omega rad/s, sorted by speed
+    power: np.ndarray  # (M,) W
+    speed: np.ndarray  # (M,) m/s
+    simulated: int  # distinct gaits the run simulated
+
+    @property
+    def front(self) -> np.ndarray:
+        """(M, 2) [power W, speed m/s]."""
+        return np.column_stack([self.power, self.speed])
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "ArchiveFront":
+        return cls(seed=int(d["seed"]), X=np.asarray(d["X"], dtype=float).reshape(-1, 3),
+                   power=np.asarray(d["power"], dtype=float),
+                   speed=np.asarray(d["speed"], dtype=float), simulated=int(d["simulated"]))
+
+
+@dataclasses.dataclass(frozen=True)
 class CaseResult:
     """Everything computed for one friction case."""
 
@@ -168,6 +190,7 @@ class CaseResult:
     compare_grid: GridData | None
     compare_known: GridFront | None
     as_gaits: object = None  # snakemj.pipeline.cache.RunRecord of those gaits
+    as_archives: tuple[ArchiveFront, ...] = ()  # one per AS seed
 
 
 @dataclasses.dataclass(frozen=True)

@@ -45,6 +45,13 @@ from snakemj.study.grid import (
     settings_key,
 )
 from snakemj.study.lockstep import BatchObjective, run_lockstep
+from snakemj.study.optimality import (
+    CheckSettings,
+    DenseFront,
+    DensifySettings,
+    densify,
+    with_dense,
+)
 from snakemj.study.reference import (
     CONVERGENCE,
     ReferenceFront,
@@ -85,12 +92,26 @@ class ReferenceSettings:
     # optimum (within about 0.1 % of the model's): 4 iterations a pass, up to 5 passes.
     refine_model: RefineSettings = RefineSettings(fd_step=5.0e-3, ftol=5.0e-4, ctol=3.0e-4,
                                                   maxiter=4, max_passes=5, prefetch=True)
+    # Densification until a dense perturbation check finds no gait below the front by more
+    # than 0.2 % from 10 % to 99 % of its top speed (snakemj.study.optimality). The
+    # perfect-tracking model's check is cheap (8000 gaits); the model's starts from the
+    # perfect-tracking optima re-simulated, and checks 1500 gaits a round.
+    densify: bool = True
+    dense_kinematic: DensifySettings = DensifySettings()
+    dense_model: DensifySettings = DensifySettings(
+        max_rounds=3, search=RefineSettings(fd_step=5.0e-3, ftol=5.0e-4, ctol=3.0e-4,
+                                            maxiter=4, prefetch=True),
+        check=CheckSettings(samples=1500, centres=100))
     budget_grids: tuple[tuple[int, int, int], ...] = budget_mod.BUDGET_GRIDS
     budget_seeds: tuple[int, ...] = tuple(range(10))
     budget_pop: int = 48  # the report's population on the simulation
     # 48 x 521 = 25008 simulations per run: the budget axis reaches the largest grids' cost.
     budget_gen: int = 521
     budget_pa_seeds: tuple[int, ...] = (0, 1, 2)
+    # NSGA-II at equal budgets, population against generations: the report's 3840 and 9600.
+    sweep: tuple[tuple[int, int], ...] = ((48, 80), (96, 40), (192, 20),
+                                          (48, 200), (96, 100), (192, 50))
+    sweep_seeds: tuple[int, ...] = tuple(range(10))
     study_seeds: tuple[int, ...] = (0, 1, 2)
     omega_speeds: int = 12  # fixed speeds of the omega profile
     omega_step: float = 0.25  # rad/s between the profile's fixed omegas
@@ -106,8 +127,13 @@ class ReferenceSettings:
         object.__setattr__(self, "robot_grid", tuple(int(n) for n in self.robot_grid))
         for g in grids + (self.robot_grid,):
             budget_mod.grid_spec(g)  # raises on an axis of fewer than 4 nodes
+        sweep = tuple(tuple(int(n) for n in c) for c in self.sweep)
+        if any(len(c) != 2 or c[0] < 2 or c[1] < 1 for c in sweep):
+            raise ParameterError(f"sweep must hold (population >= 2, generations >= 1) pairs, "
+                                 f"got {self.sweep!r}")
+        object.__setattr__(self, "sweep", sweep)
         for name, low in (("budget_seeds", 0), ("budget_pa_seeds", 0), ("study_seeds", 0),
-                          ("robot_links", 2)):
+                          ("sweep_seeds", 0), ("robot_links", 2)):
             object.__setattr__(self, name, _ints(name, getattr(self, name), low))
         for name, low in (("budget_pop", 2), ("budget_gen", 1), ("omega_speeds", 1)):
             value = getattr(self, name)
@@ -136,9 +162,15 @@ class ReferenceSettings:
         """Small settings for the smoke run (seconds per stage)."""
         small = RefineSettings(n_targets=6, max_passes=2, maxiter=15)
         model = dataclasses.replace(small, fd_step=5e-3, ftol=2e-4, ctol=3e-4, prefetch=True)
-        return cls(refine_kinematic=small, refine_model=model,
+        dense = DensifySettings(max_gap=0.05, max_rounds=2, search=small,
+                                check=CheckSettings(samples=200, centres=20))
+        dense_model = DensifySettings(max_gap=0.1, max_rounds=1, search=model,
+                                      check=CheckSettings(samples=60, centres=10))
+        return cls(refine_kinematic=small, refine_model=model, dense_kinematic=dense,
+                   dense_model=dense_model,
                    budget_grids=((4, 4, 4), (5, 5, 4), (6, 6, 4)), budget_seeds=(0, 1, 2),
                    budget_pop=8, budget_gen=6, budget_pa_seeds=(0,), study_seeds=(0, 1),
+                   sweep=((8, 6), (16, 3)), sweep_seeds=(0, 1),
                    omega_speeds=2, omega_step=1.0, robot_links=(3, 6), robot_grid=(4, 4, 4),
                    robot_refine=dataclasses.replace(small, n_targets=4))
 
@@ -234,6 +266,21 @@ def reference_from_dict(d: Mapping) -> ReferenceFront:
         n_simulated=int(d["n_simulated"]))
 
 
+def dense_to_dict(d: DenseFront) -> dict:
+    return {"X": d.X.tolist(), "power": d.power.tolist(), "speed": d.speed.tolist(),
+            "searches": [_search_to_dict(r) for r in d.searches], "checks": list(d.checks),
+            "rounds": d.rounds, "n_simulated": d.n_simulated}
+
+
+def dense_from_dict(d: Mapping) -> DenseFront:
+    return DenseFront(X=np.asarray(d["X"], dtype=float).reshape(-1, 3),
+                      power=np.asarray(d["power"], dtype=float),
+                      speed=np.asarray(d["speed"], dtype=float),
+                      searches=tuple(_search_from_dict(r) for r in d["searches"]),
+                      checks=tuple(dict(c) for c in d["checks"]), rounds=int(d["rounds"]),
+                      n_simulated=int(d["n_simulated"]))
+
+
 def _front_dict(X: np.ndarray, power: np.ndarray, speed: np.ndarray) -> dict:
     return {"X": np.asarray(X).tolist(), "power": np.asarray(power).tolist(),
             "speed": np.asarray(speed).tolist()}
@@ -303,6 +350,25 @@ def refine_stage(ctx: StageContext, label: str, settings: dict, objective: Batch
     return reference_from_dict(stored)
 
 
+def dense_stage(ctx: StageContext, label: str, settings: dict, objective: BatchObjective,
+                ref: ReferenceFront, dense_settings: DensifySettings,
+                extra: Callable[[], tuple] | None = None) -> ReferenceFront:
+    """The refined ``ref`` densified until its own dense check passes (a stage of its own,
+    so that the refinement stays cached when only the densification's settings change)."""
+    if not ctx.settings.densify:
+        return ref
+
+    def compute() -> dict:
+        d = densify(objective, ref, space=ctx.space, settings=dense_settings,
+                    extra=extra() if extra is not None else None,
+                    on_round=lambda live, gaits: ctx.report(label, 1, 0))
+        return dense_to_dict(d)
+
+    key = {**settings, "stage": "reference-dense", "refined": settings_key(jsonable(ref.X)),
+           "densify": dataclasses.asdict(dense_settings), "space": dataclasses.asdict(ctx.space)}
+    return with_dense(ref, dense_from_dict(ctx.stage("reference-dense", label, key, compute)))
+
+
 def kinematic_reference(ctx: StageContext, friction: str, case: object) -> ReferenceFront:
     """The converged front of the perfect-tracking model for one friction case."""
     robot = ctx.config.robot_for(friction)  # type: ignore[attr-defined]
@@ -315,8 +381,10 @@ def kinematic_reference(ctx: StageContext, friction: str, case: object) -> Refer
 
     settings = {"stage": "reference", "model": ctx.kinematic_settings(robot),
                 "grid": grid.metadata["settings"], "fronts": settings_key(jsonable(fronts))}
-    return refine_stage(ctx, f"reference {friction} (kinematic)", settings, objective, seeds,
-                         ctx.settings.refine_kinematic)
+    label = f"reference {friction} (kinematic)"
+    ref = refine_stage(ctx, label, settings, objective, seeds, ctx.settings.refine_kinematic)
+    return dense_stage(ctx, f"dense {label}", settings, objective, ref,
+                       ctx.settings.dense_kinematic)
 
 
 def model_reference(ctx: StageContext, friction: str, case: object, store: object,
@@ -342,8 +410,19 @@ def model_reference(ctx: StageContext, friction: str, case: object, store: objec
                 "pa": settings_key(jsonable(pa_fronts)),
                 "kinematic": settings_key(jsonable(kinematic_optima))}
     backend = ctx.config.backend  # type: ignore[attr-defined]
-    return refine_stage(ctx, f"reference {friction} ({backend})", settings, objective, seeds,
-                         ctx.settings.refine_model)
+    label = f"reference {friction} ({backend})"
+    ref = refine_stage(ctx, label, settings, objective, seeds, ctx.settings.refine_model)
+    # The perfect-tracking front's optimal points re-simulated: the models agree closely,
+    # so these start the model's front near its optimum between the targets.
+    optima = (np.array([r.x for r in kinematic.optima()]) if kinematic is not None
+              else np.zeros((0, 3)))
+
+    def extra() -> tuple:
+        return simulate_points(objective, optima)
+
+    settings = {**settings, "kinematic_optima": settings_key(jsonable(optima))}
+    return dense_stage(ctx, f"dense {label}", settings, objective, ref,
+                       ctx.settings.dense_model, extra)
 
 
 def budget_stage(ctx: StageContext, friction: str) -> dict:
@@ -364,7 +443,8 @@ def budget_stage(ctx: StageContext, friction: str) -> dict:
     label = f"budget NSGA-II {friction} (kinematic)"
     settings = {"stage": "budget-nsga2", "model": ctx.kinematic_settings(robot),
                 "seeds": list(s.budget_seeds), "pop": s.budget_pop, "gen": s.budget_gen,
-                "v_max": ctx.config.v_max, "space": dataclasses.asdict(ctx.space)}
+                "v_max": ctx.config.v_max, "space": dataclasses.asdict(ctx.space),
+                "readouts": list(budget_mod.READOUTS)}
 
     def compute() -> dict:  # the seeds split over the cores: threads would share one (the GIL)
         make = functools.partial(kinematic_objective, robot, ground=ctx.kinematic_ground,
@@ -375,10 +455,44 @@ def budget_stage(ctx: StageContext, friction: str) -> dict:
             on_generation=lambda g: ctx.report(label, 1, s.budget_gen))
         return {"seeds": list(s.budget_seeds),
                 "evaluations": [g.evaluations for g in histories[0]],
-                "fronts": [[[g.power.tolist(), g.speed.tolist()] for g in h] for h in histories]}
+                "fronts": [[[g.power.tolist(), g.speed.tolist()] for g in h] for h in histories],
+                "simulated": [[g.simulated.T.tolist() for g in h] for h in histories]}
 
     nsga2 = ctx.stage("budget", label, settings, compute, s.budget_gen)
-    return {"grids": grids, "nsga2": nsga2}
+    return {"grids": grids, "nsga2": nsga2, "sweep": sweep_stage(ctx, friction)}
+
+
+def sweep_stage(ctx: StageContext, friction: str) -> list[dict]:
+    """NSGA-II at equal budgets with different populations (kinematic model), both readouts.
+
+    One stage per (population, generations) of ``ReferenceSettings.sweep``; each stores, per
+    seed, the final population's front and the front of every gait the run simulated.
+    """
+    s = ctx.settings
+    robot = ctx.config.robot_for(friction)  # type: ignore[attr-defined]
+    out = []
+    for pop, gen in s.sweep:
+        label = f"sweep NSGA-II {friction} {pop}x{gen} (kinematic)"
+        settings = {"stage": "budget-sweep", "model": ctx.kinematic_settings(robot),
+                    "seeds": list(s.sweep_seeds), "pop": pop, "gen": gen,
+                    "v_max": ctx.config.v_max, "space": dataclasses.asdict(ctx.space)}
+
+        def compute(pop: int = pop, gen: int = gen, label: str = label) -> dict:
+            make = functools.partial(kinematic_objective, robot, ground=ctx.kinematic_ground,
+                                     nthread=1)
+            histories = budget_mod.nsga2_histories_parallel(
+                make, seeds=s.sweep_seeds, workers=cores(ctx.nthread), pop_size=pop, n_gen=gen,
+                v_max=ctx.config.v_max, space=ctx.space,  # type: ignore[attr-defined]
+                on_generation=lambda g: ctx.report(label, 1, gen))
+            runs = []
+            for h in histories:
+                archive = budget_mod.archive_front([g.simulated for g in h])
+                runs.append({"population": h[-1].front.T.tolist(), "archive": archive.T.tolist(),
+                             "evaluations": h[-1].evaluations})
+            return {"pop_size": pop, "n_gen": gen, "seeds": list(s.sweep_seeds), "runs": runs}
+
+        out.append(ctx.stage("budget-sweep", label, settings, compute, gen))
+    return out
 
 
 def _pa_job(ctx: StageContext, friction: str, data: GridData, seed: int, robot: Robot) -> Job:

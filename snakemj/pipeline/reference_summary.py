@@ -3,13 +3,17 @@
 :func:`reference_stages` runs the stages of :mod:`snakemj.pipeline.reference_study` for every case;
 :func:`summarise_reference` turns them into the JSON-ready numbers the report quotes:
 
-* ``reference``: each reference front, how it converged, and the slope d(omega)/d(v_x) on a
-  stated interior with a bootstrap interval;
+* ``reference``: each reference front, how it converged, its own dense optimality check,
+  and the slope d(omega)/d(v_x) by two definitions (the whole front, bounds included, and
+  its interior), each over several speed ranges, and the local slope along the front;
 * ``table1``: every front of the run (grid, PA as predicted and re-simulated, AS) against
   the reference: the report's MSE, DI, S beside IGD+, epsilon, hypervolume ratio and power
   excess (:mod:`snakemj.study.indicators`);
-* ``budget``: error against simulations for grids, NSGA-II and PA, and the simulations
-  NSGA-II needs to match the report's 9000-gait grid;
+* ``budget``: error against simulations for grids, NSGA-II (read by its population and
+  by its archive) and PA, for IGD+, GD+, the median power excess and the hypervolume
+  ratio; the simulations NSGA-II needs to match the report's 9000-gait grid per readout
+  and metric; what K points on the reference can reach at best; NSGA-II at equal budgets
+  with different populations;
 * ``study``: the parametrization study over seeds, against the grid and the reference;
 * ``omega``: the optimal omega at fixed speeds and the omega ranges within 1 % and 2 %;
 * ``robots``: top speed, optimal shape and slope for other numbers of links.
@@ -33,16 +37,24 @@ from snakemj.pipeline.reference_study import (
     study_stage,
 )
 from snakemj.study import budget as budget_mod
-from snakemj.study.indicators import ReferenceScorer
+from snakemj.study.indicators import ReferenceScorer, point_floor
 from snakemj.study.lockstep import BatchObjective
 from snakemj.study.metrics import default_ref_point, front_metrics
 from snakemj.study.pareto import front_from, front_slope
 from snakemj.study.reference import ReferenceFront, RefineSettings, search_moves
 
 HEADLINE = "igd_plus"  # the budget study's error: IGD+ against the kinematic reference
+# The budget study's metrics and whether more is better; GD+ and the excess measure
+# convergence alone, IGD+ and the hypervolume also the number and spread of points.
+BUDGET_METRICS = {"igd_plus": False, "gd_plus": False, "excess_median_pct": False,
+                  "hv_ratio": True}
+SUMMARY_KEYS = {"igd_plus": "igd_plus", "gd_plus": "gd_plus",
+                "excess_median_pct": "excess_median", "hv_ratio": "hv_ratio"}
 BAND_FRACTIONS = (0.01, 0.02)  # omega ranges whose best power is within 1 % and 2 %
 BOUND_TOL = 0.01  # rad/s: a reference point this close to an omega bound is on it
-BOOTSTRAP = 2000  # resamples of the slope's confidence interval
+# Speed ranges (fractions of the top speed) over which the slope is fitted.
+SLOPE_RANGES = ((0.05, 1.0), (0.05, 0.5), (0.25, 0.75), (0.5, 1.0), (0.1, 0.9), (0.25, 1.0))
+LOCAL_SPAN = 0.1  # the local slope's window: +- this fraction of the top speed
 REPORT_SLOPE = 0.85
 REPORT_BUDGET = 3840  # simulations of the report's NSGA-II run (48 x 80), always on the curve
 REPORT_SPEED = (7.0, 7.5)  # m/s, the report's top speed
@@ -103,41 +115,68 @@ def _scores(front: np.ndarray, reference: ReferenceFront, scorer: ReferenceScore
 
 
 def met_targets(ref: ReferenceFront, rtol: float = 1e-3) -> list:
-    """The last pass's searches that met their target speed, sorted by speed."""
-    found = [r for r in ref.passes[-1] if np.isfinite(r.target)
-             and abs(r.speed / r.target - 1.0) <= rtol]
-    return sorted(found, key=lambda r: r.speed)
+    """The front's optimal points (searches of the last pass and of the densification that
+    met their target speed), sorted by speed."""
+    return ref.optima(rtol)
 
 
-def slope(ref: ReferenceFront, omega_bounds: tuple[float, float], *, seed: int = 0) -> dict:
-    """d(omega)/d(v_x) on the interior of a reference front, with a bootstrap 95 % interval.
+def _fit(w: np.ndarray, v: np.ndarray) -> float | None:
+    return front_slope(w, v) if np.unique(v).size >= 3 else None
 
-    The interior is the refined target points (evenly spaced in speed) whose omega lies
-    more than BOUND_TOL inside its bounds: points on a bound follow the bound, not the
-    optimum. The grid's own front points are left out (their omegas sit on the grid).
+
+def _definition(w: np.ndarray, v: np.ndarray, top: float, keep: np.ndarray) -> dict:
+    """One definition's slope over the whole window and over each of SLOPE_RANGES."""
+    rows = []
+    for lo, hi in SLOPE_RANGES:
+        m = keep & (v >= lo * top) & (v <= hi * top)
+        rows.append({"range": [lo, hi], "n_points": int(m.sum()), "value": _fit(w[m], v[m])})
+    values = [r["value"] for r in rows if r["value"] is not None]
+    whole = rows[0]
+    spread = [min(values), max(values)] if values else [None, None]
+    return {"value": whole["value"], "n_points": whole["n_points"],
+            "speed_range": [float(v[keep].min()), float(v[keep].max())] if keep.any()
+            else [None, None], "by_range": rows, "spread": spread,
+            "fits_report": bool(values and spread[0] <= REPORT_SLOPE <= spread[1])}
+
+
+def local_slope(w: np.ndarray, v: np.ndarray, top: float, n: int = 40) -> dict:
+    """d(omega)/d(v_x) along the front: least squares within +- LOCAL_SPAN of the top speed
+    around ``n`` speeds, the front's optimal points (bounds included)."""
+    centres = np.linspace(LOCAL_SPAN * top, (1 - LOCAL_SPAN) * top, n)
+    slopes = []
+    for c in centres:
+        m = np.abs(v - c) <= LOCAL_SPAN * top
+        slopes.append(_fit(w[m], v[m]) if m.sum() >= 3 else None)
+    return {"speed": centres.tolist(), "slope": slopes}
+
+
+def slope(ref: ReferenceFront, omega_bounds: tuple[float, float]) -> dict:
+    """d(omega)/d(v_x) on a reference front's optimal points, by two definitions.
+
+    ``whole``: every optimal point from 5 % of the top speed up (as the report fits its
+    fronts, points on omega's bounds included); ``interior``: those whose omega lies more
+    than BOUND_TOL inside its bounds (points on a bound follow the bound, not the
+    optimum). Each is fitted over the whole range and over each of SLOPE_RANGES; the
+    spread of those fits says how much the value depends on the range, and 0.85 "fits" a
+    definition when it lies within that spread. ``local`` is the slope along the front.
+    The points are deterministic optima, so there is no sampling error to put an interval on.
     """
     pts = met_targets(ref)
+    lo, hi = omega_bounds
+    out: dict = {"interior_rule": f"optimal points with omega in ({lo + BOUND_TOL:g}, "
+                                  f"{hi - BOUND_TOL:g}) rad/s"}
+    if len(pts) < 3:
+        empty = {"value": None, "n_points": len(pts), "spread": [None, None],
+                 "fits_report": False, "by_range": []}
+        return {**out, "whole": empty, "interior": empty, "n_on_bounds": 0, "local": {}}
     w = np.array([r.x[2] for r in pts])
     v = np.array([r.speed for r in pts])
-    lo, hi = omega_bounds
-    inner = (w > lo + BOUND_TOL) & (w < hi - BOUND_TOL)
-    out: dict = {"interior": f"refined targets with omega in ({lo + BOUND_TOL:g}, "
-                             f"{hi - BOUND_TOL:g}) rad/s", "n_points": int(inner.sum()),
-                 "n_on_bounds": int((~inner).sum()), "value": None, "ci": [None, None],
-                 "speed_range": [float(v[inner].min()), float(v[inner].max())]
-                 if inner.sum() else [None, None]}
-    if inner.sum() < 3:
-        return out
-    w, v = w[inner], v[inner]
-    rng = np.random.default_rng(seed)
-    boot = []
-    for _ in range(BOOTSTRAP):
-        i = rng.integers(0, len(v), len(v))
-        if np.unique(v[i]).size >= 2:
-            boot.append(front_slope(w[i], v[i]))
-    low, high = np.percentile(boot, [2.5, 97.5])
-    out.update(value=front_slope(w, v), ci=[float(low), float(high)],
-               contains_report=bool(low <= REPORT_SLOPE <= high))
+    top = float(ref.speed.max())
+    window = v >= 0.05 * top
+    inner = window & (w > lo + BOUND_TOL) & (w < hi - BOUND_TOL)
+    whole, interior = _definition(w, v, top, window), _definition(w, v, top, inner)
+    out.update(whole=whole, interior=interior, n_on_bounds=int((window & ~inner).sum()),
+               local=local_slope(w[window], v[window], top))
     return out
 
 
@@ -149,6 +188,10 @@ def reference_record(ref: ReferenceFront, bounds: tuple[float, float]) -> dict:
             "search_moves": [search_moves(a, b, RefineSettings.speed_rtol)
                              for a, b in zip(ref.passes, ref.passes[1:])],
             "converged": ref.converged, "n_simulated": ref.n_simulated,
+            "optimal_points": len(met_targets(ref)), "dense_searches": len(ref.dense),
+            "optimal_omega": {"speed": [r.speed for r in met_targets(ref)],
+                              "omega": [float(r.x[2]) for r in met_targets(ref)]},
+            "checks": [dict(c) for c in ref.checks], "optimality": ref.optimality,
             "slope": slope(ref, bounds)}
 
 
@@ -160,6 +203,7 @@ def _table1(case: object, cref: CaseReference) -> dict:
     out["PA_predicted"] = [_scores(r.front, ref, scorer) for r in case.pa]  # type: ignore[attr-defined]
     out["PA_resimulated"] = [_scores(_pv(P, v), ref, scorer) for _, P, v in cref.pa_resimulated]
     out["AS"] = [_scores(r.front, ref, scorer) for r in case.as_runs]  # type: ignore[attr-defined]
+    out["AS_archive"] = [_scores(a.front, ref, scorer) for a in case.as_archives]  # type: ignore[attr-defined]
     if cref.kinematic is not None:
         out["kinematic_reference"] = _scores(cref.kinematic.front, ref, scorer)
     return out
@@ -173,9 +217,54 @@ def _log_generations(evaluations: list[int], count: int = 80) -> np.ndarray:
     return np.unique(np.concatenate([picks, at_report[:1]]))
 
 
+def _readout_fronts(nsga: Mapping, seed: int, gens: np.ndarray) -> dict[str, list[np.ndarray]]:
+    """A run's fronts at the generations ``gens``: its population's, and its archive's (the
+    non-dominated set of every gait it simulated up to that generation)."""
+    fronts: dict[str, list[np.ndarray]] = {"population": [], "archive": []}
+    archive = np.zeros((0, 2))
+    wanted = set(int(g) for g in gens)
+    for g, (P, v) in enumerate(nsga["simulated"][seed]):
+        archive = budget_mod.archive_front([archive, np.column_stack([P, v])])
+        if g in wanted:
+            fronts["population"].append(_pv(*nsga["fronts"][seed][g]))
+            fronts["archive"].append(archive)
+    return fronts
+
+
+def _metric_values(scorer: ReferenceScorer, front: np.ndarray) -> dict[str, float]:
+    if not len(front):
+        return {k: np.nan for k in BUDGET_METRICS}
+    m = scorer(front)
+    return {k: float(getattr(m, k)) for k in BUDGET_METRICS}
+
+
+def _match(evals: np.ndarray, values: np.ndarray, target: float, higher: bool) -> dict:
+    sign = -1.0 if higher else 1.0  # evaluations_to_match wants "lower is better"
+    if target is None or not np.isfinite(target):
+        return {"evaluations": None, "ci": [None, None], "reached_share": 0.0}
+    return budget_mod.evaluations_to_match(evals, sign * values, sign * target)
+
+
+def _sweep(scorer: ReferenceScorer, sweep: list) -> list[dict]:
+    rows = []
+    for stage in sweep:
+        per = {r: {k: [] for k in BUDGET_METRICS} for r in budget_mod.READOUTS}
+        for run in stage["runs"]:
+            for r in budget_mod.READOUTS:
+                for k, x in _metric_values(scorer, _pv(*run[r])).items():
+                    per[r][k].append(x)
+        row = {"pop_size": stage["pop_size"], "n_gen": stage["n_gen"],
+               "evaluations": stage["runs"][0]["evaluations"], "seeds": len(stage["runs"])}
+        for r in budget_mod.READOUTS:
+            row[r] = {k: float(np.nanmedian(v)) for k, v in per[r].items()}
+            row[f"{r}_iqr"] = {k: [float(np.nanpercentile(v, 25)), float(np.nanpercentile(v, 75))]
+                               for k, v in per[r].items()}
+        rows.append(row)
+    return rows
+
+
 def _budget(cref: CaseReference) -> dict:
     scorer = ReferenceScorer(cref.kinematic.front)
-    metrics = ("igd_plus", "hv_ratio", "excess_median_pct", "excess_p95_pct", "epsilon")
     grids = []
     for g in cref.budget["grids"]:
         m = dataclasses.asdict(scorer(_pv(g["front"]["power"], g["front"]["speed"])))
@@ -185,17 +274,16 @@ def _budget(cref: CaseReference) -> dict:
     nsga = cref.budget["nsga2"]
     gens = _log_generations(nsga["evaluations"])
     evals = np.asarray(nsga["evaluations"])[gens]
-    values = {k: np.full((len(nsga["fronts"]), len(gens)), np.nan) for k in metrics}
-    for s, history in enumerate(nsga["fronts"]):
-        for j, g in enumerate(gens):
-            front = _pv(*history[g])
-            if len(front):
-                m = scorer(front)
-                for k in metrics:
-                    values[k][s, j] = getattr(m, k)
+    values = {r: {k: np.full((len(nsga["fronts"]), len(gens)), np.nan) for k in BUDGET_METRICS}
+              for r in budget_mod.READOUTS}
+    for s in range(len(nsga["fronts"])):
+        for r, fronts in _readout_fronts(nsga, s, gens).items():
+            for j, front in enumerate(fronts):
+                for k, x in _metric_values(scorer, front).items():
+                    values[r][k][s, j] = x
 
-    def points(k: str) -> list:
-        return [dataclasses.asdict(p) for p in budget_mod.curve(evals, values[k])]
+    def points(r: str, k: str) -> list:
+        return [dataclasses.asdict(p) for p in budget_mod.curve(evals, values[r][k])]
 
     def grid_curve(key: str, k: str) -> list:
         rows = []
@@ -206,15 +294,26 @@ def _budget(cref: CaseReference) -> dict:
         return rows
 
     at9000 = [g for g in grids if g["evaluations"] == 9000]
-    match = (budget_mod.evaluations_to_match(evals, values[HEADLINE],
-                                              at9000[0]["metrics"][HEADLINE])
-             if at9000 else None)
+    grid9000 = at9000[0]["metrics"] if at9000 else None
+    match = {r: {SUMMARY_KEYS[k]: _match(evals, values[r][k],
+                                         grid9000[k] if grid9000 else None, higher)
+                 for k, higher in BUDGET_METRICS.items()} for r in budget_mod.READOUTS}
+    k_grid = int(grid9000["n_inside"]) if grid9000 else None
+    floors = {"48": point_floor(scorer, 48)}
+    if k_grid:
+        floors["grid"] = point_floor(scorer, k_grid)
+    floor = {SUMMARY_KEYS[k]: {n: f[k] for n, f in floors.items()} for k in BUDGET_METRICS}
     return {"metric": HEADLINE, "model": "kinematic", "grid": grid_curve("grid", HEADLINE),
-            "as": points(HEADLINE), "pa": grid_curve("pa", HEADLINE),
-            "as_to_match_grid9000": match,
-            "grid9000": at9000[0]["metrics"] if at9000 else None,
-            "other_metrics": {k: {"grid": grid_curve("grid", k), "as": points(k),
-                                  "pa": grid_curve("pa", k)} for k in metrics if k != HEADLINE},
+            "as": points("population", HEADLINE), "as_archive": points("archive", HEADLINE),
+            "pa": grid_curve("pa", HEADLINE),
+            "as_to_match_grid9000": match["population"][SUMMARY_KEYS[HEADLINE]],
+            "match_grid9000": match, "floor": floor,
+            "floor_points": {"48": 48, "grid": k_grid},
+            "grid9000": grid9000,
+            "other_metrics": {k: {"grid": grid_curve("grid", k), "as": points("population", k),
+                                  "as_archive": points("archive", k), "pa": grid_curve("pa", k)}
+                              for k in BUDGET_METRICS if k != HEADLINE},
+            "population_sweep": _sweep(scorer, cref.budget.get("sweep", [])),
             "nsga2": {"seeds": nsga["seeds"], "pop_size": int(evals[0]) if len(evals) else None,
                       "generations": len(nsga["evaluations"])}}
 
@@ -303,7 +402,7 @@ def _robots(config: object, robots: Mapping) -> dict:
                 "top_speed": REPORT_SPEED[0] <= top <= REPORT_SPEED[1],
                 "alpha": found and REPORT_ALPHA[0] <= mid["alpha_deg"] <= REPORT_ALPHA[1],
                 "beta": found and abs(mid["beta_deg"] - REPORT_BETA[f]) <= BETA_TOL,
-                "slope": bool(sl.get("contains_report", False)),
+                "slope": bool(sl["whole"].get("fits_report", False)),
             }
             rows.append({"n_links": n, "top_speed": top, "shapes": shapes, "slope": sl,
                          "consistent": checks, "all_consistent": all(checks.values()),
@@ -327,7 +426,8 @@ def summarise_reference(config: object, cases: Mapping, references: Mapping[str,
     for f, cref in references.items():
         case = cases[f]
         model = reference_record(cref.model, bounds)
-        reference: dict = {"slope": model["slope"], "model": model}
+        reference: dict = {"slope": model["slope"], "optimality": model["optimality"],
+                           "model": model}
         if cref.kinematic is not None:
             kin_vs_model = ReferenceScorer(cref.model.front)(cref.kinematic.front)
             reference.update(kinematic=reference_record(cref.kinematic, bounds),

@@ -55,6 +55,7 @@ from snakemj.pipeline.cache import (
 )
 from snakemj.pipeline.config import (  # the pipeline's settings and results, imported from here
     QUICK_GRID,
+    ArchiveFront,
     REPORT,
     CaseResult,
     ReproduceConfig,
@@ -75,6 +76,7 @@ from snakemj.study.grid import (
     settings_key,
 )
 from snakemj.study.optimize import OptimizationResult, parametrization_study, run_nsga2
+from snakemj.study.pareto import front_indices
 from snakemj.study.surrogate import CubicSurrogate
 
 __all__ = ["QUICK_GRID", "REPORT", "CaseResult", "EvaluationStore", "ReproduceConfig",
@@ -154,11 +156,11 @@ def reproduce(
     cases = {}
     for f in config.frictions:
         grid, known, filled, pa, study = surrogate_parts[f]
-        as_runs, stores[f], as_gaits = _as_stages(ctx, f, study)
+        as_runs, stores[f], as_gaits, as_archives = _as_stages(ctx, f, study)
         cases[f] = CaseResult(
             friction=f, grid=grid, known=known, surrogate_filled=filled, pa=pa, study=study,
             as_runs=as_runs, as_simulated=len(as_gaits), compare_grid=None, compare_known=None,
-            as_gaits=as_gaits)
+            as_gaits=as_gaits, as_archives=as_archives)
     if config.compare_backend is not None:
         for f in config.frictions:
             compare = _grid_stage(config, f, config.compare_backend, cache, ctx.timings,
@@ -227,11 +229,13 @@ def _surrogate_stages(ctx: StageContext, f: str, chunk_size: int | None
 
 
 def _as_stages(ctx: StageContext, f: str, study: tuple
-               ) -> tuple[tuple[OptimizationResult, ...], EvaluationStore, RunRecord]:
+               ) -> tuple[tuple[OptimizationResult, ...], EvaluationStore, RunRecord,
+                          tuple[ArchiveFront, ...]]:
     """NSGA-II on the simulation, one run per seed, over one store of simulated gaits.
 
     Returns:
-        The runs, the store, and the gaits the runs simulated (:func:`_as_record`).
+        The runs, the store, the gaits the runs simulated (:func:`_as_record`), and each
+        run's archive front: the non-dominated set of every gait that run simulated.
     """
     config, report = ctx.config, ctx.report
     space = config.grid.extent
@@ -263,11 +267,25 @@ def _as_stages(ctx: StageContext, f: str, study: tuple
     gaits = cached_stage(ctx.cache, "as-gaits", settings,
                          lambda: _as_record(config, f, store, pop, gen, space, ctx.nthread).to_dict(),
                          ctx.timings, f"AS {f} gaits", report, 1)
-    return tuple(runs), store, RunRecord.from_dict(gaits)
+
+    def archives() -> dict:
+        out = []
+        for seed in config.as_seeds:
+            X, P, v = _as_record(config, f, store, pop, gen, space, ctx.nthread,
+                                 seeds=(seed,)).arrays()
+            idx = front_indices(P, v)
+            out.append({"seed": seed, "X": X[idx].tolist(), "power": P[idx].tolist(),
+                        "speed": v[idx].tolist(), "simulated": int(len(P))})
+        return {"archives": out}
+
+    stored = cached_stage(ctx.cache, "as-archive", {**settings, "stage": "as-archive"},
+                          archives, ctx.timings, f"AS {f} archives", report, 1)
+    return (tuple(runs), store, RunRecord.from_dict(gaits),
+            tuple(ArchiveFront.from_dict(a) for a in stored["archives"]))
 
 
 def _as_record(config: ReproduceConfig, f: str, store: EvaluationStore, pop: int, gen: int,
-               space, nthread: int | None) -> RunRecord:
+               space, nthread: int | None, seeds: tuple[int, ...] | None = None) -> RunRecord:
     """The gaits the AS runs simulated, from replaying them on the store.
 
     NSGA-II with the same seed and the same values makes the same calls, and every value
@@ -282,7 +300,7 @@ def _as_record(config: ReproduceConfig, f: str, store: EvaluationStore, pop: int
         record.record(X, power, speed)
         return power, speed
 
-    for seed in config.as_seeds:
+    for seed in config.as_seeds if seeds is None else seeds:
         run_nsga2(recording, pop_size=pop, n_gen=gen, seed=seed, v_max=config.v_max, space=space)
     return record
 

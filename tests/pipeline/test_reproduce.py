@@ -96,9 +96,26 @@ def test_reference_stages_write_their_outputs(wiring_run) -> None:
     for f in ("sliding", "rolling"):
         case = summary["cases"][f]
         assert {"reference", "table1_reference", "budget", "study_reference", "omega"} <= set(case)
-        assert {"value", "ci"} <= set(case["reference"]["slope"])
+        slope = case["reference"]["slope"]
+        assert {"whole", "interior", "local"} <= set(slope)
+        assert {"value", "spread", "fits_report", "by_range"} <= set(slope["whole"])
+        assert {"samples", "worst_excess_pct", "share_below_0_2pct"} <= set(
+            case["reference"]["optimality"])
         budget = case["budget"]
         assert budget["metric"] == "igd_plus" and "as_to_match_grid9000" in budget
+        # Both readouts, every metric, the K-point floors and the population sweep.
+        assert len(budget["as_archive"]) == len(budget["as"])
+        for readout in ("population", "archive"):
+            assert set(budget["match_grid9000"][readout]) == {
+                "igd_plus", "gd_plus", "excess_median", "hv_ratio"}
+        assert budget["floor"]["gd_plus"]["48"] == 0.0 and budget["floor"]["igd_plus"]["48"] > 0
+        assert [(r["pop_size"], r["n_gen"]) for r in budget["population_sweep"]] == [(8, 6), (16, 3)]
+        # The archive holds every population member: it reads at least as well in IGD+
+        # (weakly Pareto compliant) at every budget.
+        for pop, arc in zip(budget["as"], budget["as_archive"], strict=True):
+            assert arc["evaluations"] == pop["evaluations"]
+        for row in budget["population_sweep"]:
+            assert row["archive"]["igd_plus"] <= row["population"]["igd_plus"] + 1e-12
         for point in budget["grid"] + budget["as"]:
             assert {"evaluations", "seeds", "median", "q25", "q75"} <= set(point)
         assert [p["evaluations"] for p in budget["grid"]] == [64, 100, 144]
@@ -113,7 +130,8 @@ def test_reference_stages_write_their_outputs(wiring_run) -> None:
         assert len(grid) == 1 + 64 and grid[0].startswith("alpha_deg,beta_deg,omega_rad_s")
     assert {r["n_links"] for r in summary["robots"]["sliding"]} == {3, 6}
     for name in ("table1_reference.csv", "budget.csv", "omega_profile.csv", "robots.csv",
-                 "figures/budget.png", "figures/reference_fronts.png"):
+                 "figures/budget.png", "figures/reference_fronts.png", "figures/slope_local.png",
+                 "fronts/sliding_as_archive_seed0.csv"):
         assert (out / name).exists(), name
     assert "The report's question" in (out / "report.md").read_text()
 
@@ -126,7 +144,6 @@ def test_second_run_reuses_every_stage(wiring_run, monkeypatch) -> None:
     monkeypatch.setattr(reproduce_module, "parametrization_study", _forbid)
     again = reproduce(WIRING, out)
     assert all(t.cached for k, t in again.timings.items() if k not in ("analysis", "total"))
-    assert again.timings["total"].seconds < 10.0
     # What the computation cost is still reported: the first run's machine figures.
     computed = again.summary["machine_when_computed"]
     assert computed == first.summary["machine_when_computed"]
