@@ -9,17 +9,21 @@ that divides its half period and is at most :func:`snakemj.physics.coulomb.max_s
 
 A body velocity disturbance relaxes at about g mu / |slip| (1/s): dry friction
 resists a change of the slip's direction, not of its size. The slip grows with
-omega, so at omega = 4 rad/s a half cycle only halves a disturbance, and a
-cold start would need some twenty half cycles to pass the 1e-4 steady-state test.
-With ``sim.warm_start`` the perfect-tracking orbit is therefore solved first
-(:func:`kinematic_orbit`: Broyden's method on the mirror map of a half cycle,
+omega, so at omega = 4 rad/s a half cycle only halves a disturbance, and on the
+fastest wide gaits (alpha 60-90 deg, omega 5 rad/s) it keeps 91-95 % of it, so a
+run must start on the orbit to be steady within a few cycles. With
+``sim.warm_start`` the perfect-tracking orbit is therefore solved first
+(:func:`kinematic_orbit`: a damped Newton method on the mirror map of a half cycle,
 whose fixed point is the symmetric periodic orbit), and both backends start on it;
 without it they start at rest (:func:`snakemj.engine.analytic_backend.cold_start`).
+The symmetric orbit is the one a plain run settles onto: on 480 gaits drawn from the
+report's grid (both friction cases) the mirror map's Jacobian there has a spectral
+radius of at most 0.947.
 
 Cost, measured on one thread (CPU time; alpha 30 deg, beta 60 deg, omega 2 rad/s, the
 default six-link sliding robot, v_reg = 1e-3 m/s: steps of 1.02 ms perfect tracking,
-0.51 ms PD loop): perfect tracking 0.35 s per gait in batches of 64, 0.96 s in batches
-of 16, 9.8 s alone; the PD loop 0.75 s, 2.9 s and 31 s. A step's numpy calls cost about
+0.51 ms PD loop): perfect tracking 0.050 s per gait in batches of 64, 0.13 s in batches
+of 16, 1.7 s alone; the PD loop 0.75 s, 2.9 s and 31 s. A step's numpy calls cost about
 the same for one gait as for a hundred, so the backends want large batches.
 """
 
@@ -49,6 +53,8 @@ from snakemj.physics.gait import joint_reference
 ORBIT_ITERATIONS = 16  # damped Newton steps at most per orbit solve
 DESCENT = 1.0e-4  # the fall of |F| a damped step must give, per unit of its length
 MIN_DAMPING = 1.0 / 16.0  # below this step length a Newton step gives way to a plain half cycle
+RETRY_ITERATIONS = 32  # Newton steps at most of a retried gait's orbit (simulate_kinematic)
+RETRY_CYCLES = 4.0  # a retried gait's measured cycles, as a multiple of sim.max_cycles
 ORBIT_TOL = 0.1  # orbit solved to ORBIT_TOL * steady_rtol of the body speed
 COARSE_FACTOR = 10.0  # the first solve's v_reg, as a multiple of the model's
 COARSE_STEPS = 64  # RK4 steps per half cycle at least in the first solve
@@ -224,7 +230,7 @@ def kinematic_orbit(
 
     Returns:
         xi (B, 3) at t = 0 (m/s, m/s, rad/s), the residual max |F| (B,) m/s (the rate
-        times l), and peak |power| / mean power (B,) of the last half cycle mapped.
+        times l), and peak |power| / mean power (B,) of the half cycle from xi.
     """
     B = len(gaits)
     scale = np.array([1.0, 1.0, robot.half_length])
@@ -273,8 +279,8 @@ def damped_newton(
     and below MIN_DAMPING the gait takes a plain half cycle (x <- MIRROR xi(T/2), the
     time evolution itself, which contracts onto a stable orbit) and restarts at lam = 1.
     H, the inverse Jacobian, is differenced afresh (:func:`mirror_jacobian`) at every
-    accepted point with ``differenced``, else updated by Broyden's rule from every trial.
-    A gait stops once max |F| and the Newton step max |H F| are <= rtol |u| + 1e-10 m/s.
+    accepted point with ``differenced``, else updated by Broyden's rule from every finite
+    trial. A gait stops once max |F| and the Newton step max |H F| are <= rtol |u| + 1e-10 m/s.
 
     Args:
         x: (B, 3) start. H: (B, 3, 3) its inverse Jacobian (-I: plain half cycles).
@@ -304,8 +310,11 @@ def damped_newton(
         F_t, ratio_t = _mirror_residual(gaits[live], robot, trial, dt[live], half[live], v_reg,
                                         scale)
         norm = np.linalg.norm(F[live], axis=1)
-        accept = plain | (np.linalg.norm(F_t, axis=1) <= (1.0 - DESCENT * lam[live]) * norm)
-        H[live] = broyden_update(H[live], trial - x[live], F_t - F[live])
+        finite = np.isfinite(F_t).all(axis=1)
+        accept = finite & (plain | (np.linalg.norm(F_t, axis=1)
+                                    <= (1.0 - DESCENT * lam[live]) * norm))
+        known = live[finite]
+        H[known] = broyden_update(H[known], (trial - x[live])[finite], (F_t - F[live])[finite])
         rows = live[accept]
         x[rows], F[rows], ratio[rows] = trial[accept], F_t[accept], ratio_t[accept]
         lam[rows] = 1.0
@@ -404,21 +413,59 @@ def simulate_kinematic(
     """The ``kinematic`` backend on the Coulomb ground: perfect tracking, measured in time.
 
     Starts on :func:`kinematic_orbit` with ``sim.warm_start``, else at rest, and
-    measures as ``sim`` says (settling, window, cycles, steady_rtol).
+    measures as ``sim`` says (settling, window, cycles, steady_rtol). With
+    ``sim.warm_start``, a gait that is not steady within ``sim.max_cycles`` is tried
+    again: its orbit refined (:func:`refine_orbit`) and measured for RETRY_CYCLES times
+    as many cycles; only then is it reported not steady.
 
     Returns:
         :meth:`CycleMeter.results` plus ``orbit_residual`` (B,) m/s (NaN from rest).
     """
-    if sim.warm_start:
-        xi, residual, _ = kinematic_orbit(gaits, robot, sim, v_reg)
-        z0 = reduced_state(gaits, robot, xi)
-    else:
-        z0, residual = kinematic_cold_start(gaits, robot), np.full(len(gaits), np.nan)
-    out = measure_rk4(gaits, z0, lambda t, z, g: coulomb.kinematic_rhs(t, z, g, robot, v_reg),
-                   lambda z, s, t, g: _observe_reduced(z, s, t, g, robot), robot, sim,
-                   max_steps(gaits, robot, sim, v_reg))
+    if not sim.warm_start:
+        out = _measure_kinematic(gaits, kinematic_cold_start(gaits, robot), robot, sim, v_reg)
+        out["orbit_residual"] = np.full(len(gaits), np.nan)
+        return out
+    xi, residual, _ = kinematic_orbit(gaits, robot, sim, v_reg)
+    out = _measure_kinematic(gaits, reduced_state(gaits, robot, xi), robot, sim, v_reg)
     out["orbit_residual"] = residual
+    again = np.flatnonzero(~out["steady"] & ~out["failed"])
+    if again.size:
+        xi, residual = refine_orbit(gaits[again], robot, sim, xi[again], v_reg)
+        longer = dataclasses.replace(sim, max_cycles=RETRY_CYCLES * sim.max_cycles)
+        redo = _measure_kinematic(gaits[again], reduced_state(gaits[again], robot, xi), robot,
+                                  longer, v_reg)
+        redo["orbit_residual"] = residual
+        for key, value in redo.items():
+            out[key][again] = value
     return out
+
+
+def refine_orbit(
+    gaits: np.ndarray, robot: Robot, sim: Simulation, xi: np.ndarray,
+    v_reg: float = coulomb.V_REG,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The orbit of a gait whose first solve fell short, solved on the model's own law.
+
+    :func:`damped_newton` from xi (B, 3) at v_reg, the Jacobian differenced at every
+    accepted point, for RETRY_ITERATIONS steps at most.
+
+    Returns:
+        xi (B, 3) at t = 0 (m/s, m/s, rad/s) and the residual max |F| (B,) m/s.
+    """
+    scale = np.array([1.0, 1.0, robot.half_length])
+    H = np.broadcast_to(-np.eye(3), (len(gaits), 3, 3)).copy()
+    x, residual, _, _ = damped_newton(gaits, robot, xi * scale, H,
+                                      max_steps(gaits, robot, sim, v_reg), v_reg,
+                                      ORBIT_TOL * sim.steady_rtol, RETRY_ITERATIONS,
+                                      differenced=True)
+    return x / scale, residual
+
+
+def _measure_kinematic(gaits, z0, robot, sim, v_reg):
+    """:func:`measure_rk4` of the perfect-tracking model from z0 (B, 6)."""
+    return measure_rk4(gaits, z0, lambda t, z, g: coulomb.kinematic_rhs(t, z, g, robot, v_reg),
+                       lambda z, s, t, g: _observe_reduced(z, s, t, g, robot), robot, sim,
+                       max_steps(gaits, robot, sim, v_reg))
 
 
 def warm_start(
