@@ -123,8 +123,8 @@ def test_in_motion_each_link_carries_its_own_weight():
     """Each link has its own height, so slipping cannot shift weight between the links.
 
     MuJoCo's cone pushes a slipping link up a little; on its own slide that moves the link,
-    not the load: each link's normal force stays within 5.1e-5 of m g (measured; 1.7 % on
-    a chain with one vertical slide), and no contact is ever lost.
+    not the load: each link's normal force stays within 4.8e-5 of m g (measured; 0.991-1.014
+    m g on a chain with one vertical slide), and no contact is ever lost.
     """
     robot = SMALL
     loads, found = [], []
@@ -173,10 +173,10 @@ def test_first_tangent_lies_along_the_link():
 
 
 def test_a_slipping_contact_obeys_the_elliptic_coulomb_law():
-    """|f / mu| = N on the cone (to rounding), along -mu^2 u / |mu u| within 1 % of mu N.
+    """|f / mu| = N on the cone (to rounding), along -mu^2 u / |mu u| within 1e-4 of mu N.
 
-    The direction is that of the slip a time 1 / b ahead (b the friction damping): measured
-    0.52 % at most on this gait (median 0.06 %).
+    The direction is that of the slip u + J q'' / b (b the friction damping), which at
+    b = 1e6 /s is u to 7.3e-6 of mu N at most on this gait (median 9.1e-7, measured).
     """
     robot = SMALL
     mu = np.array([robot.mu_t, robot.mu_n, robot.mu_r])
@@ -197,7 +197,7 @@ def test_a_slipping_contact_obeys_the_elliptic_coulomb_law():
     _walk(robot, (30, 60, 2.0), 1000, sample)
     assert slipping > 1000
     assert worst_cone < 1e-9
-    assert worst_law < 0.01
+    assert worst_law < 1e-4
 
 
 def test_isotropic_friction_hardly_propels():
@@ -393,6 +393,8 @@ def test_step_control_brings_a_gait_within_the_target_and_leaves_the_others():
 
 @pytest.mark.parametrize("field, value, message", [
     ("friction_damping", 0.0, "friction_damping must be > 0"),
+    ("core_speed", -1e-3, "core_speed must be > 0"),
+    ("push", float("inf"), "push must be > 0"),
     ("tolerance", float("nan"), "tolerance must be > 0"),
     ("impedance", 5e-5, "impedance must be in"),
     ("solver", "Jacobi", "solver must be PGS, CG or Newton"),
