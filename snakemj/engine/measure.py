@@ -357,3 +357,32 @@ class CycleMeter:
         heading_rate = (self.heading[rows, h1 + 1] - self.heading[rows, h0]) / T
         return power, dissipated, disp, (speed, across / T, heading_rate,
                                          np.arctan2(across, along))
+
+
+def measure_cycle(
+    power: np.ndarray,
+    com: np.ndarray,
+    heading: np.ndarray,
+    dissipated: np.ndarray,
+    dt: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """One whole cycle of samples on an exact period grid, measured by a :class:`CycleMeter`.
+
+    The measurement of the perfect-tracking orbit (the ``measure`` of
+    :func:`snakemj.physics.orbit.periodic_orbit`): the ``cycle`` window over the cycle's
+    two halves, with no settling and no steady test to pass (``rtol`` 1).
+
+    Args:
+        power: (B, K+1) input power at t_k = k dt, k = 0..K (K even), W.
+        com: (B, K+1, 2) centre of mass, m. heading: (B, K+1) mean link angle, rad.
+        dissipated: (B, K+1) power dissipated by friction, W.
+        dt: (B,) sample spacing, s (K dt is the period).
+
+    Returns:
+        The :meth:`CycleMeter.results` dict, each entry (B,).
+    """
+    B, K = power.shape[0], power.shape[1] - 1
+    meter = CycleMeter(np.zeros(B, int), np.full(B, K // 2), dt, min_cycles=1,
+                       max_cycles=1, rtol=1.0)
+    meter.add(0, power, com, heading, np.zeros((B, K + 1)), dissipated)
+    return meter.results()

@@ -17,8 +17,9 @@ points per cycle. A and b are smooth and periodic, so trigonometric
 interpolation recovers them at any time to spectral accuracy; the 3-state ODE
 is then integrated by RK4 and solved for its periodic orbit by Newton shooting
 with the monodromy matrix, costing a few 3 x 3 products per step
-instead of an n x n model evaluation. The orbit is measured on the same M
-sample times (the periodic trapezoid rule, also spectrally accurate).
+instead of an n x n model evaluation. The orbit's samples at the same M
+sample times are what a caller measures it on (the periodic trapezoid rule, also
+spectrally accurate): :func:`periodic_orbit` hands them to its ``measure``.
 
 With a controller, the same machinery gives the orbit of the PD loop: its joints
 lag the reference by the periodic e that makes u = kp e + kd e' the torque the
@@ -32,9 +33,10 @@ perfect-tracking model directly; the tests check the two against each other.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
-from snakemj.engine.measure import CycleMeter
 from snakemj.params import Controller, Robot
 from snakemj.physics import native
 from snakemj.physics.analytic import (
@@ -59,6 +61,12 @@ ORBIT_ITERATIONS = 8  # Newton iterations at most (quadratic: 2-4 are typical)
 ORBIT_LIGHT_BELOW = 1e-3  # m/s, rad/s: a Newton step from a smaller residual is checked without Phi
 ORBIT_LAG_PASSES = 2  # corrections of the PD loop's lag (see periodic_orbit)
 LAG_PASS_TOL = 1e-6  # Newton tolerance of the passes before the last, m/s and rad/s
+
+# measure(power, com, heading, dissipated, dt) -> {name: (G,) array}: turns the samples
+# k = 0..M of one cycle of G orbits (each (G, M+1), com (G, M+1, 2); dt (G,) s) into
+# measurements. The engine's cycle meter is one; the orbit itself needs none.
+OrbitMeasure = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                        dict[str, np.ndarray]]
 
 
 def _rotate(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -300,6 +308,7 @@ def periodic_orbit(
     robot: Robot,
     *,
     controller: Controller | None = None,
+    measure: OrbitMeasure | None = None,
     lag_passes: int = ORBIT_LAG_PASSES,
     samples: int = ORBIT_SAMPLES,
     max_samples: int = ORBIT_MAX_SAMPLES,
@@ -309,7 +318,7 @@ def periodic_orbit(
     tol: float = 1e-9,
     iterations: int = ORBIT_ITERATIONS,
 ) -> dict[str, np.ndarray]:
-    """Perfect-tracking periodic orbits of B gaits, measured over one cycle.
+    """Perfect-tracking periodic orbits of B gaits, and what ``measure`` reads on one cycle.
 
     Args:
         controller: if given, the orbit of the joint PD loop instead: the joints
@@ -317,6 +326,8 @@ def periodic_orbit(
             the torque the shape needs, refined ``lag_passes`` times (each pass
             solves the orbit again for the corrected shape). The lag is first
             order in u / kp; each pass shrinks its error by about |du/dphi| / kp.
+        measure: called on the final orbit's samples of each group of gaits solved
+            together (see :data:`OrbitMeasure`); None measures nothing.
         samples: first number of coefficient and measurement samples per cycle
             (even); doubled per gait, up to ``max_samples``, until the top quarter
             of the harmonics of A and b is below ``spectral_tol`` of the largest.
@@ -327,8 +338,8 @@ def periodic_orbit(
         ``z0`` (B, 6) state (theta_0, w, theta_0', w') at t = 0 with zero mean
         link angle and w = 0; ``lag`` and ``lag_rate`` (B, n-1), e and e' at
         t = 0 (zero without a controller); ``residual`` (B,) final
-        max |xi(T) - xi(0)|; ``samples`` (B,) samples used; and the
-        :meth:`CycleMeter.results` entries measured on the orbit.
+        max |xi(T) - xi(0)|; ``samples`` (B,) samples used; and each entry of the
+        dict ``measure`` returns, gathered into (B,) arrays.
     """
     if samples < 4 or samples % 4:
         raise ValueError(f"samples must be a multiple of 4 and >= 4, got {samples}")
@@ -357,8 +368,8 @@ def periodic_orbit(
         used[group] = M_group
         x, res, s0, measured, lags = _orbit_group(
             gaits[group], period[group], t_s[ok], A_s, b_s, xi0[group], start[group], robot,
-            controller=controller, passes=passes, samples=M_group, max_dt=max_dt,
-            min_steps=min_steps, tol=tol, iterations=iterations)
+            controller=controller, measure=measure, passes=passes, samples=M_group,
+            max_dt=max_dt, min_steps=min_steps, tol=tol, iterations=iterations)
         if lags is not None:
             lag[group], lag_rate[group] = lags
         xi0[group], residual[group] = x, res
@@ -381,6 +392,7 @@ def _orbit_group(
     robot: Robot,
     *,
     controller: Controller | None,
+    measure: OrbitMeasure | None,
     passes: int,
     samples: int,
     max_dt: float,
@@ -398,13 +410,13 @@ def _orbit_group(
         passes: lag passes after the first solve (0 without a controller).
 
     Returns:
-        xi(0) (G, 3), residual (G,), the rotation used (G,), the measurements on the
-        orbit, and the lag e and e' (each (G, n-1)) at t = 0 of the last pass (None
-        without passes).
+        xi(0) (G, 3), residual (G,), the rotation used (G,), ``measure``'s dict on the
+        orbit (empty without one), and the lag e and e' (each (G, n-1)) at t = 0 of the
+        last pass (None without passes).
     """
     ch = chain_matrices(robot)
     ref = shape = joint_reference(g, t_s, robot.n_links)
-    torque, lags, s0 = None, None, start
+    torque, lags, s0, measured = None, None, start, {}
     for p in range(passes + 1):
         if p:  # the shape the PD loop actually follows, for the torque the last one needed
             e = joint_lag(torque, g[:, 2], controller)
@@ -416,18 +428,23 @@ def _orbit_group(
         x, res, theta_s, w_s, xi_s = _solve(g, T, A_s, b_s, x, samples, max_dt, min_steps,
                                             tol if p == passes else max(tol, LAG_PASS_TOL),
                                             iterations)
-        measured, torque = _measure(g, robot, T, theta_s + s0[:, None],
-                                    _rotate(w_s, s0[:, None]), xi_s, samples, shape)
+        if p == passes and measure is None:
+            break
+        sampled, torque = _samples(g, robot, T, theta_s + s0[:, None],
+                                   _rotate(w_s, s0[:, None]), xi_s, samples, shape)
+        if p == passes:
+            measured = measure(*sampled, T / samples)
     return x, res, s0, measured, lags
 
 
-def _measure(gaits, robot, period, theta, w, xi, samples, shape):
-    """Power, dissipation and motion on the orbit from its samples at t_m = m T / M.
+def _samples(gaits, robot, period, theta, w, xi, samples, shape):
+    """Power, dissipation and motion on the orbit at t_m = m T / M, m = 0..M.
 
     ``shape``: (phi, phi', phi'') at the M sample times, each (B, M, n-1).
 
     Returns:
-        the :meth:`CycleMeter.results` dict and the joint torques (B, M, n-1), N m.
+        (power W, com m, heading rad, dissipated W), each (B, M+1) (com (B, M+1, 2)),
+        and the joint torques (B, M, n-1), N m.
     """
     B, n = len(gaits), robot.n_links
     t = period[:, None] * np.arange(samples + 1)[None, :] / samples
@@ -440,9 +457,5 @@ def _measure(gaits, robot, period, theta, w, xi, samples, shape):
     ch = chain_matrices(robot)
     phi = closed[0].reshape(B, samples + 1, n - 1)
     heading = theta + np.einsum("bkj,j->bk", phi, ch.T.mean(axis=0))
-    dt = period / samples
-    meter = CycleMeter(np.zeros(B, int), np.full(B, samples // 2), dt, min_cycles=1,
-                       max_cycles=1, rtol=1.0)
-    meter.add(0, power, w, heading, np.zeros((B, samples + 1)), dissipated)
     torque = out["torque"].reshape(B, samples + 1, n - 1)[:, :samples]
-    return meter.results(), torque
+    return (power, w, heading, dissipated), torque

@@ -10,7 +10,7 @@ from snakemj.engine import analytic_backend
 from snakemj.physics import orbit
 from snakemj.physics.analytic import closed_loop_rhs, rk4_step, split_state
 from snakemj.engine.evaluate import evaluate
-from snakemj.engine.measure import CycleMeter
+from snakemj.engine.measure import CycleMeter, measure_cycle
 from snakemj.params import Controller, Robot, Simulation
 
 
@@ -113,13 +113,13 @@ def test_lag_corrected_orbit_is_the_closed_loop_orbit(friction):
     assert gap_lagged.max() < 1e-5
     assert (gap_rigid > 3 * gap_lagged).all() and gap_rigid.max() > 100 * gap_lagged.max()
     # The orbit's own prediction of power and speed against the closed loop run on it.
-    predicted = orbit.periodic_orbit(G, robot, controller=controller)
+    predicted = orbit.periodic_orbit(G, robot, controller=controller, measure=measure_cycle)
     sim = Simulation(timestep=period.min() / steps, settle_time=0.0, min_cycles=1, max_cycles=1,
                      steady_rtol=1.0, power_rtol=0.0, window="cycle")
     run = analytic_backend.simulate_closed_loop(G, lagged, robot, controller=controller, sim=sim)
     np.testing.assert_allclose(predicted["power"], run["power"], rtol=3e-5)
     np.testing.assert_allclose(predicted["speed"], run["speed"], rtol=3e-5)
-    rigid_orbit = orbit.periodic_orbit(G, robot)
+    rigid_orbit = orbit.periodic_orbit(G, robot, measure=measure_cycle)
     assert (np.abs(rigid_orbit["power"] / run["power"] - 1) > 1e-3).any()
 
 

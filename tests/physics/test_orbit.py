@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from snakemj.engine import analytic_backend
-from snakemj.engine.measure import CycleMeter
+from snakemj.engine.measure import CycleMeter, measure_cycle
 from snakemj.params import Robot
 from snakemj.physics import orbit
 from snakemj.physics.analytic import kinematic_rhs
@@ -59,7 +59,7 @@ def test_trigonometric_interpolation_is_exact_below_nyquist():
 @pytest.mark.parametrize("friction,n", [("sliding", 6), ("rolling", 6), ("sliding", 3), ("rolling", 10)])
 def test_orbit_closes_under_direct_integration_and_measures_the_same(friction, n):
     robot = Robot(friction=friction, n_links=n)
-    out = orbit.periodic_orbit(HARD, robot)
+    out = orbit.periodic_orbit(HARD, robot, measure=measure_cycle)
     assert (out["residual"] < 1e-9).all()
     # The full 3-DOF eq. 4 model, stepped directly (RK4, 1536 steps per cycle) from the
     # orbit's start, comes back to it and measures the same power and motion.
@@ -86,12 +86,22 @@ def test_orbit_closes_under_direct_integration_and_measures_the_same(friction, n
 
 def test_orbit_does_not_depend_on_its_batch():
     robot = Robot()
-    together = orbit.periodic_orbit(HARD, robot)
+    together = orbit.periodic_orbit(HARD, robot, measure=measure_cycle)
     for i in range(len(HARD)):
-        alone = orbit.periodic_orbit(HARD[i:i + 1], robot)
+        alone = orbit.periodic_orbit(HARD[i:i + 1], robot, measure=measure_cycle)
         for key in ("power", "speed", "dissipated", "heading_rate"):
             assert alone[key][0] == together[key][i], (key, i)
 
+
+
+def test_orbit_is_the_same_with_or_without_a_measurement():
+    """``measure`` reads the orbit and changes nothing of it; without one nothing is measured."""
+    robot = Robot(friction="rolling")
+    measured = orbit.periodic_orbit(HARD, robot, measure=measure_cycle)
+    plain = orbit.periodic_orbit(HARD, robot)
+    assert set(plain) == {"z0", "lag", "lag_rate", "residual", "samples"}
+    for key, value in plain.items():
+        np.testing.assert_array_equal(value, measured[key])
 
 def test_samples_must_be_a_multiple_of_four():
     with pytest.raises(ValueError, match="multiple of 4"):
