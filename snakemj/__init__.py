@@ -10,7 +10,3 @@ try:
     __version__: str = _metadata.version("snakemj")
 except _metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
-
-from snakemj import _moved
-
-_moved.install()  # modules that moved into subpackages keep their former import paths

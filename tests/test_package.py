@@ -84,16 +84,3 @@ def test_macos_probes_cgl_and_mujoco_gl_cgl_is_accepted():
 def test_license_is_there():
     assert "MIT License" in (ROOT / "LICENSE").read_text()
 
-
-def test_former_module_paths_give_the_moved_modules():
-    import importlib
-
-    from snakemj._moved import MOVED
-
-    for old, new in MOVED.items():
-        sys.modules.pop(f"snakemj.{old}", None)  # a former path imported earlier warns no more
-        with pytest.warns(DeprecationWarning, match=f"snakemj.{old} moved to snakemj.{new}"):
-            former = importlib.import_module(f"snakemj.{old}")
-        assert former is importlib.import_module(f"snakemj.{new}")
-    with pytest.raises(ModuleNotFoundError):
-        importlib.import_module("snakemj.no_such_module")

@@ -1,6 +1,6 @@
 <!--
   Fixed part of the snakemj scene: options, defaults, visuals, floor, light.
-  snakemj.mjcf_model adds the n links, the joint actuators, the ground model
+  snakemj.model.mjcf adds the n links, the joint actuators, the ground model
   (contact pairs or viscous site actuators) and the sensors in a loop.
   Units: SI (m, kg, s, rad inside the compiled model).
 -->
