@@ -62,13 +62,9 @@ four settings, each measured, make it do so:
   (R = (1 - d) / d times MuJoCo's inverse weight of the link, which differs along the
   chain, so each pair gets its own d): every contact is the same spring-damper.
 
-**The solver.** MuJoCo's conjugate-gradient solver at a tolerance of 1e-10: over a half
-cycle from the same state it stays within 1.7e-6 in power of the Newton solver at 1e-12, where
-Newton at MuJoCo's default 1e-8 was 2e-5 off on a fast large-beta gait and CG at 1e-8 1e-4
-off on a slow one whose contacts stick. On 256 grid gaits (one thread) it took 23 % less CPU
-time than Newton at 1e-8 when sliding and the same when rolling (measured); a looser CG
-tolerance cost more, its less exact orbits needing more search half cycles (1e-8: 2.3 times
-the time, rolling).
+**The solver.** MuJoCo's conjugate-gradient solver at a tolerance of 1e-10: on 32 Sobol gaits
+per friction case it stays within 6.4e-7 in power of the Newton solver at 1e-12 and takes 9-17 %
+less CPU time; CG at MuJoCo's default 1e-8 was 8.9e-5 off (measured).
 
 Why not MuJoCo's noslip solver (hard friction after the main solve, normal forces
 untouched): it removes the push, but its per-contact QCQP stops after 20 Newton
