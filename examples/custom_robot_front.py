@@ -11,8 +11,9 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from snakemj.engine.evaluate import RESULT_COLUMNS
 from snakemj.files import atomic_write_text
-from snakemj.output.tables import RESULT_COLUMNS, format_rows, grid_rows
+from snakemj.output.tables import format_rows, grid_rows
 from snakemj.params import Robot
 from snakemj.study.grid import GridSpec, compute_grid
 from snakemj.study.pareto import front_indices

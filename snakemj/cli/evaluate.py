@@ -34,15 +34,10 @@ from snakemj.cli.options import (
     robot_from,
 )
 from snakemj.engine.distributed import SCHEDULER_ENV, scheduler_address
-from snakemj.engine.evaluate import BACKENDS, Evaluation, evaluate
+from snakemj.engine.evaluate import BACKENDS, FIELD_COLUMNS, Evaluation, evaluate
 from snakemj.files import OutputError, check_output_path, dumps
 from snakemj.model.mjcf import GROUNDS
-from snakemj.output.tables import (
-    FIELD_COLUMNS,
-    read_gait_table,
-    result_rows,
-    write_rows,
-)
+from snakemj.output.tables import read_gait_table, result_rows, write_rows
 from snakemj.params import Controller, ParameterError, Robot
 
 

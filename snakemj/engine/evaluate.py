@@ -57,6 +57,19 @@ FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "mirror_error", "cycles",
 )
+GAIT_COLUMNS: tuple[str, ...] = ("alpha_deg", "beta_deg", "omega_rad_s")
+# Column name of each measured field: the field and its unit.
+FIELD_COLUMNS: dict[str, str] = {
+    "power": "power_W", "speed": "speed_m_s", "vx": "vx_m_s", "vy": "vy_m_s",
+    "lateral_speed": "lateral_speed_m_s", "heading_rate": "heading_rate_rad_s",
+    "drift_angle": "drift_angle_rad", "dissipated": "dissipated_W",
+    "max_tracking_error": "max_tracking_error_rad", "mirror_error": "mirror_error",
+    "cycles": "cycles",
+}
+# The columns of every result table (snakemj.output.tables), in order.
+RESULT_COLUMNS: tuple[str, ...] = (
+    GAIT_COLUMNS + tuple(FIELD_COLUMNS[f] for f in FIELDS) + ("steady", "status")
+)
 Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
 KINEMATIC_BATCH = 4096  # the perfect-tracking model's cost per gait falls with the batch

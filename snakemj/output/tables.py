@@ -2,7 +2,7 @@
 
 Every CSV snakemj reads or writes names its columns with their units:
 ``alpha_deg, beta_deg, omega_rad_s`` for a gait, then ``power_W, speed_m_s, ...``
-(:data:`RESULT_COLUMNS`). Input: a CSV with a header naming the three gait columns (the
+(:data:`snakemj.engine.evaluate.RESULT_COLUMNS`). Input: a CSV with a header naming the three gait columns (the
 older names ``alpha, beta, omega`` are accepted; other columns are ignored), so any
 result, front or grid file can be fed back to ``snakemj evaluate --gaits``. A UTF-8
 byte-order mark and CRLF line ends (a spreadsheet's CSV) are accepted. Output: one row per
@@ -23,25 +23,19 @@ from typing import TextIO
 
 import numpy as np
 
-from snakemj.engine.evaluate import FIELDS, Evaluation
+from snakemj.engine.evaluate import (
+    FIELD_COLUMNS,
+    FIELDS,
+    GAIT_COLUMNS,
+    RESULT_COLUMNS,
+    Evaluation,
+)
 from snakemj.files import atomic_write_text
 from snakemj.params import Gait, ParameterError, SearchSpace
 from snakemj.study.grid import GridData
 
-GAIT_COLUMNS: tuple[str, ...] = ("alpha_deg", "beta_deg", "omega_rad_s")
 LEGACY_GAIT_COLUMNS: dict[str, str] = {"alpha": "alpha_deg", "beta": "beta_deg",
                                        "omega": "omega_rad_s"}
-# Column name of each measured field of snakemj.engine.evaluate: the field and its unit.
-FIELD_COLUMNS: dict[str, str] = {
-    "power": "power_W", "speed": "speed_m_s", "vx": "vx_m_s", "vy": "vy_m_s",
-    "lateral_speed": "lateral_speed_m_s", "heading_rate": "heading_rate_rad_s",
-    "drift_angle": "drift_angle_rad", "dissipated": "dissipated_W",
-    "max_tracking_error": "max_tracking_error_rad", "mirror_error": "mirror_error",
-    "cycles": "cycles",
-}
-RESULT_COLUMNS: tuple[str, ...] = (
-    GAIT_COLUMNS + tuple(FIELD_COLUMNS[f] for f in FIELDS) + ("steady", "status")
-)
 OUTPUT_COLUMNS: tuple[str, ...] = ("line",) + RESULT_COLUMNS
 MISSING = ""  # how every CSV writes a missing value (NaN, unstable, refused)
 
