@@ -36,7 +36,7 @@ import collections
 import concurrent.futures
 import dataclasses
 import os
-from typing import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -45,6 +45,9 @@ from snakemj.engine.executors import INLINE
 from snakemj.model.mjcf import check_ground
 from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
 from snakemj.physics.gait import as_gait_array
+
+if TYPE_CHECKING:
+    import pandas
 
 BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 # Bumped whenever evaluate() returns different numbers for the same settings
@@ -163,6 +166,31 @@ class Evaluation:
         out["status"] = str(self.status[i])
         out["backend"], out["ground"] = self.backend, self.ground
         return out
+
+    def to_dataframe(self) -> pandas.DataFrame:
+        """The batch as a table: one row per gait, the columns of a result CSV.
+
+        Returns:
+            A (B, len(RESULT_COLUMNS)) DataFrame with the columns :data:`RESULT_COLUMNS`
+            (the gait in deg, deg, rad/s, each field with its unit, ``steady``, ``status``)
+            holding the arrays' values (NaN where a value is missing); ``attrs`` holds
+            ``backend`` and ``ground``.
+
+        Raises:
+            ImportError: if pandas is not installed (``pip install "snakemj[pandas]"``).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError('Evaluation.to_dataframe needs pandas: '
+                              'pip install "snakemj[pandas]"') from None
+        columns = {"alpha_deg": np.degrees(self.gaits[:, 0]),
+                   "beta_deg": np.degrees(self.gaits[:, 1]), "omega_rad_s": self.gaits[:, 2]}
+        columns.update({FIELD_COLUMNS[f]: getattr(self, f) for f in FIELDS})
+        columns.update(steady=self.steady, status=self.status)
+        frame = pd.DataFrame(columns, columns=list(RESULT_COLUMNS))
+        frame.attrs.update(backend=self.backend, ground=self.ground)
+        return frame
 
     @staticmethod
     def concatenate(parts: Sequence["Evaluation"]) -> "Evaluation":
