@@ -1,5 +1,8 @@
-"""The package as a user installs it: no import-time side effects, package data, metadata."""
+"""The package as a user installs it: its public names, no import-time side effects, package
+data, metadata."""
 
+import ast
+import importlib
 import json
 import os
 import subprocess
@@ -84,3 +87,51 @@ def test_macos_probes_cgl_and_mujoco_gl_cgl_is_accepted():
 def test_license_is_there():
     assert "MIT License" in (ROOT / "LICENSE").read_text()
 
+
+def test_the_public_names_import_from_the_package():
+    from snakemj import Gait, Robot, evaluate
+    from snakemj.engine.evaluate import evaluate as engine_evaluate
+    from snakemj.params import Gait as ParamsGait
+
+    assert evaluate is engine_evaluate and Gait is ParamsGait
+    assert Robot().n_links == 6
+
+
+def test_every_public_name_resolves_to_its_module():
+    assert len(snakemj.__all__) == len(set(snakemj.__all__))
+    for name in snakemj.__all__:
+        value = getattr(snakemj, name)
+        if name != "__version__":
+            assert value is getattr(importlib.import_module(snakemj._EXPORTS[name]), name), name
+    for name in ("evaluate", "Evaluation", "Gait", "Robot", "Controller", "Simulation",
+                 "SearchSpace", "ParameterError", "GridSpec", "compute_grid", "run_nsga2",
+                 "render_gait", "__version__"):
+        assert name in snakemj.__all__, name
+    assert set(snakemj.__all__) <= set(dir(snakemj))
+    with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
+        snakemj.no_such_name  # noqa: B018
+
+
+def test_type_checkers_see_the_same_public_names():
+    """The ``if TYPE_CHECKING:`` imports of ``snakemj/__init__.py`` are the lazy table."""
+    tree = ast.parse(Path(snakemj.__file__).read_text())
+    (block,) = [n for n in tree.body if isinstance(n, ast.If) and ast.unparse(n.test) == "TYPE_CHECKING"]
+    seen = {alias.name: node.module for node in block.body if isinstance(node, ast.ImportFrom)
+            for alias in node.names}
+    assert seen == snakemj._EXPORTS
+
+
+def test_import_loads_neither_numpy_nor_mujoco():
+    probe = ("import sys, snakemj; print(sorted(m for m in sys.modules if m.split('.')[0] in "
+             "('numpy', 'mujoco', 'dm_control', 'OpenGL') or m.startswith('snakemj.')))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_type_information_is_package_data():
+    assert (Path(snakemj.__file__).parent / "py.typed").is_file()
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "py.typed" in config["tool"]["setuptools"]["package-data"]["snakemj"]
+    extras = config["project"]["optional-dependencies"]
+    assert extras["pandas"][0].startswith("pandas")
+    assert any(d.startswith("pandas") for d in extras["test"])
