@@ -32,3 +32,4 @@ nav:
   - Dry friction: dry-friction.md
   - Performance: performance.md
   - Command line: cli.md
+  - Python API: api.md

@@ -11,12 +11,10 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from snakemj import GridSpec, Robot, compute_grid, front_indices
 from snakemj.engine.evaluate import RESULT_COLUMNS
 from snakemj.files import atomic_write_text
 from snakemj.output.tables import format_rows, grid_rows
-from snakemj.params import Robot
-from snakemj.study.grid import GridSpec, compute_grid
-from snakemj.study.pareto import front_indices
 
 
 def main() -> None:

@@ -6,8 +6,7 @@ Run: python examples/gait_video.py [--out gait.gif] [--seconds 2]
 import argparse
 from pathlib import Path
 
-from snakemj.output.render import render_gait
-from snakemj.params import Gait, Robot
+from snakemj import Gait, Robot, render_gait
 
 
 def main() -> None:

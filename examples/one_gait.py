@@ -3,8 +3,7 @@
 Run: python examples/one_gait.py
 """
 
-from snakemj.engine.evaluate import evaluate
-from snakemj.params import Gait, Robot
+from snakemj import Gait, Robot, evaluate
 
 
 def main() -> None:
