@@ -24,12 +24,14 @@ four settings, each measured, make it do so:
   root (link 0), seen in the contact frame (e_j the link directions, N the chain matrix of
   eq. 11). So the friction opposes u - c / b, not u: the law's direction is biased by
   l theta'^2 / b against slips of order l theta', which costs speed (27 % on a slow
-  rolling gait, 3.4 % at alpha 70 deg, beta 100 deg, omega 5 rad/s, at b = 1400 /s).
+  rolling gait, 3.4 % at alpha 70 deg, beta 100 deg, omega 5 rad/s, at b = 1400 /s:
+  measured).
   The perfect-tracking model given the same bias reproduces MuJoCo's speed to a median
-  0.02 % (sliding) and 0.07 % (rolling) over 64 gaits; the contact frame's own turning
-  (the rest of J' q') and the slip's rate u' / b (a time shift) change it by less
-  (``scripts/probe_dry_gap.py``, measured). Hence ``friction_damping`` = 1e6 /s, which
-  makes the bias 1e-4 of what it was.
+  0.02 % (sliding) and 0.07 % (rolling) over 64 gaits, so what the bias leaves out (the
+  contact frame's own turning, the rest of J' q', and the slip's rate u' / b, a time shift)
+  is within that (``scripts/probe_dry_gap.py``, measured). Hence ``friction_damping`` =
+  1e6 /s, which makes the bias 1/700 of what it was: 70/100/5 is then within 0.04 % of
+  perfect tracking in speed in both cases (it was 2.5 % and 3.4 % slow).
 * **The friction rows' regulariser sets the stick.** A stuck contact obeys
   f = -(b u + J q'') / R_f: a viscous core f = -(b / R_f) u, which reaches the cone at the
   slip ``core_speed``, and relaxes at the rate b A / (A + R_f) (A the contact's inverse
