@@ -53,12 +53,13 @@ four settings, each measured, make it do so:
   damped vertical mode of ``vertical_frequency``, set directly whatever d is) and the
   friction rows' R_f stay as they are, and only the push shrinks. The file under
   ``snakemj/model/xml/`` is the MJCF before that step: loaded on its own, its contacts
-  push b / (m g R) = 20 times harder.
+  push about 800 times harder (the default robot) and lose the floor on fast slips.
 * **Each link its own height.** The planar n-link model takes each link's normal force
   as its weight. A chain rigid in height would have one vertical degree of freedom, and
   how its weight is shared among the n contacts would be decided by their regularisers
   alone; in motion the push above then shifts weight towards the faster-slipping links
-  (``scripts/probe_dry_gap.py`` measures what that does). So every link has its own
+  (0.991-1.014 m g on four links, mu 0.1 / 1.0, at alpha 30 deg, beta 60 deg, omega
+  2 rad/s: measured). So every link has its own
   vertical slide: the push lifts it a little, but its mean normal force over a period is
   m g exactly. The pairs share one regulariser R and one reference stiffness K d
   (R = (1 - d) / d times MuJoCo's inverse weight of the link, which differs along the
