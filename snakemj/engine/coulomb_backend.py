@@ -10,15 +10,15 @@ that divides its half period and is at most :func:`snakemj.physics.coulomb.max_s
 A body velocity disturbance relaxes at about g mu / |slip| (1/s): dry friction
 resists a change of the slip's direction, not of its size. The slip grows with
 omega, so at omega = 4 rad/s a half cycle only halves a disturbance, and on the
-fastest wide gaits (alpha 60-90 deg, omega 5 rad/s) it keeps 91-95 % of it, so a
+fastest wide gaits (alpha 60-90 deg, omega 5 rad/s) it keeps 90-95 % of it, so a
 run must start on the orbit to be steady within a few cycles. With
 ``sim.warm_start`` the perfect-tracking orbit is therefore solved first
 (:func:`kinematic_orbit`: a damped Newton method on the mirror map of a half cycle,
 whose fixed point is the symmetric periodic orbit), and both backends start on it;
 without it they start at rest (:func:`snakemj.engine.analytic_backend.cold_start`).
-The symmetric orbit is the one a plain run settles onto: on 480 gaits drawn from the
-report's grid (both friction cases) the mirror map's Jacobian there has a spectral
-radius of at most 0.947.
+The symmetric orbit is the one a plain run settles onto: on 488 gaits of the report's
+grid (both friction cases) the mirror map's Jacobian there has a spectral radius of at
+most 0.952.
 
 Cost, measured on one thread (CPU time; alpha 30 deg, beta 60 deg, omega 2 rad/s, the
 default six-link sliding robot, v_reg = 1e-3 m/s: steps of 1.02 ms perfect tracking,
@@ -278,9 +278,10 @@ def damped_newton(
     is accepted where |F| falls, |F(trial)| <= (1 - DESCENT lam) |F(x)|; else lam halves,
     and below MIN_DAMPING the gait takes a plain half cycle (x <- MIRROR xi(T/2), the
     time evolution itself, which contracts onto a stable orbit) and restarts at lam = 1.
-    H, the inverse Jacobian, is differenced afresh (:func:`mirror_jacobian`) at every
-    accepted point with ``differenced``, else updated by Broyden's rule from every finite
-    trial. A gait stops once max |F| and the Newton step max |H F| are <= rtol |u| + 1e-10 m/s.
+    H, the inverse Jacobian, is updated by Broyden's rule from every finite trial and,
+    with ``differenced``, differenced afresh (:func:`mirror_jacobian`) at every accepted
+    point short of the tolerance. A gait stops once max |F| and the Newton step max |H F|
+    are <= rtol |u| + 1e-10 m/s.
 
     Args:
         x: (B, 3) start. H: (B, 3, 3) its inverse Jacobian (-I: plain half cycles).
@@ -319,10 +320,11 @@ def damped_newton(
         x[rows], F[rows], ratio[rows] = trial[accept], F_t[accept], ratio_t[accept]
         lam[rows] = 1.0
         lam[live[~accept]] *= 0.5
+        live = live[~_converged(x[live], F[live], H[live], rtol)]
+        rows = np.intersect1d(rows, live)
         if differenced and rows.size:
             J = mirror_jacobian(gaits[rows], robot, x[rows], F[rows], max_dt[rows], v_reg)
             H[rows] = _inverse(J, H[rows])
-        live = live[~_converged(x[live], F[live], H[live], rtol)]
     return x, np.abs(F).max(axis=1), ratio, H
 
 
