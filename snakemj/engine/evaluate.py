@@ -53,8 +53,8 @@ BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 # Bumped whenever evaluate() returns different numbers for the same settings
 # (stored results keyed on settings alone would otherwise be silently stale).
 RESULTS_REVISION = 7
-# Likewise for MuJoCo's coulomb ground alone, whose keys alone carry it (every other
-# stored result keeps its key).
+# Likewise for the coulomb ground alone (every backend on it), whose keys alone carry it,
+# so that every other stored result keeps its key.
 COULOMB_REVISION = 7
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",

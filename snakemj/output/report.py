@@ -28,6 +28,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from snakemj.files import atomic_write_bytes, atomic_write_text
 from snakemj.output import (
     plots,
     plots_dry,
@@ -38,7 +39,6 @@ from snakemj.output import (
 from snakemj.output.report_reference import fmt as _fmt
 from snakemj.output.tables import write_grid_csv
 from snakemj.pipeline.reproduce import REPORT, ReproduceResult
-from snakemj.study.grid import atomic_write_bytes, atomic_write_text
 
 SLOPE_RTOL = 0.05  # relative difference of a slope counted as agreement
 ANGLE_TOL_DEG = 5.0  # alpha and beta within this many degrees count as agreement

@@ -41,14 +41,7 @@ from snakemj.engine.evaluate import (
     evaluate_batches,
 )
 
-# atomic_write_bytes and atomic_write_text are also imported from here by other modules.
-from snakemj.files import (  # noqa: F401 (atomic_write_bytes, dumps: imported from here)
-    atomic_savez,
-    atomic_write_bytes,
-    atomic_write_text,
-    dumps,
-    jsonable,
-)
+from snakemj.files import atomic_savez, atomic_write_text, dumps, jsonable
 from snakemj.model.mjcf import check_ground
 from snakemj.params import (
     Controller,
@@ -246,7 +239,7 @@ def settings_dict(
     The kernels' form (:func:`snakemj.physics.native.kernel_form`) changes results in the
     last bits: results of the numpy form carry ``"kernel": "numpy"``, and those of the
     compiled form carry no such field, so their keys are those of every stored result.
-    MuJoCo's ``coulomb`` ground adds its own revision (``coulomb_revision``).
+    The ``coulomb`` ground adds its own revision (``coulomb_revision``), on every backend.
     """
     settings = {
         "model": "snakemj serpenoid snake (report eqs. 4-23)",
@@ -259,7 +252,7 @@ def settings_dict(
         "controller": None if backend == "kinematic" else dataclasses.asdict(controller),
         "simulation": None if backend == "kinematic" else dataclasses.asdict(sim),
     }
-    if backend == "mujoco" and ground == "coulomb":
+    if ground == "coulomb":
         settings["coulomb_revision"] = COULOMB_REVISION
     if native.kernel_form() == "numpy":
         settings["kernel"] = "numpy"

@@ -168,8 +168,9 @@ def coulomb_validation(
         One :class:`ValidationRow` per (friction case, gait), labelled by
         :data:`COULOMB_LABELS`; ``balance`` is MuJoCo's |mean input power / mean power
         dissipated by friction - 1|, ``status`` each run's. A dry gait can relax slowly
-        (alpha 60 deg, beta 30 deg, omega 5 rad/s when sliding: the perfect-tracking model
-        is steady only after 56.5 cycles), so a run may end ``not_steady`` within
+        (alpha 60 deg, beta 30 deg, omega 5 rad/s when sliding: a disturbance keeps 0.83-0.86
+        of itself per cycle), so a run that starts off its orbit (the PD loop, whose lag
+        shifts its orbit from the perfect-tracking one) may end ``not_steady`` within
         ``sim.max_cycles``; :func:`worst_case` leaves such rows out. ``kinematic-steady``
         is the perfect-tracking model run again, where it was not steady, for up to
         STEADY_CYCLES cycles: the steady value those rows can be compared with.
