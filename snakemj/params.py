@@ -272,7 +272,7 @@ class Simulation:
     reported as not steady). Each gait's step is the largest ``dt <= timestep``
     that divides its half period exactly; with ``power_rtol`` > 0, ``timestep``
     is first lowered per gait to meet that accuracy (see
-    :func:`snakemj.engine.evaluate.timestep_for`).
+    :func:`snakemj.engine.timestep.timestep_for`).
     """
 
     timestep: float = 1.75e-3  # s, largest step (RK4 is stable to ~2.7 ms; above 1.75 ms the error outgrows dt^4)

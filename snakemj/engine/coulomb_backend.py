@@ -482,7 +482,7 @@ def warm_start(
     Returns:
         y0 (B, 2n+4) full state at t = 0, and peak |power| / mean power (B,) on the
         orbit (NaN from rest), for the PD loop's step
-        (:func:`snakemj.engine.evaluate.timestep_for`).
+        (:func:`snakemj.engine.timestep.timestep_for`).
     """
     if not sim.warm_start:
         return cold_start(gaits, robot), np.full(len(gaits), np.nan)
