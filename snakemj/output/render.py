@@ -31,6 +31,7 @@ import numpy as np
 from snakemj.engine import analytic_backend, mujoco_backend
 from snakemj.engine.evaluate import Evaluation, evaluate
 from snakemj.engine.mujoco_backend import STATE_SPEC
+from snakemj.engine.trajectory import Trajectory, sensor_samples, step_and_sample
 from snakemj.model.mjcf import check_ground
 from snakemj.output import gl
 from snakemj.output.media import TRAIL_RGBA, annotate, write_video
@@ -69,17 +70,6 @@ class RenderInfo:
     gl_backend: str  # OpenGL back-end used ('none' for the matplotlib strip)
     speed: float  # m/s, mean forward speed shown (evaluate())
     power: float  # W, mean input power shown (evaluate())
-
-
-@dataclasses.dataclass(frozen=True)
-class Trajectory:
-    """Simulated states sampled at equally spaced times."""
-
-    time: np.ndarray  # (K,) s
-    state: np.ndarray  # (K, nstate) MuJoCo FULLPHYSICS states
-    com: np.ndarray  # (K, 2) m, centre of mass in the world frame
-    power: np.ndarray  # (K,) W, instantaneous input power sum_j u_j phi_j'
-    dt: float  # s, simulation step (divides the sampling interval exactly)
 
 
 def check_size(size: Sequence[int]) -> tuple[int, int]:
@@ -203,43 +193,11 @@ def simulate_frames(
                                            n_links=robot.n_links)
     # One MjData for both passes: the contact solver starts from the last solution.
     data = mujoco.MjData(model)
-    states = _step_and_sample(model, data, state0, lay.controls(slope[0], slope_dot[0]),
-                              per_sample, count)
-    com, power = _sensor_samples(model, data, lay, states)
+    states = step_and_sample(model, data, state0, lay.controls(slope[0], slope_dot[0]),
+                             per_sample, count)
+    com, power = sensor_samples(model, data, lay, states)
     return Trajectory(time=np.arange(count) * interval, state=states, com=com, power=power,
                       dt=dt)
-
-
-def _step_and_sample(model: mujoco.MjModel, data: mujoco.MjData, state0: np.ndarray,
-                     ctrl: np.ndarray, per_sample: int, count: int) -> np.ndarray:
-    """Step from ``state0`` with ctrl (S, nu), keeping every ``per_sample``-th state: (count, nstate)."""
-    mujoco.mj_setState(model, data, state0, STATE_SPEC)
-    mujoco.mj_forward(model, data)
-    states = np.empty((count, state0.size))
-    total = len(ctrl)
-    for k in range(total + 1):
-        if k % per_sample == 0:
-            mujoco.mj_getState(model, data, states[k // per_sample], STATE_SPEC)
-        if k == total:
-            break
-        data.ctrl[:] = ctrl[k]
-        mujoco.mj_step(model, data)
-    return states
-
-
-def _sensor_samples(model: mujoco.MjModel, data: mujoco.MjData, lay: mujoco_backend.Layout,
-                    states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CoM (K, 2) m and input power (K,) W at each state, from the sensors."""
-    # Sensors after an RK4 step describe its start, so read them from each saved state.
-    com = np.empty((len(states), 2))
-    power = np.empty(len(states))
-    for i, state in enumerate(states):
-        mujoco.mj_setState(model, data, state, STATE_SPEC)
-        mujoco.mj_forward(model, data)
-        sd = data.sensordata
-        com[i] = sd[lay.com]
-        power[i] = float(((sd[lay.kp_torque] + sd[lay.kd_torque]) * sd[lay.phi_dot]).sum())
-    return com, power
 
 
 def travel_heading(traj: Trajectory) -> float:
