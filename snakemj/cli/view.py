@@ -1,8 +1,13 @@
-"""``snakemj view``: MuJoCo's interactive viewer driving one gait live, in real time.
+"""``snakemj view``: MuJoCo's interactive viewer driving a gait live, in real time.
 
-The snake starts on its periodic orbit and follows the gait for as long as the window
-is open (or ``--seconds``). Needs a display; without one the error points to
-``snakemj render``, which draws the same scene off-screen into a video.
+The snake starts on its periodic orbit and the camera follows it from render's oblique
+view (drag the mouse to take the camera over; Home gives it back to the snake). The
+overlay shows the gait, the last cycle's mean input power and forward speed and the cost of
+transport, and says when the gait is steady. Up/Down change alpha, Right/Left beta,
+PgUp/PgDn omega; with --front, F10/F9 step through the file's gaits, showing the power and
+speed it lists beside the live ones. A new gait is reached without a restart. Needs a
+display; without one the error points to ``snakemj render``, which draws the same scene
+off-screen into a video.
 """
 
 from __future__ import annotations
@@ -10,9 +15,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
-
-import numpy as np
 
 from snakemj.cli import EXIT_OK, HelpFormatter
 from snakemj.cli.options import (
@@ -26,7 +28,7 @@ from snakemj.cli.options import (
 )
 from snakemj.model.mjcf import GROUNDS
 from snakemj.output.gl import RenderBackendError
-from snakemj.params import ParameterError
+from snakemj.params import Gait, ParameterError
 
 NO_DISPLAY_HINT = ("use `snakemj render --alpha ... --beta ... --omega ... --out gait.mp4` "
                    "for a video instead")
@@ -36,10 +38,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``view`` sub-command."""
     p = subparsers.add_parser(
         "view", formatter_class=HelpFormatter,
-        help="watch one gait live in MuJoCo's interactive viewer (needs a display)",
+        help="watch a gait live in MuJoCo's interactive viewer (needs a display)",
         description=__doc__.split("\n\n", 1)[1],
     )
-    add_gait_options(p, required=True)
+    add_gait_options(p, required=False)
+    p.add_argument("--front", metavar="FILE", default=None,
+                   help="a front (or any gait) CSV whose gaits F10/F9 step through; without "
+                        "--alpha/--beta/--omega the view starts on its first gait")
     p.add_argument("--ground", choices=GROUNDS, default="contact", help="MuJoCo ground model")
     p.add_argument("--seconds", type=finite_number, default=None,
                    help="stop after this simulated time, s (default: until the window closes)")
@@ -63,74 +68,58 @@ def check_display(*, environ: dict[str, str] | None = None, platform: str | None
                                  f"{NO_DISPLAY_HINT}")
 
 
+def _first_gait(args: argparse.Namespace, front: tuple) -> Gait:
+    given = [v is not None for v in (args.alpha, args.beta, args.omega)]
+    if all(given):
+        return gait_from(args)
+    if any(given):
+        raise ParameterError("give all three of --alpha, --beta and --omega, or none with "
+                             "--front")
+    if not front:
+        raise ParameterError("give the gait (--alpha, --beta, --omega) or a --front FILE")
+    alpha, beta, omega = (float(x) for x in front[0].gait)
+    return Gait(alpha=alpha, beta=beta, omega=omega)
+
+
 def run(args: argparse.Namespace) -> int:
     """Open the viewer and drive the gait until the window closes; return the exit status.
 
     Raises:
-        ParameterError: for a bad gait or option.
+        ParameterError: for a bad gait, option or front file.
         RenderBackendError: without a display, or when the viewer cannot start.
     """
-    gait, robot, controller = gait_from(args), robot_from(args), controller_from(args)
+    from snakemj.output.overlay import read_front
+
     if args.seconds is not None and args.seconds <= 0:
         raise ParameterError(f"--seconds must be > 0, got {args.seconds:g}")
+    front = read_front(args.front) if args.front is not None else ()
+    gait, robot, controller = _first_gait(args, front), robot_from(args), controller_from(args)
     check_display()
-    import mujoco
-    import mujoco.viewer
+    from snakemj.output.live import LiveSnake
+    from snakemj.output.viewer import run_viewer
 
-    model, data, step = live_gait(gait.as_array(), robot, controller, ground=args.ground)
+    snake = LiveSnake(gait, robot, ground=args.ground, controller=controller)
     try:
-        handle = mujoco.viewer.launch_passive(model, data)
-    except Exception as exc:  # noqa: BLE001 - any viewer start failure becomes one line
-        raise RenderBackendError(f"cannot open MuJoCo's viewer ({type(exc).__name__}: "
-                                 f"{str(exc).strip().splitlines()[-1] if str(exc) else ''}); "
+        run_viewer(snake, front=front, seconds=args.seconds, launch=_launcher())
+    except _ViewerStartError as exc:
+        raise RenderBackendError(f"cannot open MuJoCo's viewer ({exc}); "
                                  f"{NO_DISPLAY_HINT}") from None
-    with handle:
-        start = time.perf_counter()
-        while handle.is_running() and (args.seconds is None or data.time < args.seconds):
-            with handle.lock():
-                step()
-            handle.sync()
-            ahead = data.time - (time.perf_counter() - start)
-            if ahead > 0:  # real time: wait for the wall clock to catch up
-                time.sleep(ahead)
     return EXIT_OK
 
 
-def live_gait(G: np.ndarray, robot, controller, *, ground: str):
-    """A MuJoCo model and data on the gait's periodic orbit, and a function that steps it.
+class _ViewerStartError(RuntimeError):
+    """The viewer could not open its window."""
 
-    Each step feeds the references as :func:`snakemj.engine.mujoco_backend.simulate` does: the
-    kp and kd activations are phi_r and phi_r', and ctrl is their slope over the step.
 
-    Args:
-        G: (3,) alpha rad, beta rad, omega rad/s.
+def _launcher():
+    """``mujoco.viewer.launch_passive``, its start failures turned into one line."""
+    import mujoco.viewer
 
-    Returns:
-        (model, data, step) where ``step()`` advances ``data`` by one time step.
-    """
-    import copy
+    def launch(*args, **kwargs):
+        try:
+            return mujoco.viewer.launch_passive(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - any viewer start failure becomes one line
+            last = str(exc).strip().splitlines()[-1] if str(exc).strip() else ""
+            raise _ViewerStartError(f"{type(exc).__name__}: {last}") from None
 
-    import mujoco
-
-    from snakemj.engine import analytic_backend, mujoco_backend
-    from snakemj.physics.gait import reference_slopes
-
-    G = np.asarray(G, dtype=float)[None, :]
-    base = mujoco_backend.compiled_model(robot, ground, controller, "RK4")
-    model = copy.copy(base)  # the cached model is shared; the viewer may change options
-    data = mujoco.MjData(model)
-    y0, _ = analytic_backend.warm_start(G, robot, controller)
-    state0 = mujoco_backend.initial_mujoco_state(model, y0, G, robot)[0]
-    mujoco.mj_setState(model, data, state0, mujoco_backend.STATE_SPEC)
-    mujoco.mj_forward(model, data)
-    lay = mujoco_backend.Layout(model, robot.n_links)
-    count = [0]  # steps taken: the reference is exact at t_k = k dt
-
-    def step() -> None:
-        _, slope, slope_dot = reference_slopes(G, model.opt.timestep, first=count[0], steps=1,
-                                               n_links=robot.n_links)
-        data.ctrl[:] = lay.controls(slope[0, 0], slope_dot[0, 0])
-        mujoco.mj_step(model, data)
-        count[0] += 1
-
-    return model, data, step
+    return launch

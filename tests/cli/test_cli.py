@@ -18,7 +18,6 @@ from snakemj.cli import build_parser, main
 from snakemj.cli import evaluate as cli_evaluate
 from snakemj.cli.options import robot_from
 from snakemj.cli.reproduce import config_from
-from snakemj.cli.view import live_gait
 from snakemj.output import tables
 from snakemj.params import Controller, Gait, Robot
 from snakemj.physics import native
@@ -200,19 +199,6 @@ def test_view_without_display_points_to_render(monkeypatch, capsys):
     assert main(["view", "--alpha", "30", "--beta", "60", "--omega", "2"]) == 3
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "needs a display" in err and "snakemj render" in err
-
-
-def test_live_gait_follows_the_same_trajectory_as_the_renderer():
-    """The viewer's stepping loop and the renderer's sampled simulation agree bit for bit."""
-    from snakemj.output import render
-
-    gait = Gait.from_degrees(30, 60, 2)
-    model, data, step = live_gait(gait.as_array(), Robot(), Controller(), ground="viscous")
-    for _ in range(100):
-        step()
-    traj = render.simulate_frames(gait, Robot(), ground="viscous", interval=100 * model.opt.timestep,
-                                  count=2, max_dt=model.opt.timestep)
-    np.testing.assert_array_equal(data.qpos, traj.state[1, 1:1 + model.nq])
 
 
 def test_scheduler_without_dask_names_the_extra(monkeypatch, capsys):
