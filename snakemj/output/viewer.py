@@ -168,9 +168,9 @@ def run_viewer(snake: LiveSnake, *, front: tuple[FrontGait, ...] = (),
         s, the simulated time reached.
     """
     if launch is None:
-        import mujoco.viewer
+        from mujoco import viewer
 
-        launch = mujoco.viewer.launch_passive
+        launch = viewer.launch_passive
     style(snake.model, snake.robot)
     length = 2.0 * snake.robot.half_length * snake.robot.n_links
     camera = FollowCamera(length, heading=travel_heading(snake))
