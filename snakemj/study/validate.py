@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
+from typing import Callable
 
 import numpy as np
 
 from snakemj.engine.evaluate import Evaluation, evaluate
 from snakemj.params import FRICTION_CASES, Controller, Gait, Robot, Simulation
+
+Progress = Callable[[str, int, int], None]  # (block label, runs just done, runs in the block)
 
 # Gaits spread over the bounds of eq. 24 (corners, centre and typical optima).
 VALIDATION_GAITS_DEG: tuple[tuple[float, float, float], ...] = (
@@ -56,6 +60,16 @@ class ValidationRow:
 
 
 LABELS = ("mujoco-contact", "mujoco-viscous", "analytic", "kinematic")
+VISCOUS_RUNS = len(LABELS) * len(FRICTION_CASES)  # evaluate() calls of cross_validation
+
+
+def _ticker(progress: Progress | None, label: str, total: int):
+    """A pass-through that reports one run done to ``progress`` (if any)."""
+    def tick(value):
+        if progress is not None:
+            progress(label, 1, total)
+        return value
+    return tick
 
 
 def cross_validation(
@@ -65,6 +79,7 @@ def cross_validation(
     sim: Simulation = Simulation(),
     controller: Controller = Controller(),
     nthread: int | None = None,
+    progress: Progress | None = None,
 ) -> list[ValidationRow]:
     """Evaluate every gait with every backend, in both friction cases.
 
@@ -74,6 +89,7 @@ def cross_validation(
         sim: simulation and measurement settings.
         controller: joint PD gains of the closed-loop backends (MuJoCo, analytic).
         nthread: MuJoCo threads (default: all cores); does not change results.
+        progress: called with ("viscous", 1, VISCOUS_RUNS) after each backend's run.
 
     Returns:
         One :class:`ValidationRow` per (friction case, gait).
@@ -81,13 +97,14 @@ def cross_validation(
     gaits = [Gait.from_degrees(*g) for g in gaits_deg]
     rows: list[ValidationRow] = []
     loop = dict(sim=sim, controller=controller)
+    tick = _ticker(progress, "viscous", VISCOUS_RUNS)
     for friction in FRICTION_CASES:
         r = dataclasses.replace(robot, friction=friction)
         runs = {
-            "mujoco-contact": evaluate(gaits, r, ground="contact", nthread=nthread, **loop),
-            "mujoco-viscous": evaluate(gaits, r, ground="viscous", nthread=nthread, **loop),
-            "analytic": evaluate(gaits, r, backend="analytic", **loop),
-            "kinematic": evaluate(gaits, r, backend="kinematic"),
+            "mujoco-contact": tick(evaluate(gaits, r, ground="contact", nthread=nthread, **loop)),
+            "mujoco-viscous": tick(evaluate(gaits, r, ground="viscous", nthread=nthread, **loop)),
+            "analytic": tick(evaluate(gaits, r, backend="analytic", **loop)),
+            "kinematic": tick(evaluate(gaits, r, backend="kinematic")),
         }
         visc = runs["mujoco-viscous"]
         for i, g in enumerate(gaits_deg):
@@ -147,6 +164,9 @@ def worst_case(rows: list[ValidationRow], a: str, b: str, *, min_speed: float = 
 # --- the dry coulomb ground -----------------------------------------------------------------
 
 COULOMB_LABELS = ("mujoco-coulomb", "analytic", "kinematic", "kinematic-steady")
+# The dry block's runs: the labels' in both cases, then the normal forces and the
+# regularisation ladder of each case (the command line reports the last two itself).
+COULOMB_RUNS = (len(COULOMB_LABELS) + 2) * len(FRICTION_CASES)
 STEADY_CYCLES = 80.0  # cycles at most for the perfect-tracking runs that were not steady
 
 
@@ -157,6 +177,7 @@ def coulomb_validation(
     sim: Simulation = Simulation(),
     controller: Controller = Controller(),
     nthread: int | None = None,
+    progress: Progress | None = None,
 ) -> list[ValidationRow]:
     """MuJoCo's ``coulomb`` ground against the analytic dry-friction model, both cases.
 
@@ -174,18 +195,22 @@ def coulomb_validation(
         ``sim.max_cycles``; :func:`worst_case` leaves such rows out. ``kinematic-steady``
         is the perfect-tracking model run again, where it was not steady, for up to
         STEADY_CYCLES cycles: the steady value those rows can be compared with.
+        ``progress`` is called with ("coulomb", 1, COULOMB_RUNS) after each run.
     """
     gaits = [Gait.from_degrees(*g) for g in gaits_deg]
     rows: list[ValidationRow] = []
     loop = dict(sim=sim, controller=controller)
+    tick = _ticker(progress, "coulomb", COULOMB_RUNS)
     for friction in FRICTION_CASES:
         r = dataclasses.replace(robot, friction=friction)
         runs = {
-            "mujoco-coulomb": evaluate(gaits, r, ground="coulomb", nthread=nthread, **loop),
-            "analytic": evaluate(gaits, r, backend="analytic", ground="coulomb", **loop),
-            "kinematic": evaluate(gaits, r, backend="kinematic", ground="coulomb", sim=sim),
+            "mujoco-coulomb": tick(evaluate(gaits, r, ground="coulomb", nthread=nthread,
+                                            **loop)),
+            "analytic": tick(evaluate(gaits, r, backend="analytic", ground="coulomb", **loop)),
+            "kinematic": tick(evaluate(gaits, r, backend="kinematic", ground="coulomb",
+                                       sim=sim)),
         }
-        runs["kinematic-steady"] = _steady_kinematic(r, sim, runs["kinematic"])
+        runs["kinematic-steady"] = tick(_steady_kinematic(r, sim, runs["kinematic"]))
         mj = runs["mujoco-coulomb"]
         for i, g in enumerate(gaits_deg):
             rows.append(ValidationRow(

@@ -55,6 +55,7 @@ def test_validate_command_over_the_whole_bounds(capsys):
     """The docs' tables: 8 gaits over the bounds, both cases, both blocks (about 15 minutes)."""
     assert main(["validate"]) == 0
     out = capsys.readouterr().out
+    assert "\nviscous: PASS, " in out and "\ncoulomb: PASS, " in out
     lines = [ln for ln in out.splitlines() if ln.startswith("worst")]
     assert len(lines) == 6
 
@@ -105,10 +106,12 @@ def test_validate_json_is_strict(monkeypatch, capsys):
         return [dataclasses.replace(rows[0], balance=float("nan"))] + rows[1:]
 
     monkeypatch.setattr(validate, "cross_validation", one_gait)
-    assert main(["validate", "--json", "--only", "viscous"]) == 0
-    rows = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
+    assert main(["validate", "--json", "--only", "viscous"]) == 1  # an undefined balance fails
+    out = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
+    rows = out["viscous"]["rows"]
     assert rows[0]["balance"] is None and rows[1]["balance"] < 5e-4
     assert set(rows[0]["power"]) == set(LABELS)
+    assert out["passed"] is False and out["viscous"]["verdict"]["passed"] is False
 
 
 def test_an_unsteady_perfect_tracking_run_is_run_again_until_steady():
