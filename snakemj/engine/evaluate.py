@@ -40,18 +40,18 @@ from typing import TYPE_CHECKING, Callable, Iterator, Sequence
 
 import numpy as np
 
-from snakemj.engine import analytic_backend, coulomb_backend, mujoco_backend
+# BACKENDS and check_backend: the names evaluate() takes, importable beside it.
+from snakemj.engine.backends import BACKENDS, Backend  # noqa: F401
 from snakemj.engine.executors import INLINE
-# power_error_coeff: the step plan's error model, importable beside the entry point.
+from snakemj.engine.setup import Setup, check_backend, setup_for  # noqa: F401
+# The step plan and its error model, importable beside the entry point.
 from snakemj.engine.timestep import power_error_coeff, timestep_for  # noqa: F401
-from snakemj.model.mjcf import check_ground
 from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
 from snakemj.physics.gait import as_gait_array
 
 if TYPE_CHECKING:
     import pandas
 
-BACKENDS: tuple[str, ...] = ("mujoco", "analytic", "kinematic")
 # Bumped whenever evaluate() returns different numbers for the same settings
 # (stored results keyed on settings alone would otherwise be silently stale).
 RESULTS_REVISION = 7
@@ -79,7 +79,6 @@ Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
 KINEMATIC_BATCH = 4096  # the perfect-tracking model's cost per gait falls with the batch
 FIRST_BATCH = 16  # gaits in the opening batch of a call of >= 96 gaits (see evaluate_batches)
-STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a dry gait off the power target
 
 @dataclasses.dataclass(frozen=True)
 class Evaluation:
@@ -175,17 +174,6 @@ class Evaluation:
         return Evaluation(**arrays, backend=self.backend, ground=self.ground)
 
 
-def check_backend(backend: str) -> str:
-    """Return ``backend`` if known.
-
-    Raises:
-        ParameterError: listing the allowed names.
-    """
-    if backend not in BACKENDS:
-        raise ParameterError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    return backend
-
-
 def evaluate(
     gaits: Gait | Sequence[Gait] | np.ndarray,
     robot: Robot = Robot(),
@@ -198,6 +186,7 @@ def evaluate(
     batch_size: int | None = None,
     progress: Progress | None = None,
     step_control: bool | None = None,
+    setup: Setup | None = None,
 ) -> Evaluation:
     """Score a batch of gaits by mean input power and forward speed.
 
@@ -221,27 +210,32 @@ def evaluate(
         progress: called with the number of gaits finished after each batch.
         step_control: MuJoCo's ``coulomb`` ground only: evaluate again, at smaller steps,
             the gaits whose energy balance misses ``sim.power_rtol``
-            (:func:`controlled_steps`). None (the default): on for MuJoCo's ``coulomb``
-            ground, off elsewhere; False keeps every gait at its planned step.
+            (:meth:`snakemj.engine.backends.MujocoCoulomb.refine`). None (the default): on
+            for MuJoCo's ``coulomb`` ground, off elsewhere; False keeps every gait at its
+            planned step.
+        setup: the whole model as one :class:`~snakemj.engine.setup.Setup`, in place of
+            ``robot``, ``backend``, ``ground``, ``controller`` and ``sim``.
 
     Returns:
         An :class:`Evaluation` in the order of ``gaits``.
 
     Raises:
-        ParameterError: for malformed gaits, an unknown backend or ground, or
-            ``step_control`` off MuJoCo's ``coulomb`` ground.
+        ParameterError: for malformed gaits, an unknown backend or ground, a Setup given
+            beside those arguments, or ``step_control`` off MuJoCo's ``coulomb`` ground.
     """
+    G = as_gait_array(gaits)
+    setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
+                      sim=sim)
     indices, parts = [], []
-    for idx, part in evaluate_batches(gaits, robot, backend=backend, ground=ground,
-                                      controller=controller, sim=sim, nthread=nthread,
-                                      batch_size=batch_size, step_control=step_control):
+    for idx, part in evaluate_batches(G, setup=setup, nthread=nthread, batch_size=batch_size,
+                                      step_control=step_control):
         indices.append(idx)
         parts.append(part)
         if progress is not None:
             progress(len(idx))
     if not parts:  # no gaits: an empty Evaluation
         empty = {key: np.zeros(0) for key in FIELDS + ("steady", "unstable")}
-        return _as_evaluation(np.zeros((0, 3)), empty, backend, ground)
+        return _as_evaluation(np.zeros((0, 3)), empty, setup)
     return Evaluation.concatenate(parts).take(np.argsort(np.concatenate(indices)))
 
 
@@ -256,6 +250,7 @@ def evaluate_batches(
     nthread: int | None = None,
     batch_size: int | None = None,
     step_control: bool | None = None,
+    setup: Setup | None = None,
 ) -> Iterator[tuple[np.ndarray, Evaluation]]:
     """:func:`evaluate` batch by batch: yields (indices into ``gaits``, their Evaluation).
 
@@ -267,20 +262,22 @@ def evaluate_batches(
     ``nthread`` >= 2; with one thread it runs in the caller's thread before the batch. A
     consumer that stores each batch as it comes (:func:`snakemj.study.grid.compute_grid`)
     loses at most one batch on interruption and still has every warm start after the
-    first overlap a rollout. Arguments as :func:`evaluate`; the numbers do not depend on the batches.
+    first overlap a rollout. Arguments as :func:`evaluate`; the numbers do not depend on
+    the batches. The backend object (:meth:`Setup.make_backend`) starts, runs and refines
+    each batch; this function only batches, schedules and overlaps.
     """
     G = as_gait_array(gaits)
-    check_backend(backend)
-    check_ground(ground)
-    dry_mujoco = (backend, ground) == ("mujoco", "coulomb")
+    setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
+                      sim=sim)
+    model = setup.make_backend()
     if step_control is None:
-        step_control = dry_mujoco
-    if step_control and not dry_mujoco:
+        step_control = model.step_controlled
+    if step_control and not model.step_controlled:
         raise ParameterError("step_control needs backend 'mujoco' and ground 'coulomb' (its "
                              f"error estimate is the dry ground's energy balance), got "
-                             f"{backend!r} and {ground!r}")
+                             f"{setup.backend!r} and {setup.ground!r}")
     if batch_size is None:
-        batch_size = KINEMATIC_BATCH if backend == "kinematic" else DEFAULT_BATCH
+        batch_size = KINEMATIC_BATCH if model.vectorised else DEFAULT_BATCH
     if batch_size < 1:
         raise ParameterError(f"batch_size must be >= 1, got {batch_size}")
     nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
@@ -288,101 +285,68 @@ def evaluate_batches(
         raise ParameterError(f"nthread must be >= 1, got {nthread}")
     if not len(G):
         return
-    batches = batch_plan(G, backend, batch_size)
-    if backend == "kinematic" and nthread > 1 and len(batches) > 1:
-        yield from _kinematic_batches(G, batches, robot, ground, controller, sim, nthread)
+    batches = batch_plan(G, model, batch_size)
+    if model.vectorised and nthread > 1 and len(batches) > 1:
+        yield from _side_by_side(G, batches, model, nthread)
         return
     helper = concurrent.futures.ThreadPoolExecutor(max_workers=1) if nthread > 1 else INLINE
     with helper as ahead:
-        start = ahead.submit(_start, G[batches[0]], robot, backend, ground, controller, sim)
+        start = ahead.submit(model.start, G[batches[0]])
         for i, idx in enumerate(batches):
-            y0, max_dt, jac = start.result()
+            begun = start.result()
             if i + 1 < len(batches):
-                start = ahead.submit(_start, G[batches[i + 1]], robot, backend, ground,
-                                     controller, sim)
-            out = _evaluate_batch(G[idx], y0, max_dt, robot, backend, ground, controller, sim,
-                                  nthread, jac)
+                start = ahead.submit(model.start, G[batches[i + 1]])
+            out = model.run(G[idx], begun, nthread=nthread)
             if step_control:
-                out = controlled_steps(G[idx], out, y0, max_dt, jac, robot, controller, sim,
-                                       nthread)
-            yield idx, _as_evaluation(G[idx], out, backend, ground)
+                out = model.refine(G[idx], out, begun, nthread=nthread)
+            yield idx, _as_evaluation(G[idx], out, setup)
 
 
-def controlled_steps(G, out: dict, y0, max_dt, jac, robot: Robot, controller: Controller,
-                     sim: Simulation, nthread: int) -> dict:
-    """MuJoCo's ``coulomb`` results with the gaits above ``sim.power_rtol`` evaluated again.
-
-    On the dry ground the mean dissipation read off the contacts is nearly free of the
-    step's error, so the energy balance |power / dissipated - 1| estimates the power's step
-    error (docs/measurement.md). A steady gait above ``sim.power_rtol`` runs again from its
-    start with its step shrunk as dt^4 asks for half the target (at most 4 times smaller a
-    round, never below ``sim.min_timestep``), at most STEP_CONTROL_ROUNDS times.
+def batch_plan(G: np.ndarray, backend: str | Backend, batch_size: int) -> list[np.ndarray]:
+    """The batches of :func:`evaluate_batches`: indices into G, longest periods first.
 
     Args:
-        G: (B, 3) gaits. out: their :func:`_evaluate_batch` results (updated in place).
-        y0, max_dt, jac: the batch's start (B, 2n+4), largest steps (B,) s and orbit
-            search Jacobians (B, 3, 3) or None, as :func:`_start` gave them.
-        robot, controller, sim, nthread: as for :func:`evaluate`.
-
-    Returns:
-        ``out``.
+        backend: the backend object, or a backend's name.
     """
-    dt, _, _ = analytic_backend.step_plan(G, sim, max_dt)
-    for _ in range(STEP_CONTROL_ROUNDS):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            balance = np.abs(out["power"] / out["dissipated"] - 1.0)
-        rows = np.flatnonzero((balance > sim.power_rtol) & out["steady"] & ~out["unstable"]
-                              & (dt > sim.min_timestep))
-        if not rows.size or sim.power_rtol <= 0:
-            break
-        shrink = np.clip((0.5 * sim.power_rtol / balance[rows]) ** 0.25, 0.25, 1.0)
-        dt[rows] = np.maximum(dt[rows] * shrink, sim.min_timestep)
-        again = _evaluate_batch(G[rows], y0[rows], dt[rows], robot, "mujoco", "coulomb",
-                                controller, sim, nthread, None if jac is None else jac[rows])
-        for key, value in again.items():
-            out[key][rows] = value
-    return out
-
-
-def batch_plan(G: np.ndarray, backend: str, batch_size: int) -> list[np.ndarray]:
-    """The batches of :func:`evaluate_batches`: indices into G, longest periods first."""
+    if isinstance(backend, str):
+        backend = Setup(backend=backend).make_backend()
     order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
     # A call of many gaits opens with a small batch, so that the rest's first warm start
     # overlaps a rollout instead of running alone (measured on 128 gaits, 2 threads: 8 % and
     # 9 % less wall time, viscous and contact). A small call stays one batch: split, its
     # longest gaits would run alone at the end of the first part (48 contact gaits: 12 % more).
-    first = (FIRST_BATCH if backend != "kinematic" and len(G) >= 6 * FIRST_BATCH
+    first = (FIRST_BATCH if not backend.vectorised and len(G) >= 6 * FIRST_BATCH
              and batch_size > FIRST_BATCH else batch_size)
     batches = [order[:first]] + [order[s:s + batch_size] for s in range(first, len(G), batch_size)]
     return batches
 
 
-def _kinematic_batches(G, batches, robot, ground, controller, sim, nthread):
-    """The perfect-tracking batches on ``nthread`` threads, yielded in order.
+def _side_by_side(G, batches, model: Backend, nthread: int):
+    """A vectorised backend's batches on ``nthread`` threads, yielded in order.
 
-    The model's compiled kernels release the GIL, and so do numpy's FFTs, so threads
-    overlap most of a batch (1.6-1.7x on 2 threads, on the report's 9000-gait grid in
-    batches of 1024). At most ``nthread`` batches are in flight: a consumer that stops
-    early waits for those and starts no other.
+    The perfect-tracking model's compiled kernels release the GIL, and so do numpy's FFTs,
+    so threads overlap most of a batch (1.6-1.7x on 2 threads, on the report's 9000-gait
+    grid in batches of 1024). At most ``nthread`` batches are in flight: a consumer that
+    stops early waits for those and starts no other.
     """
     flight: collections.deque = collections.deque()
     with concurrent.futures.ThreadPoolExecutor(nthread) as pool:
         try:
             for idx in batches:
-                flight.append((idx, pool.submit(_evaluate_batch, G[idx], None, None, robot,
-                                                "kinematic", ground, controller, sim, 1)))
+                flight.append((idx, pool.submit(model.run, G[idx], model.start(G[idx]),
+                                                nthread=1)))
                 if len(flight) >= nthread:
                     done, future = flight.popleft()
-                    yield done, _as_evaluation(G[done], future.result(), "kinematic", ground)
+                    yield done, _as_evaluation(G[done], future.result(), model.setup)
             while flight:
                 done, future = flight.popleft()
-                yield done, _as_evaluation(G[done], future.result(), "kinematic", ground)
+                yield done, _as_evaluation(G[done], future.result(), model.setup)
         finally:
             for _, future in flight:
                 future.cancel()
 
 
-def _as_evaluation(G: np.ndarray, out: dict, backend: str, ground: str) -> Evaluation:
+def _as_evaluation(G: np.ndarray, out: dict, setup: Setup) -> Evaluation:
     """A backend's raw batch results as an Evaluation (status set, unstable gaits NaN)."""
     unstable = np.asarray(out["unstable"], dtype=bool)
     steady = np.asarray(out["steady"], dtype=bool)
@@ -392,55 +356,5 @@ def _as_evaluation(G: np.ndarray, out: dict, backend: str, ground: str) -> Evalu
     for key in FIELDS:
         fields[key] = np.array(out[key], dtype=float)
         fields[key][unstable] = np.nan
-    return Evaluation(
-        gaits=G, **fields, steady=steady, status=status.astype(str), backend=backend,
-        ground=ground if backend == "mujoco" or ground == "coulomb" else "viscous",
-    )
-
-
-def _start(G, robot, backend, ground, controller, sim):
-    """A batch's initial states (B, 2n+4), largest steps (B,) and, on MuJoCo's ``coulomb``
-    ground, its orbit search's first inverse Jacobian (B, 3, 3) (None where not used)."""
-    if backend == "kinematic":
-        return None, None, None
-    if ground == "coulomb" and backend == "mujoco":
-        # No viscous orbit fits dry friction: the coarse perfect-tracking orbit of the dry
-        # law, within a few per cent of MuJoCo's, and its map's inverse Jacobian (the
-        # backend sets the chain on the floor at its rest penetration); at the plain step bound.
-        if not sim.warm_start:
-            return analytic_backend.cold_start(G, robot), np.full(len(G), sim.timestep), None
-        y0, jac = coulomb_backend.orbit_guess(G, robot)
-        return y0, np.full(len(G), sim.timestep), jac
-    if ground == "coulomb" and backend == "analytic":  # on the dry-friction orbit
-        y0, ratio = coulomb_backend.warm_start(G, robot, sim)
-        pd_dt = timestep_for(sim, ratio, G[:, 2], robot.friction)
-        return y0, pd_dt if sim.warm_start else np.full(len(G), sim.timestep), None
-    if sim.warm_start:
-        y0, ratio = analytic_backend.warm_start(G, robot, controller)
-        return y0, timestep_for(sim, ratio, G[:, 2], robot.friction), None
-    # No orbit to learn the reactive ratio from: the plain step bound.
-    return analytic_backend.cold_start(G, robot), np.full(len(G), sim.timestep), None
-
-
-def _evaluate_batch(G, y0, max_dt, robot, backend, ground, controller, sim, nthread,
-                    orbit_jacobian=None) -> dict:
-    dry = ground == "coulomb"
-    if backend == "kinematic":
-        out = (coulomb_backend.simulate_kinematic(G, robot, sim) if dry
-               else analytic_backend.simulate_kinematic(G, robot))
-        out["unstable"] = out["failed"]
-        return out
-    if backend == "analytic":
-        simulate = (coulomb_backend if dry else analytic_backend).simulate_closed_loop
-        out = simulate(G, y0, robot, controller=controller, sim=sim, max_dt=max_dt)
-        out["unstable"] = out["failed"]
-        return out
-    # More rollout threads than gaits only add pool overhead (measured: a lone viscous gait
-    # took 1.2-1.35x as long on 2 threads as on 1).
-    out = mujoco_backend.simulate(G, y0, robot, ground=ground, controller=controller, sim=sim,
-                                  nthread=min(nthread, len(G)), max_dt=max_dt,
-                                  orbit_jacobian=orbit_jacobian)
-    out["unstable"] = out["unstable"] | out["failed"]
-    if ground == "contact":
-        out["dissipated"] = np.full(len(G), np.nan)
-    return out
+    return Evaluation(gaits=G, **fields, steady=steady, status=status.astype(str),
+                      backend=setup.backend, ground=setup.model_ground)

@@ -33,16 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from snakemj.engine.evaluate import (
-    COULOMB_REVISION,
-    FIELDS,
-    RESULTS_REVISION,
-    check_backend,
-    evaluate_batches,
-)
+from snakemj.engine.evaluate import FIELDS, evaluate_batches
+from snakemj.engine.setup import Setup
 
 from snakemj.files import atomic_savez, atomic_write_text, dumps, jsonable
-from snakemj.model.mjcf import check_ground
 from snakemj.params import (
     Controller,
     ParameterError,
@@ -50,7 +44,6 @@ from snakemj.params import (
     SearchSpace,
     Simulation,
     require_int,
-    robot_settings,
 )
 from snakemj.physics import native
 from snakemj.study.pareto import front_indices
@@ -230,33 +223,17 @@ def settings_dict(
 ) -> dict:
     """The settings that determine a grid's values, as a JSON-ready dict (the cache key).
 
-    ``ground`` is stored as ``viscous`` for the analytic and kinematic backends unless it
-    is ``coulomb`` (their only other friction law: the viscous ``contact`` and ``viscous``
-    grounds are one model to them), and ``controller`` as ``None`` for the kinematic
-    backend (perfect tracking), so equivalent settings share one dataset. The robot's dry friction coefficients
-    enter for the ``coulomb`` ground only (:func:`snakemj.params.robot_settings`).
+    The key of the grid's :class:`~snakemj.engine.setup.Setup`
+    (:meth:`~snakemj.engine.setup.Setup.settings`) with the grid's fields under ``grid``:
+    equivalent settings share one dataset (the analytic and kinematic backends model the
+    ``contact`` and ``viscous`` grounds by one viscous law; perfect tracking keys no
+    controller), and the ``coulomb`` ground adds its own revision.
 
-    The kernels' form (:func:`snakemj.physics.native.kernel_form`) changes results in the
-    last bits: results of the numpy form carry ``"kernel": "numpy"``, and those of the
-    compiled form carry no such field, so their keys are those of every stored result.
-    The ``coulomb`` ground adds its own revision (``coulomb_revision``), on every backend.
+    Raises:
+        ParameterError: for an unknown backend or ground.
     """
-    settings = {
-        "model": "snakemj serpenoid snake (report eqs. 4-23)",
-        "revision": RESULTS_REVISION,
-        "grid": dataclasses.asdict(spec),
-        "backend": backend,
-        "ground": ground if backend == "mujoco" or ground == "coulomb" else "viscous",
-        "friction": robot.friction,
-        "robot": robot_settings(robot, ground),
-        "controller": None if backend == "kinematic" else dataclasses.asdict(controller),
-        "simulation": None if backend == "kinematic" else dataclasses.asdict(sim),
-    }
-    if ground == "coulomb":
-        settings["coulomb_revision"] = COULOMB_REVISION
-    if native.kernel_form() == "numpy":
-        settings["kernel"] = "numpy"
-    return settings
+    setup = Setup(robot=robot, controller=controller, sim=sim, backend=backend, ground=ground)
+    return setup.settings(grid=dataclasses.asdict(spec))
 
 
 def settings_key(settings: Mapping[str, object]) -> str:
@@ -329,13 +306,11 @@ def compute_grid(
     Raises:
         ParameterError: on an unknown backend or ground, or chunk_size < 1.
     """
-    check_backend(backend)
-    check_ground(ground)
+    setup = Setup(robot=robot, controller=controller, sim=sim, backend=backend, ground=ground)
     if chunk_size is None:
-        chunk_size = KINEMATIC_CHUNK if backend == "kinematic" else DEFAULT_CHUNK
+        chunk_size = KINEMATIC_CHUNK if setup.model.vectorised else DEFAULT_CHUNK
     chunk_size = require_int("chunk_size", chunk_size, minimum=1)
-    settings = settings_dict(spec, robot, backend=backend, ground=ground,
-                             controller=controller, sim=sim)
+    settings = setup.settings(grid=dataclasses.asdict(spec))
     path = dataset_path(cache_dir, settings)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = _load_matching(path, settings)
@@ -354,8 +329,7 @@ def compute_grid(
     # One evaluate_batches call for everything left, so that each chunk's warm start
     # overlaps the previous chunk's rollout; every chunk is stored as it comes.
     todo = np.flatnonzero(~done)
-    batches = evaluate_batches(G[todo], robot, backend=backend, ground=ground,
-                               controller=controller, sim=sim, nthread=nthread,
+    batches = evaluate_batches(G[todo], setup=setup, nthread=nthread,
                                batch_size=int(chunk_size))
     t0 = time.perf_counter()
     for local, result in batches:
