@@ -28,11 +28,11 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import mujoco
 import numpy as np
 
-from snakemj.engine import analytic_backend, mujoco_backend
+from snakemj.engine import mujoco_backend
 from snakemj.engine.evaluate import Evaluation, evaluate
 from snakemj.engine.mujoco_backend import STATE_SPEC
-from snakemj.engine.trajectory import Trajectory, sensor_samples, step_and_sample
-from snakemj.model.mjcf import check_ground
+from snakemj.engine.setup import Setup, setup_for
+from snakemj.engine.trajectory import Trajectory
 from snakemj.output import gl
 from snakemj.output.media import TRAIL_RGBA, annotate, write_video
 from snakemj.params import (
@@ -44,7 +44,6 @@ from snakemj.params import (
     require_choice,
     require_int,
 )
-from snakemj.physics.gait import reference_slopes
 
 if TYPE_CHECKING:
     pass
@@ -150,54 +149,45 @@ def simulate_frames(
     robot: Robot = Robot(),
     *,
     ground: str = "contact",
+    controller: Controller = Controller(),
     interval: float,
     count: int,
     max_dt: float = MAX_DT,
+    setup: Setup | None = None,
 ) -> Trajectory:
-    """Simulate a gait from its periodic orbit (at rest on ``coulomb``), sampled every ``interval`` s.
+    """Simulate a gait from the start evaluate() gives it, sampled every ``interval`` s.
 
-    The joint references are fed as in :func:`snakemj.engine.mujoco_backend.simulate`:
-    the activations of the kp and kd actuators are phi_r and phi_r', and each
-    step's ctrl is their slope over the step.
+    The gait is started by the same backend object as in
+    :func:`~snakemj.engine.evaluate.evaluate` (:meth:`snakemj.engine.setup.Setup.make_backend`):
+    on the periodic orbit of the PD loop, on the ``coulomb`` ground on the dry law's
+    perfect-tracking orbit, at rest without ``Simulation.warm_start``. The joint
+    references are fed as in :func:`snakemj.engine.mujoco_backend.simulate`: the
+    activations of the kp and kd actuators are phi_r and phi_r', and each step's ctrl is
+    their slope over the step.
 
     Args:
         gait: the serpenoid gait (eq. 20).
         robot: robot parameters.
         ground: ``contact``, ``viscous`` or ``coulomb``.
+        controller: joint PD gains.
         interval: s, time between samples. count: number of samples (>= 1),
             the first at t = 0.
         max_dt: s, largest simulation step; the step used is interval / ceil(interval / max_dt).
+        setup: the whole model as one :class:`~snakemj.engine.setup.Setup` (backend
+            ``mujoco``), in place of ``robot``, ``ground`` and ``controller``.
 
     Returns:
         The sampled :class:`Trajectory`.
 
     Raises:
-        ParameterError: for an unknown ground or a non-positive interval or count.
+        ParameterError: for an unknown ground, a Setup off the MuJoCo backend or beside
+            those arguments, or a non-positive interval or count.
     """
-    check_ground(ground)
+    setup = setup_for(setup, robot, ground=ground, controller=controller)
     interval = check_positive("interval", interval, 3600.0, "s")
     count = require_int("count", count, minimum=1)
-    G = gait.as_array()[None, :]
-    base = mujoco_backend.compiled_model(robot, ground, Controller(), "RK4")
-    per_sample = max(1, math.ceil(interval / max_dt - 1e-9))
-    dt = interval / per_sample
-    model = copy.copy(base)  # the cached model is shared: never change its time step
-    model.opt.timestep = dt
-    if ground == "coulomb":  # as evaluate(): no viscous orbit fits dry friction
-        y0 = analytic_backend.cold_start(G, robot)
-    else:
-        y0, _ = analytic_backend.warm_start(G, robot, Controller())
-    state0 = mujoco_backend.initial_mujoco_state(base, y0, G, robot)[0]
-    lay = mujoco_backend.Layout(model, robot.n_links)
-    _, slope, slope_dot = reference_slopes(G, dt, first=0, steps=(count - 1) * per_sample,
-                                           n_links=robot.n_links)
-    # One MjData for both passes: the contact solver starts from the last solution.
-    data = mujoco.MjData(model)
-    states = step_and_sample(model, data, state0, lay.controls(slope[0], slope_dot[0]),
-                             per_sample, count)
-    com, power = sensor_samples(model, data, lay, states)
-    return Trajectory(time=np.arange(count) * interval, state=states, com=com, power=power,
-                      dt=dt)
+    return setup.make_backend().trajectory(gait.as_array(), interval=interval, count=count,
+                                           max_dt=max_dt)
 
 
 def travel_heading(traj: Trajectory) -> float:
@@ -210,13 +200,15 @@ class FrameRenderer:
     """Draws recorded states of one robot off-screen (use as a context manager).
 
     Args:
-        robot: robot parameters. ground: ``contact``, ``viscous`` or ``coulomb`` (which
-            also draws the contact forces).
+        robot: robot parameters. ground: ``contact``, ``viscous`` or ``coulomb`` (a dry
+            ground also draws the contact forces).
         size: (width, height), px.
         view: ``oblique`` (camera behind and above, to the side of the travel
             direction) or ``top`` (straight down, travel to the right).
         heading: rad, direction of travel, which the camera is aimed by.
         backend: OpenGL back-end (default :func:`snakemj.output.gl.choose_backend`).
+        setup: the model drawn, as one :class:`~snakemj.engine.setup.Setup`, in place of
+            ``robot`` and ``ground``.
 
     Raises:
         ParameterError: for a bad size, view or ground.
@@ -232,12 +224,15 @@ class FrameRenderer:
         view: str = "oblique",
         heading: float = 0.0,
         backend: str | None = None,
+        setup: Setup | None = None,
     ) -> None:
-        check_ground(ground)
+        setup = setup_for(setup, robot, ground=ground)
+        robot = setup.robot
         check_view(view)
         self.width, self.height = check_size(size)
         self.backend = gl.choose_backend() if backend is None else backend
-        model = copy.copy(mujoco_backend.compiled_model(robot, ground, Controller(), "RK4"))
+        model = copy.copy(mujoco_backend.compiled_model(robot, setup.model_ground,
+                                                        setup.controller, setup.sim.integrator))
         self._style(model, robot)
         self.model = model
         self.data = mujoco.MjData(model)
@@ -254,7 +249,7 @@ class FrameRenderer:
         self._option = mujoco.MjvOption()
         self._perturb = mujoco.MjvPerturb()
         length = 2.0 * robot.half_length * robot.n_links
-        if ground == "coulomb":
+        if setup.dry:
             self._show_contact_forces(model, robot)
         self._trail_width = 0.004 * length  # m, radius of the CoM marker / 2.5
         self._line_width = max(2.0, self.height / 90)  # px
@@ -347,15 +342,18 @@ class FrameRenderer:
         return self._pixels[::-1].copy()
 
 
-def mean_scores(gait: Gait, robot: Robot, *, ground: str,
-                evaluation: Evaluation | None = None) -> tuple[float, float]:
+def mean_scores(gait: Gait, robot: Robot = Robot(), *, ground: str = "contact",
+                evaluation: Evaluation | None = None,
+                setup: Setup | None = None) -> tuple[float, float]:
     """Mean input power (W) and forward speed (m/s) of a gait, as the captions show them.
 
     Args:
         evaluation: the gait's :func:`~snakemj.engine.evaluate.evaluate` result; computed
-            when ``None``.
+            when ``None``, on ``setup`` (or on ``robot`` and ``ground``).
     """
-    ev = evaluate(gait, robot, ground=ground) if evaluation is None else evaluation
+    if evaluation is None:
+        evaluation = evaluate(gait, setup=setup_for(setup, robot, ground=ground))
+    ev = evaluation
     return float(ev.power[0]), float(ev.speed[0])
 
 
@@ -380,6 +378,7 @@ def render_gait(
     robot: Robot = Robot(),
     *,
     ground: str = "contact",
+    controller: Controller = Controller(),
     seconds: float = 6.0,
     fps: float = 30.0,
     size: tuple[int, int] = (640, 360),
@@ -388,6 +387,7 @@ def render_gait(
     evaluation: Evaluation | None = None,
     backend: str | None = None,
     progress: Progress | None = None,
+    setup: Setup | None = None,
 ) -> RenderInfo:
     """Render a video of a gait with a following camera, the CoM trail and a caption.
 
@@ -395,7 +395,8 @@ def render_gait(
         gait: the serpenoid gait (eq. 20).
         robot: robot parameters.
         ground: ``contact``, ``viscous`` or ``coulomb``.
-        seconds: s, simulated (and shown) time, starting on the periodic orbit.
+        controller: joint PD gains.
+        seconds: s, simulated (and shown) time, from the start evaluate() gives the gait.
         fps: frames per second of simulated time (the video plays in real time).
         size: (width, height), px; MP4 needs both even.
         view: ``oblique`` or ``top``.
@@ -404,23 +405,28 @@ def render_gait(
             caption's mean speed and power; computed when ``None``.
         backend: OpenGL back-end (default :func:`snakemj.output.gl.choose_backend`).
         progress: called with 1 after each frame is drawn.
+        setup: the whole model as one :class:`~snakemj.engine.setup.Setup` (backend
+            ``mujoco``), in place of ``robot``, ``ground`` and ``controller``: the caption's
+            numbers and the frames are of that model, the gait started by one backend object.
 
     Returns:
         A :class:`RenderInfo`.
 
     Raises:
-        ParameterError: for a bad extension, size, fps, duration, view or ground.
+        ParameterError: for a bad extension, size, fps, duration, view or ground, or a
+            Setup off the MuJoCo backend or beside ``robot``, ``ground`` or ``controller``.
         RenderBackendError: if no OpenGL back-end works.
     """
     out, (width, height), fps, seconds = check_video(out, size=size, fps=fps, seconds=seconds)
     check_view(view)
-    check_ground(ground)
+    setup = setup_for(setup, robot, ground=ground, controller=controller)
     frames = frame_count(seconds, fps)
-    power, speed = mean_scores(gait, robot, ground=ground, evaluation=evaluation)
-    traj = simulate_frames(gait, robot, ground=ground, interval=1.0 / fps, count=frames)
+    traj = simulate_frames(gait, interval=1.0 / fps, count=frames, setup=setup)
+    power, speed = mean_scores(gait, evaluation=evaluation, setup=setup)
+    robot, ground = setup.robot, setup.model_ground
     out.parent.mkdir(parents=True, exist_ok=True)
-    with FrameRenderer(robot, ground=ground, size=(width, height), view=view,
-                       heading=travel_heading(traj), backend=backend) as renderer:
+    with FrameRenderer(size=(width, height), view=view, heading=travel_heading(traj),
+                       backend=backend, setup=setup) as renderer:
         images = (annotate(renderer.render(traj.state[k], trail=traj.com[: k + 1]),
                            top_left=caption(gait, t=traj.time[k], speed=speed, power=power,
                                             power_now=traj.power[k]),
