@@ -1,8 +1,8 @@
 """snakemj: energy-optimal serpenoid gaits of a planar snake robot in MuJoCo.
 
 The names a user needs are here (:data:`__all__`): the parameters (``Robot``, ``Gait``,
-``Controller``, ``Simulation``, ``SearchSpace``), the one scoring entry point
-``evaluate`` and its ``Evaluation``, the grid (``GridSpec``, ``compute_grid``), NSGA-II
+``Controller``, ``Simulation``, ``SearchSpace``), the model chosen once (``Setup``), the
+one scoring entry point ``evaluate`` and its ``Evaluation``, the grid (``GridSpec``, ``compute_grid``), NSGA-II
 (``run_nsga2``) and the video of a gait (``render_gait``). Each is imported from its
 module when first used (``__version__`` read from the installed metadata), so ``import
 snakemj`` loads neither numpy nor MuJoCo, and has no side effects: ``os.environ``
@@ -22,6 +22,7 @@ _EXPORTS: dict[str, str] = {
     "SearchSpace": "snakemj.params",
     "ParameterError": "snakemj.params",
     "OutputError": "snakemj.files",
+    "Setup": "snakemj.engine.setup",
     "evaluate": "snakemj.engine.evaluate",
     "Evaluation": "snakemj.engine.evaluate",
     "GridSpec": "snakemj.study.grid",
@@ -40,6 +41,7 @@ __all__ = ["__version__", *_EXPORTS]
 if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports these
     __version__: str
     from snakemj.engine.evaluate import Evaluation, evaluate
+    from snakemj.engine.setup import Setup
     from snakemj.files import OutputError
     from snakemj.output.gl import RenderBackendError
     from snakemj.output.render import RenderInfo, render_gait
