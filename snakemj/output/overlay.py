@@ -17,11 +17,12 @@ import pathlib
 
 import numpy as np
 
-from snakemj.output.live import LiveSnake
+from snakemj.output.live import GAIT_STEPS, LiveSnake
 from snakemj.output.tables import read_gait_table
 from snakemj.params import ParameterError
 
-KEY_HELP = ("Up/Down alpha, Right/Left beta, PgUp/PgDn omega",
+KEY_HELP = (f"Up/Down alpha +-{math.degrees(GAIT_STEPS[0]):g} deg, Right/Left beta "
+            f"+-{math.degrees(GAIT_STEPS[1]):g} deg, PgUp/PgDn omega +-{GAIT_STEPS[2]:g} rad/s",
             "F10/F9 next/previous front gait, Home: camera follows")
 
 
@@ -99,15 +100,17 @@ def overlay_text(r: Readout) -> tuple[str, str]:
     rows = [("gait", _gait_text(r.gait))]
     if not np.allclose(r.target, r.gait):
         rows.append(("target", _gait_text(r.target)))
+    listed = ("", "") if r.front is None else (
+        f"   listed {_number(r.front.power, 'W')}", f"   listed {_number(r.front.speed, 'm/s')}")
     rows += [
-        ("power (last cycle)", _number(r.power, "W")),
-        ("speed (last cycle)", _number(r.speed, "m/s")),
+        ("power (last cycle)", _number(r.power, "W") + listed[0]),
+        ("speed (last cycle)", _number(r.speed, "m/s") + listed[1]),
         ("cost of transport", _number(r.cost_of_transport, "")),
         ("state", STATE_TEXT[r.state] + (f" ({r.cycles} cycles)" if r.cycles else "")),
     ]
     if r.front is not None:
-        rows.append((f"front {r.front_index + 1}/{r.front_size} (listed)",
-                     f"{_number(r.front.power, 'W')}  {_number(r.front.speed, 'm/s')}"))
+        rows.append((f"front gait {r.front_index + 1}/{r.front_size}",
+                     f"{_gait_text(r.front.gait)} (line {r.front.line})"))
     elif r.front_size:
         rows.append(("front", f"{r.front_size} gaits: F10 next, F9 previous"))
     rows += [("time", f"{r.time:.2f} s"),
@@ -156,3 +159,4 @@ def _float(text: str | None) -> float:
         return float(text)
     except (TypeError, ValueError):
         return float("nan")
+

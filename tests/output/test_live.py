@@ -89,6 +89,25 @@ def test_overlay_figures_equal_evaluate(gait_deg, ground, friction):
     assert readout(snake).state == "steady" and "steady" in shown[1]
 
 
+def test_overlay_figures_on_the_dry_ground():
+    """On the coulomb ground the snake starts at rest on the floor, as evaluate() starts it,
+    and settles within a few cycles (measured: 0.01 % after five)."""
+    gait = Gait.from_degrees(30, 60, 2)
+    snake = LiveSnake(gait, ground="coulomb")
+    snake.advance(6 * gait.period + 0.01)
+    shown = overlay_text(readout(snake))
+    ev = evaluate(gait, Robot(), ground="coulomb")
+    assert overlay_value(shown, "power") == pytest.approx(float(ev.power[0]), rel=5e-3)
+    assert overlay_value(shown, "speed") == pytest.approx(float(ev.speed[0]), rel=5e-3)
+
+
+def test_the_keys_line_names_the_steps():
+    from snakemj.output.overlay import KEY_HELP
+
+    assert "alpha +-3 deg" in KEY_HELP[0] and "beta +-6 deg" in KEY_HELP[0]
+    assert "omega +-0.5 rad/s" in KEY_HELP[0]
+
+
 def test_a_new_gait_is_reached_without_a_restart():
     """Keys move the reference to a new gait; time runs on, the overlay says handover, then
     steady, and the figures are then the new gait's."""
@@ -137,7 +156,9 @@ def test_front_keys_step_through_the_file(tmp_path):
     controls = Controls(snake, FollowCamera(12.0), front)
     controls.press(KEY_F10)
     np.testing.assert_allclose(snake.target, OLD)
-    assert "front 1/2 (listed)" in controls.text()[0] and "18.3 W" in controls.text()[1]
+    labels, values = controls.text()
+    assert "front gait 1/2" in labels and "(line 2)" in values
+    assert "listed 18.3 W" in values and "listed 2.78 m/s" in values  # beside the live ones
     controls.press(KEY_F10)
     controls.press(KEY_F10)  # wraps around
     np.testing.assert_allclose(snake.target, OLD)
