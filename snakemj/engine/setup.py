@@ -63,23 +63,23 @@ class Setup:
                                  f"{self.ground!r}")
 
     @property
-    def model(self) -> type[Backend]:
+    def backend_class(self) -> type[Backend]:
         """The backend class that simulates this Setup."""
         return REGISTRY[self.backend, self.ground]
 
     def make_backend(self) -> Backend:
         """The backend object that starts, runs and draws gaits on this Setup."""
-        return self.model(self)  # type: ignore[call-arg]
+        return self.backend_class(self)  # type: ignore[call-arg]
 
     @property
     def model_ground(self) -> str:
         """The ground as results report it (``viscous`` for both viscous grounds off MuJoCo)."""
-        return self.model.ground
+        return self.backend_class.ground
 
     @property
     def dry(self) -> bool:
         """Whether the ground is dry (Coulomb) friction."""
-        return self.model.dry
+        return self.backend_class.dry
 
     @property
     def revisions(self) -> dict[str, int]:
@@ -120,7 +120,7 @@ class Setup:
         settings: dict = {"model": MODEL, "revision": revisions.pop("revision")}
         if grid is not None:
             settings["grid"] = dict(grid)
-        perfect = self.model.tracks_perfectly
+        perfect = self.backend_class.tracks_perfectly
         settings.update({
             "backend": self.backend,
             "ground": self.model_ground,

@@ -308,7 +308,7 @@ def compute_grid(
     """
     setup = Setup(robot=robot, controller=controller, sim=sim, backend=backend, ground=ground)
     if chunk_size is None:
-        chunk_size = KINEMATIC_CHUNK if setup.model.vectorised else DEFAULT_CHUNK
+        chunk_size = KINEMATIC_CHUNK if setup.backend_class.vectorised else DEFAULT_CHUNK
     chunk_size = require_int("chunk_size", chunk_size, minimum=1)
     settings = setup.settings(grid=dataclasses.asdict(spec))
     path = dataset_path(cache_dir, settings)
