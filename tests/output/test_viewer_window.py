@@ -3,7 +3,7 @@
 The viewer runs in a subprocess on its own X display, so that its OpenGL (GLX through GLFW)
 never meets the EGL of the rendering tests in this process. Where Xvfb, Pillow's screen grab
 or a GLX stack is missing the tests are skipped with the reason; under ``CI=true`` they fail
-instead (``.ci/run`` installs Xvfb).
+instead (``.ci/run`` installs Xvfb and xdotool, which presses the keys).
 """
 
 import json
@@ -46,6 +46,47 @@ snake = LiveSnake(Gait.from_degrees(30, 60, 2))
 end = run_viewer(snake, seconds=10.5, pace=2.0, on_frame=on_frame)
 json.dump({"end": end, "shots": {f"{k:g}": v for k, v in shots.items() if k != "bare"}},
           open(os.path.join(out, "shots.json"), "w"))
+"""
+
+
+USER = r"""
+import json, math, os, subprocess, sys, time
+from snakemj.output.live import LiveSnake
+from snakemj.output.viewer import run_viewer
+from snakemj.params import Gait
+
+out, seen = sys.argv[1], {}
+
+def x(*args):
+    subprocess.run(["xdotool", *args], check=True)
+
+def on_frame(handle, controls):
+    t, snake = controls.snake.time, controls.snake
+    if t > 0.5 and "keys" not in seen:
+        x("mousemove", "400", "300")
+        for key in ("Up", "Right", "Prior"):  # Prior: Page Up
+            x("key", key)
+        time.sleep(0.3)  # the viewer's thread takes the keys; the next frame reads them
+        seen["keys"] = True
+    elif t > 1.0 and "target" not in seen:
+        seen["target"] = [math.degrees(snake.target[0]), math.degrees(snake.target[1]),
+                          snake.target[2]]
+        seen["state"] = controls.text()[1]
+        x("mousedown", "1")
+        for k in range(10):  # a drag: motion with the button held
+            x("mousemove", str(400 + 10 * k), str(300 + 5 * k))
+            time.sleep(0.02)
+        x("mouseup", "1")
+    elif t > 1.5 and "dragged" not in seen:
+        seen["dragged"] = controls.camera.following
+        x("key", "Home")
+        time.sleep(0.3)
+    elif t > 2.0 and "home" not in seen:
+        seen["home"] = controls.camera.following
+        handle.close()
+
+run_viewer(LiveSnake(Gait.from_degrees(30, 60, 2)), seconds=5.0, on_frame=on_frame)
+json.dump(seen, open(os.path.join(out, "seen.json"), "w"))
 """
 
 
@@ -138,3 +179,15 @@ def test_the_command_opens_a_window_and_exits_cleanly(display, tmp_path):
     front.write_text("alpha_deg,beta_deg,omega_rad_s,power_W,speed_m_s\n30,60,2,18.3,2.79\n")
     _run([sys.executable, "-m", "snakemj", "view", "--front", str(front), "--seconds", "0.5"],
          display, timeout=120)
+
+
+def test_keys_and_mouse_as_a_user_presses_them(display, tmp_path):
+    """Up, Right and Page Up pressed in the window raise alpha, beta and omega by a step and
+    start a handover; a mouse drag takes the camera over, Home gives it back."""
+    if shutil.which("xdotool") is None:
+        _missing("no xdotool to press keys in the window with (apt-get install xdotool)")
+    _run([sys.executable, "-c", USER, str(tmp_path)], display, timeout=120)
+    seen = json.loads((tmp_path / "seen.json").read_text())
+    assert seen["target"] == pytest.approx([33.0, 66.0, 2.5])
+    assert "moving to the new gait" in seen["state"]
+    assert seen["dragged"] is False and seen["home"] is True
