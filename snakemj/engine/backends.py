@@ -35,9 +35,10 @@ STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a dry gait off the power ta
 class Start:
     """Where a batch of B gaits starts, as the backend's :meth:`Backend.start` gives it."""
 
-    state: np.ndarray | None  # (B, 2n+4) analytic full states at t = 0 (None: the backend starts itself)
+    state: np.ndarray | None  # (B, 2n+4) analytic full states at t = 0 (None: found by the run)
     max_dt: np.ndarray | None  # (B,) s, largest step per gait (None: no step plan)
-    orbit_jacobian: np.ndarray | None = None  # (B, 3, 3) first inverse Jacobian of MuJoCo's dry orbit search
+    # (B, 3, 3) the first inverse Jacobian of MuJoCo's dry orbit search (None: -I)
+    orbit_jacobian: np.ndarray | None = None
 
     def take(self, rows: np.ndarray) -> "Start":
         """The start of the gaits at ``rows``."""
