@@ -108,7 +108,9 @@ def budget(summary_cases: Mapping) -> Figure:
             for x in (3840, 9000):
                 ax.axvline(x, color="0.6", lw=0.8, ls="--")
             ax.set_xscale("log")
-            if log_y:
+            shown = [p["median"] for m in ("grid", "as", "as_archive", "pa")
+                     for p in _budget_curve(b, metric, m)]
+            if log_y or (metric == "excess_median_pct" and min(shown, default=1.0) > 0):
                 ax.set_yscale("log")
             elif metric == "excess_median_pct":
                 ax.set_yscale("symlog", linthresh=0.1)

@@ -431,7 +431,12 @@ def _range_text(d: Mapping) -> str:
 
 def slope_md(cases: Mapping) -> list[str]:
     """The reference front's slope by its two definitions, over several speed ranges."""
+    models = sorted({c["reference"]["slope"].get("model", "model") for c in cases.values()
+                     if c.get("reference")})
     out = ["### The slope d(omega)/d(v_x) of the reference front", "",
+           f"On the {', '.join(models)} reference (the one with more optimal points: at fixed "
+           "speed the power is flat in omega, so only the searches' optima, not every point "
+           "within 0.2 % of the front, locate the optimal omega). "
            "Fitted by least squares with v_x as the abscissa on the front's optimal points: "
            "'whole' takes every one from 5 % of the top speed up, points on omega's bounds "
            "included, as a fit over a whole front (the report's) does; 'interior' leaves out "

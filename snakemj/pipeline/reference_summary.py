@@ -121,7 +121,10 @@ def met_targets(ref: ReferenceFront, rtol: float = 1e-3) -> list:
 
 
 def _fit(w: np.ndarray, v: np.ndarray) -> float | None:
-    return front_slope(w, v) if np.unique(v).size >= 3 else None
+    if np.unique(v).size < 3:
+        return None
+    k = front_slope(w, v)
+    return 0.0 if abs(k) < 1e-12 else k  # every point on one omega bound
 
 
 def _definition(w: np.ndarray, v: np.ndarray, top: float, keep: np.ndarray) -> dict:
@@ -426,12 +429,18 @@ def summarise_reference(config: object, cases: Mapping, references: Mapping[str,
     for f, cref in references.items():
         case = cases[f]
         model = reference_record(cref.model, bounds)
-        reference: dict = {"slope": model["slope"], "optimality": model["optimality"],
-                           "model": model}
+        backend = config.backend  # type: ignore[attr-defined]
+        reference: dict = {"slope": {**model["slope"], "model": backend},
+                           "optimality": model["optimality"], "model": model}
         if cref.kinematic is not None:
             kin_vs_model = ReferenceScorer(cref.model.front)(cref.kinematic.front)
-            reference.update(kinematic=reference_record(cref.kinematic, bounds),
-                             kinematic_vs_model=dataclasses.asdict(kin_vs_model))
+            kin = reference_record(cref.kinematic, bounds)
+            reference.update(kinematic=kin, kinematic_vs_model=dataclasses.asdict(kin_vs_model))
+            # The slope needs optimal points, not merely points within 0.2 % of optimal
+            # (at fixed speed the power is flat in omega): the densified perfect-tracking
+            # front has a search at every 1 % in speed, the model's front at its targets.
+            if kin["optimal_points"] > model["optimal_points"]:
+                reference["slope"] = {**kin["slope"], "model": "kinematic"}
         entries = {"reference": reference, "table1_reference": _table1(case, cref)}
         if cref.budget:  # the studies ran (ReferenceSettings.studies)
             entries.update(budget=_budget(cref), study_reference=_study(config, case, cref),
