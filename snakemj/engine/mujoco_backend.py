@@ -96,8 +96,8 @@ def _view(idx: np.ndarray) -> slice | np.ndarray:
     """``idx`` as a slice where it is an arithmetic progression, else ``idx`` itself.
 
     Indexing sensor data with a slice makes a view; with an index array numpy gathers
-    a copy, which on the reduction's (B, K, nsensor) chunks cost more than the
-    arithmetic (the 36 friction columns alone: 30 of 62 ms per 256 x 256 chunk).
+    a copy, which on the reduction's (B, K, nsensor) chunks costs more than the
+    arithmetic (the 36 friction columns alone take about half of a 256 x 256 chunk's time).
     """
     if idx.size >= 2:
         step = int(idx[1] - idx[0])

@@ -30,8 +30,8 @@ four settings, each measured, make it do so:
   0.02 % (sliding) and 0.07 % (rolling) over 64 gaits, so what the bias leaves out (the
   contact frame's own turning, the rest of J' q', and the slip's rate u' / b, a time shift)
   is within that (``scripts/probe_dry_gap.py``, measured). Hence ``friction_damping`` =
-  1e6 /s, which makes the bias 1/700 of what it was: 70/100/5 is then within 0.04 % of
-  perfect tracking in speed in both cases (it was 2.5 % and 3.4 % slow).
+  1e6 /s, which makes the bias 1/700 of that at 1400 /s: 70/100/5 is then within 0.04 % of
+  perfect tracking in speed in both cases, against 2.5 % and 3.4 % slow at 1400 /s.
 * **The friction rows' regulariser sets the stick.** A stuck contact obeys
   f = -(b u + J q'') / R_f: a viscous core f = -(b / R_f) u, which reaches the cone at the
   slip ``core_speed``, and relaxes at the rate b A / (A + R_f) (A the contact's inverse
@@ -67,7 +67,7 @@ four settings, each measured, make it do so:
 
 **The solver.** MuJoCo's conjugate-gradient solver at a tolerance of 1e-10: on 32 Sobol gaits
 per friction case it stays within 6.4e-7 in power of the Newton solver at 1e-12 and takes 9-17 %
-less CPU time; CG at MuJoCo's default 1e-8 was 8.9e-5 off (measured).
+less CPU time; CG at MuJoCo's default 1e-8 is 8.9e-5 off (measured).
 
 Why not MuJoCo's noslip solver (hard friction after the main solve, normal forces
 untouched): it removes the push, but its per-contact QCQP stops after 20 Newton
