@@ -369,7 +369,7 @@ def sweep_md(cases: Mapping) -> list[str]:
             rows.append(f"| {f} | {r['pop_size']} x {r['n_gen']} | {r['evaluations']} | "
                         f"{r['seeds']} | {fmt(p['igd_plus'], 3)} / {fmt(a['igd_plus'], 3)} | "
                         f"{fmt(p['gd_plus'], 3)} / {fmt(a['gd_plus'], 3)} | "
-                        f"{_pc(p['excess_median_pct'])} / {_pc(a['excess_median_pct'])} | "
+                        f"{_pc(p['excess_median'])} / {_pc(a['excess_median'])} | "
                         f"{fmt(p['hv_ratio'], 4)} / {fmt(a['hv_ratio'], 4)} |")
     if not rows:
         return []

@@ -259,8 +259,9 @@ def _sweep(scorer: ReferenceScorer, sweep: list) -> list[dict]:
         row = {"pop_size": stage["pop_size"], "n_gen": stage["n_gen"],
                "evaluations": stage["runs"][0]["evaluations"], "seeds": len(stage["runs"])}
         for r in budget_mod.READOUTS:
-            row[r] = {k: float(np.nanmedian(v)) for k, v in per[r].items()}
-            row[f"{r}_iqr"] = {k: [float(np.nanpercentile(v, 25)), float(np.nanpercentile(v, 75))]
+            row[r] = {SUMMARY_KEYS[k]: float(np.nanmedian(v)) for k, v in per[r].items()}
+            row[f"{r}_iqr"] = {SUMMARY_KEYS[k]: [float(np.nanpercentile(v, 25)),
+                                                 float(np.nanpercentile(v, 75))]
                                for k, v in per[r].items()}
         rows.append(row)
     return rows
