@@ -18,6 +18,7 @@ FRICTION_CASES: tuple[str, ...] = ("sliding", "rolling")
 INTEGRATORS: tuple[str, ...] = ("RK4", "implicitfast", "implicit", "Euler")
 GRAVITY = 9.81  # m/s^2, the weight on the ``coulomb`` ground (the only ground with gravity)
 DRY_FRICTION: tuple[str, ...] = ("mu_t", "mu_n")  # Robot fields of the coulomb ground only
+RADIUS_PER_HALF_LENGTH = 0.05  # a link's default capsule radius over its half-length l
 
 
 class ParameterError(ValueError):
@@ -94,7 +95,7 @@ class Robot:
     n_links: int = 6  # links (the report leaves n open; six as in Mehta et al. 2008)
     mass: float = 1.0  # kg, per link
     half_length: float = 1.0  # m, l (link length is 2 l)
-    radius: float = 0.05  # m, capsule radius (drawing and contact only)
+    radius: float | None = None  # m, capsule radius (drawing and contact only); None: l / 20
     c_t: float = 0.1  # N s/m, tangential viscous coefficient per link
     c_n: float = 10.0  # N s/m, normal viscous coefficient per link
     friction: FrictionCase = "sliding"  # 'sliding' (eq. 5 torque) or 'rolling' (none)
@@ -103,6 +104,9 @@ class Robot:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "n_links", require_int("n_links", self.n_links, minimum=2))
+        if self.radius is None:  # in proportion to the link: 0.05 m for the report's l = 1 m
+            object.__setattr__(self, "radius", RADIUS_PER_HALF_LENGTH
+                               * _require_positive("half_length", self.half_length))
         # Zero dry friction is refused too: the Coulomb law then has no friction at all.
         for name in ("mass", "half_length", "radius") + DRY_FRICTION:
             object.__setattr__(self, name, _require_positive(name, getattr(self, name)))
@@ -240,21 +244,67 @@ class SearchSpace:
                 )
 
 
-@dataclasses.dataclass(frozen=True)
+# The report's robot (m = 1 kg, l = 1 m) and the gains that track it: the reference of the
+# gain rule below, which scales them by the links' inertia.
+REFERENCE_INERTIA = 1.0 / 3.0  # kg m^2, J = m l^2 / 3 of the report's link
+REFERENCE_KP = 1.0e5  # N m/rad
+REFERENCE_KD = 200.0  # N m s/rad
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class Controller:
     """Joint PD controller with reference velocity: u = kp (phi_r - phi) + kd (phi_r' - phi').
 
-    The report used a PID "following the reference very closely" without gains;
-    these track within about 0.05 deg up to omega = 5 rad/s, and the power is within
-    0.4 % of the perfect-tracking limit (see ``tests/test_analytic.py``).
+    The report used a PID "following the reference very closely" without gains. A gain
+    left out (None) follows the robot (:meth:`fitted`): the report's kp = 1e5 N m/rad and
+    kd = 200 N m s/rad scaled by the link inertia J = m l^2 / 3 over the report's 1/3 kg m^2,
+    which keeps the joint servo's natural frequency sqrt(kp / J) = 548 rad/s and damping
+    ratio kd / (2 sqrt(kp J)) = 0.548 on every robot, so the step that is stable for the
+    report's robot is stable for any, and the tracking error stays that of the report's
+    robot (about 0.05 deg up to omega = 5 rad/s, power within 0.4 % of perfect tracking).
+    :class:`~snakemj.engine.setup.Setup` fits them once; until then an unset gain reads as
+    the report's value, so low-level functions given ``Controller()`` run the report's gains.
+    A gain given explicitly is kept as it is.
     """
 
-    kp: float = 1.0e5  # N m/rad
-    kd: float = 200.0  # N m s/rad
+    kp: float | None = None  # N m/rad; None: fitted to the robot (the report's 1e5 for its robot)
+    kd: float | None = None  # N m s/rad; None: fitted to the robot (the report's 200 for its robot)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "kp", _require_non_negative("kp", self.kp))
-        object.__setattr__(self, "kd", _require_non_negative("kd", self.kd))
+        object.__setattr__(self, "_given", (self.kp is not None, self.kd is not None))
+        kp = REFERENCE_KP if self.kp is None else self.kp
+        kd = REFERENCE_KD if self.kd is None else self.kd
+        object.__setattr__(self, "kp", _require_non_negative("kp", kp))
+        object.__setattr__(self, "kd", _require_non_negative("kd", kd))
+
+    @property
+    def given(self) -> tuple[bool, bool]:
+        """Whether kp and kd were given (True) or follow the robot (False)."""
+        return self._given  # type: ignore[attr-defined]
+
+    def fitted(self, robot: "Robot") -> "Controller":
+        """The gains for ``robot``: each gain not given scaled from the report's by J / J_ref.
+
+        kp = 1e5 N m/rad * J / (1/3 kg m^2) and kd = 200 N m s/rad * J / (1/3 kg m^2), with
+        J = m l^2 / 3 (exactly the report's gains for m = 1 kg, l = 1 m).
+
+        Raises:
+            ParameterError: if ``robot`` is not a :class:`Robot`.
+        """
+        if not isinstance(robot, Robot):
+            raise ParameterError(f"robot must be a Robot, got {type(robot).__name__}")
+        scale = robot.mass * robot.half_length**2  # = J / J_ref, exactly 1 for the report's
+        kp = self.kp if self.given[0] else REFERENCE_KP * scale
+        kd = self.kd if self.given[1] else REFERENCE_KD * scale
+        return Controller(kp=kp, kd=kd)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Controller):
+            return NotImplemented
+        return (self.kp, self.kd, self.given) == (other.kp, other.kd, other.given)
+
+    def __hash__(self) -> int:
+        return hash((self.kp, self.kd, self.given))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -35,7 +35,8 @@ class Setup:
 
     Attributes:
         robot: robot parameters (n, m, l, c_t, c_n, friction case, dry coefficients).
-        controller: joint PD gains (the perfect-tracking backend has none).
+        controller: joint PD gains (the perfect-tracking backend has none); gains left out
+            are fitted to the robot here (:meth:`~snakemj.params.Controller.fitted`).
         sim: time step, settling and steady-state test.
         backend: ``mujoco``, ``analytic`` or ``kinematic``.
         ground: ``contact``, ``viscous`` or ``coulomb``; the analytic and kinematic backends
@@ -56,6 +57,8 @@ class Setup:
             if not isinstance(getattr(self, name), kind):
                 raise ParameterError(f"{name} must be a {kind.__name__}, "
                                      f"got {type(getattr(self, name)).__name__}")
+        # Gains left out follow the robot (Controller.fitted): exactly the report's for its robot.
+        object.__setattr__(self, "controller", self.controller.fitted(self.robot))
         check_backend(self.backend)
         check_ground(self.ground)
         if (self.backend, self.ground) not in REGISTRY:
