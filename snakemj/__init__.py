@@ -3,7 +3,7 @@
 The names a user needs are here (:data:`__all__`): the parameters (``Robot``, ``Gait``,
 ``Controller``, ``Simulation``, ``SearchSpace``), the model chosen once (``Setup``), the
 one scoring entry point ``evaluate`` and its ``Evaluation``, the grid (``GridSpec``, ``compute_grid``), NSGA-II
-(``run_nsga2``) and the video of a gait (``render_gait``). Each is imported from its
+(``run_nsga2``), the optimal gait of any robot (``optimal_gait``) and the video of a gait (``render_gait``). Each is imported from its
 module when first used (``__version__`` read from the installed metadata), so ``import
 snakemj`` loads neither numpy nor MuJoCo, and has no side effects: ``os.environ``
 (``MUJOCO_GL`` included) is left as it is. The command line
@@ -31,6 +31,8 @@ _EXPORTS: dict[str, str] = {
     "load_grid": "snakemj.study.grid",
     "front_indices": "snakemj.study.pareto",
     "run_nsga2": "snakemj.study.optimize",
+    "optimal_gait": "snakemj.study.optimal",
+    "OptimalGaits": "snakemj.study.optimal",
     "OptimizationResult": "snakemj.study.optimize",
     "render_gait": "snakemj.output.render",
     "RenderInfo": "snakemj.output.render",
@@ -47,6 +49,7 @@ if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports the
     from snakemj.output.render import RenderInfo, render_gait
     from snakemj.params import Controller, Gait, ParameterError, Robot, SearchSpace, Simulation
     from snakemj.study.grid import GridData, GridSpec, compute_grid, load_grid
+    from snakemj.study.optimal import OptimalGaits, optimal_gait
     from snakemj.study.optimize import OptimizationResult, run_nsga2
     from snakemj.study.pareto import front_indices
 

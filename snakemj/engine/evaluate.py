@@ -42,6 +42,7 @@ import numpy as np
 
 # BACKENDS and check_backend: the names evaluate() takes, importable beside it.
 from snakemj.engine.backends import BACKENDS, Backend  # noqa: F401
+from snakemj.engine import sim_warnings
 from snakemj.engine.executors import INLINE
 from snakemj.engine.setup import Setup, check_backend, setup_for  # noqa: F401
 # The step plan and its error model, importable beside the entry point.
@@ -296,9 +297,11 @@ def evaluate_batches(
             begun = start.result()
             if i + 1 < len(batches):
                 start = ahead.submit(model.start, G[batches[i + 1]])
-            out = model.run(G[idx], begun, nthread=nthread)
-            if step_control:
-                out = model.refine(G[idx], out, begun, nthread=nthread)
+            with sim_warnings.gathered(len(idx)) as diverged:
+                out = model.run(G[idx], begun, nthread=nthread)
+                if step_control:
+                    out = model.refine(G[idx], out, begun, nthread=nthread)
+                diverged[0] = int(np.count_nonzero(out["unstable"]))
             yield idx, _as_evaluation(G[idx], out, setup)
 
 

@@ -25,7 +25,8 @@ def as_gait_array(gaits: Gait | Sequence[Gait] | np.ndarray) -> np.ndarray:
     """Normalise one gait, a sequence of gaits or a (B, 3) array into a (B, 3) float array.
 
     Raises:
-        ParameterError: if the array has the wrong shape, is not finite, or omega <= 0.
+        ParameterError: if the array has the wrong shape, is not finite, omega <= 0, or
+            |alpha| or |beta| exceeds 2 pi (angles in degrees given as radians).
     """
     if isinstance(gaits, Gait):
         return gaits.as_array()[None, :]
@@ -40,6 +41,13 @@ def as_gait_array(gaits: Gait | Sequence[Gait] | np.ndarray) -> np.ndarray:
         raise ParameterError("gait values must be finite")
     if np.any(arr[:, 2] <= 0):
         raise ParameterError("omega must be > 0 for every gait")
+    too_big = np.flatnonzero(np.any(np.abs(arr[:, :2]) > 2.0 * np.pi, axis=1))
+    if len(too_big):
+        a, b, w = arr[too_big[0]]
+        raise ParameterError(
+            f"gait angles are radians, and |alpha| or |beta| above 2 pi cannot be: row "
+            f"{too_big[0]} is ({a:g}, {b:g}, {w:g}); for degrees use Gait.from_degrees("
+            f"{a:g}, {b:g}, {w:g}) or np.radians on the first two columns")
     return arr
 
 
