@@ -25,7 +25,8 @@ import snakemj
 
 PACKAGE = Path(snakemj.__file__).resolve().parent
 # The subpackages from the bottom up (docs/index.md, "How the pieces fit").
-LAYERS: tuple[str, ...] = ("physics", "model", "engine", "study", "pipeline", "output", "cli")
+LAYERS: tuple[str, ...] = ("physics", "model", "engine", "study", "pipeline", "output", "envs",
+                           "suite", "cli")
 BASE = 0
 TOP = len(LAYERS) + 1
 TOP_MODULES = ("__main__",)  # directly under snakemj/, above every layer (with __init__)
