@@ -271,12 +271,7 @@ def evaluate_batches(
     setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
                       sim=sim)
     model = setup.make_backend()
-    if step_control is None:
-        step_control = model.step_controlled
-    if step_control and not model.step_controlled:
-        raise ParameterError("step_control needs backend 'mujoco' and ground 'coulomb' (its "
-                             f"error estimate is the dry ground's energy balance), got "
-                             f"{setup.backend!r} and {setup.ground!r}")
+    step_control = _step_control(model, step_control)
     if batch_size is None:
         batch_size = KINEMATIC_BATCH if model.vectorised else DEFAULT_BATCH
     if batch_size < 1:
@@ -297,12 +292,65 @@ def evaluate_batches(
             begun = start.result()
             if i + 1 < len(batches):
                 start = ahead.submit(model.start, G[batches[i + 1]])
-            with sim_warnings.gathered(len(idx)) as diverged:
-                out = model.run(G[idx], begun, nthread=nthread)
-                if step_control:
-                    out = model.refine(G[idx], out, begun, nthread=nthread)
-                diverged[0] = int(np.count_nonzero(out["unstable"]))
-            yield idx, _as_evaluation(G[idx], out, setup)
+            yield idx, _finish(model, G[idx], begun, nthread=nthread, step_control=step_control)
+
+
+def evaluate_batch(
+    gaits: Gait | Sequence[Gait] | np.ndarray,
+    *,
+    setup: Setup,
+    nthread: int = 1,
+    step_control: bool | None = None,
+) -> Evaluation:
+    """One batch, simulated whole as :func:`evaluate_batches` simulates each of its batches.
+
+    The same warm start, rollout and refinement, so that a batch of :func:`batch_plan`
+    gives the same numbers bit for bit wherever it runs: the unit of work of a Dask
+    worker (:mod:`snakemj.engine.distributed`). The batch is neither split nor reordered.
+
+    Args:
+        gaits: the batch, a (B, 3) array of (alpha rad, beta rad, omega rad/s).
+        setup: the model.
+        nthread: MuJoCo rollout threads; does not change results.
+        step_control: as :func:`evaluate`.
+
+    Returns:
+        An :class:`Evaluation` of shape (B,) in the order of ``gaits``.
+
+    Raises:
+        ParameterError: for malformed gaits, or ``step_control`` off MuJoCo's ``coulomb``
+            ground.
+    """
+    G = as_gait_array(gaits)
+    model = setup.make_backend()
+    step_control = _step_control(model, step_control)
+    return _finish(model, G, model.start(G), nthread=int(nthread), step_control=step_control)
+
+
+def _step_control(model: Backend, step_control: bool | None) -> bool:
+    """``step_control`` for ``model``: None is the backend's own default.
+
+    Raises:
+        ParameterError: if asked of a backend and ground without step control.
+    """
+    if step_control is None:
+        return model.step_controlled
+    if step_control and not model.step_controlled:
+        raise ParameterError("step_control needs backend 'mujoco' and ground 'coulomb' (its "
+                             f"error estimate is the dry ground's energy balance), got "
+                             f"{model.setup.backend!r} and {model.setup.ground!r}")
+    return bool(step_control)
+
+
+def _finish(model: Backend, G: np.ndarray, begun: object, *, nthread: int,
+            step_control: bool) -> Evaluation:
+    """One batch from its warm start: the rollout, the refinement, the Evaluation."""
+    with sim_warnings.gathered(len(G)) as diverged:
+        out = model.run(G, begun, nthread=nthread)
+        if step_control:
+            out = model.refine(G, out, begun, nthread=nthread)
+        diverged[0] = int(np.count_nonzero(out["unstable"]))
+    return _as_evaluation(G, out, model.setup)
 
 
 def batch_plan(G: np.ndarray, backend: str | Backend, batch_size: int) -> list[np.ndarray]:
