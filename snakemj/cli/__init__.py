@@ -1,4 +1,4 @@
-"""Command line: ``snakemj evaluate | validate | render | view | reproduce`` (also ``python -m snakemj``).
+"""Command line: ``snakemj evaluate | optimise | validate | render | view | reproduce`` (also ``python -m snakemj``).
 
 Each sub-command is one module of this package with ``add_parser(subparsers)`` and
 ``run(args) -> int``; the options they share are defined once in :mod:`snakemj.cli.options`.
@@ -6,7 +6,8 @@ The command line only parses arguments, calls the library and writes its results
 error a user can cause ends here as one line on stderr and one of the exit statuses:
 
 * 0: done;
-* 1: some gaits failed (the simulation diverged; their rows say ``unstable``);
+* 1: some gaits failed (the simulation diverged; their rows say ``unstable``; ``render``
+  writes no file then), or an optimised gait missed its target speed;
 * 2: bad input: an option, a gait, a refused row of a gait table, an output path that
   cannot be written, a missing optional dependency;
 * 3: no OpenGL back-end to render with (the message says what to install);
@@ -28,7 +29,7 @@ EXIT_BAD_INPUT = 2
 EXIT_NO_OPENGL = 3
 EXIT_INTERRUPTED = 130
 # One module per sub-command, in the order of the help.
-COMMANDS: tuple[str, ...] = ("evaluate", "validate", "render", "view", "reproduce")
+COMMANDS: tuple[str, ...] = ("evaluate", "optimise", "validate", "render", "view", "reproduce")
 
 
 class MissingExtra(ImportError):

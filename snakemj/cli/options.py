@@ -1,10 +1,11 @@
 """Argument types and the option groups shared by the sub-commands, each defined once.
 
 Every command that simulates takes the same robot options (:func:`add_robot_options`);
-those that run the PD loop also take the controller gains (:func:`add_controller_options`).
-Defaults are the library's own (:class:`~snakemj.params.Robot`,
-:class:`~snakemj.params.Controller`), so a command run with default options computes
-exactly what the library computes with default arguments.
+those that run the PD loop also take the controller gains (:func:`add_controller_options`),
+and those that draw or search on MuJoCo the ground (:func:`add_ground_option`). Defaults are
+the library's own (:class:`~snakemj.params.Robot`, :class:`~snakemj.params.Controller`:
+gains left out follow the robot), so a command run with default options computes exactly
+what the library computes with default arguments.
 """
 
 from __future__ import annotations
@@ -92,6 +93,9 @@ def add_robot_options(p: argparse.ArgumentParser, *, friction: bool = True) -> N
     g.add_argument("--mass", type=finite_number, default=_ROBOT.mass, help="link mass m, kg, > 0")
     g.add_argument("--half-length", type=finite_number, default=_ROBOT.half_length,
                    help="link half-length l, m, > 0")
+    g.add_argument("--radius", type=finite_number, default=None, metavar="M",
+                   help="link capsule radius, m, > 0, for drawing and contact geometry "
+                        "(default: l / 20, 0.05 m for l = 1 m)")
     g.add_argument("--mu-t", type=finite_number, default=_ROBOT.mu_t,
                    help="dry friction coefficient along the link (--ground coulomb only), > 0; "
                         "as measured for snakes sliding forward on cloth (Hu et al., PNAS 2009)")
@@ -111,26 +115,38 @@ def robot_from(args: argparse.Namespace) -> Robot:
         if value <= 0:
             raise ParameterError(f"{name} must be > 0, got {value:g}")
     return Robot(n_links=args.links, mass=args.mass, half_length=args.half_length,
-                 c_t=args.ct, c_n=args.cn,
+                 c_t=args.ct, c_n=args.cn, radius=getattr(args, "radius", None),
                  friction=getattr(args, "friction", _ROBOT.friction),
                  mu_t=args.mu_t, mu_n=args.mu_n)
 
 
 def add_controller_options(p: argparse.ArgumentParser) -> None:
-    """The joint PD gains of the MuJoCo and analytic closed loop."""
+    """The joint PD gains of the MuJoCo and analytic closed loop (default: fitted to the robot)."""
     g = p.add_argument_group("controller")
-    g.add_argument("--kp", type=finite_number, default=_CONTROLLER.kp,
-                   help="joint stiffness Kp, N m/rad, > 0")
-    g.add_argument("--kd", type=finite_number, default=_CONTROLLER.kd,
-                   help="joint damping Kd, N m s/rad, >= 0")
+    g.add_argument("--kp", type=finite_number, default=None,
+                   help=f"joint stiffness Kp, N m/rad, > 0 (default: fitted to the robot, "
+                        f"{_CONTROLLER.kp:g} * m l^2 / (1 kg m^2): {_CONTROLLER.kp:g} for the "
+                        f"default robot)")
+    g.add_argument("--kd", type=finite_number, default=None,
+                   help=f"joint damping Kd, N m s/rad, >= 0 (default: fitted to the robot, "
+                        f"{_CONTROLLER.kd:g} * m l^2 / (1 kg m^2))")
 
 
 def controller_from(args: argparse.Namespace) -> Controller:
-    """The :class:`Controller` of ``--kp/--kd``.
+    """The :class:`Controller` of ``--kp/--kd`` (a gain left out follows the robot).
 
     Raises:
         ParameterError: for Kp <= 0 (the joints would not follow the gait) or Kd < 0.
     """
-    if args.kp <= 0:
+    if args.kp is not None and args.kp <= 0:
         raise ParameterError(f"kp must be > 0, got {args.kp:g}")
     return Controller(kp=args.kp, kd=args.kd)
+
+
+def add_ground_option(p: argparse.ArgumentParser) -> None:
+    """``--ground``: MuJoCo's ground model (contact, viscous or coulomb)."""
+    from snakemj.model.mjcf import GROUNDS
+
+    p.add_argument("--ground", choices=GROUNDS, default="contact",
+                   help="ground model: contact or viscous (the viscous law; they differ on "
+                        "MuJoCo only) or coulomb (dry friction)")

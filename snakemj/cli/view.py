@@ -98,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
     from snakemj.output.live import LiveSnake
     from snakemj.output.viewer import run_viewer
 
-    snake = LiveSnake(gait, robot, ground=args.ground, controller=controller)
+    # The live model takes its gains as given: fit the ones left out to the robot here.
+    snake = LiveSnake(gait, robot, ground=args.ground, controller=controller.fitted(robot))
     try:
         run_viewer(snake, front=front, seconds=args.seconds, launch=_launcher())
     except _ViewerStartError as exc:
