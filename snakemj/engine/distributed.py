@@ -1,22 +1,23 @@
-"""Distributed evaluation on a Dask cluster: :func:`evaluate_distributed`.
+"""Distributed evaluation on a Dask cluster: :class:`DaskEvaluator` and :func:`evaluate_distributed`.
 
 Everything stays local by default: :func:`scheduler_address` returns None unless
 an address is given or ``SNAKEMJ_SCHEDULER`` is set, and nothing here starts a
 scheduler or a worker. Given the address of a running ``dask scheduler``
-(``tcp://HOST:PORT``), the gaits are cut into chunks and every chunk is one pure
-task ``evaluate(chunk, robot, nthread=1, batch_size=chunk, **options)`` on
-some worker.
+(``tcp://HOST:PORT``), the gaits are cut into the batches the local call would
+simulate and every batch is one pure task on some worker,
+:func:`snakemj.engine.evaluate.evaluate_batch` on one thread.
 
-Chunks are the batches the local call would simulate: the gaits are ordered by
-period, longest first, exactly as :func:`snakemj.engine.evaluate.evaluate` orders them,
-and cut every ``chunk`` gaits. A worker therefore integrates the same batch the
-local call does, and the result is bit-identical to
-``evaluate(gaits, robot, batch_size=chunk, **options)``, in the order of
-``gaits``, whatever the backend does inside a batch. (Per-gait values that
-depend on the batch, e.g. through BLAS kernels chosen by array shape, were
-measured at the 1e-9 relative level; a call with another ``batch_size`` is
-only guaranteed to agree to rounding.) Longest periods first is also the order
-that balances load best: the slowest chunks start first.
+The batches are those of :func:`snakemj.engine.evaluate.batch_plan` for the same
+``batch_size``: ordered by period, longest first, the opening batch of a call of
+many gaits included. A worker therefore integrates the same batch the local call
+does, and the result is bit-identical to ``evaluate(gaits, robot,
+batch_size=batch_size, **options)``, in the order of ``gaits``, whatever the
+backend does inside a batch. (Per-gait values that depend on the batch, e.g.
+through BLAS kernels chosen by array shape, were measured at the 1e-9 relative
+level; a call with another ``batch_size`` is only guaranteed to agree to
+rounding.) Longest periods first is also the order that balances load best: the
+slowest batches start first. The batch is the unit of distribution: a call that
+the local engine simulates as one batch (an NSGA-II population) runs as one task.
 
 Fault tolerance: when a worker dies the scheduler reschedules the tasks it was
 running or holding on the remaining workers (and the nanny restarts it), so no
@@ -31,13 +32,25 @@ from __future__ import annotations
 import inspect
 import os
 import re
+from collections.abc import Iterator
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from snakemj.engine.evaluate import Evaluation, Progress, check_backend, evaluate
+from snakemj.engine.evaluate import (
+    DEFAULT_BATCH,
+    KINEMATIC_BATCH,
+    Evaluation,
+    Progress,
+    batch_plan,
+    check_backend,
+    evaluate,
+    evaluate_batch,
+    evaluate_batches,
+)
+from snakemj.engine.setup import Setup, setup_for
 from snakemj.model.mjcf import check_ground
-from snakemj.params import Gait, ParameterError, Robot, require_int
+from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation, require_int
 from snakemj.physics.gait import as_gait_array
 
 SCHEDULER_ENV = "SNAKEMJ_SCHEDULER"
@@ -105,18 +118,178 @@ def _parse_address(value: str | None, *, source: str) -> str | None:
     return f"{proto}://{match['host']}:{port}"
 
 
-def chunk_indices(gaits: np.ndarray, chunk: int) -> list[np.ndarray]:
+def chunk_indices(gaits: np.ndarray, chunk: int, *, backend: str = "mujoco"
+                  ) -> list[np.ndarray]:
     """Split gait indices into the batches the local :func:`evaluate` would use.
 
     Args:
         gaits: (B, 3) gait array.
         chunk: gaits per chunk (the local ``batch_size``).
+        backend: the backend's name (the perfect-tracking model has no opening batch).
 
     Returns:
-        Index arrays into ``gaits``, longest periods first, each at most ``chunk`` long.
+        Index arrays into ``gaits``, longest periods first, each at most ``chunk`` long:
+        :func:`~snakemj.engine.evaluate.batch_plan`.
     """
-    order = np.argsort(-2 * np.pi / gaits[:, 2], kind="stable")  # as in evaluate()
-    return [order[i:i + chunk] for i in range(0, len(order), chunk)]
+    return batch_plan(as_gait_array(gaits), backend, chunk)
+
+
+class DaskEvaluator:
+    """Gaits simulated on a Dask cluster, one task per local batch.
+
+    The cluster's :class:`~snakemj.engine.evaluators.Evaluator`: called like
+    :func:`~snakemj.engine.evaluate.evaluate`, with :meth:`batches` like
+    :func:`~snakemj.engine.evaluate.evaluate_batches`, and bit-identical to them. One
+    client is connected at the first call and held until :meth:`close` (or the end of
+    a ``with`` block), so that a pipeline's many small calls share it.
+
+    Args:
+        scheduler: scheduler address, ``tcp://HOST:PORT`` (see :func:`scheduler_address`).
+        retries: extra runs of a task that raised.
+        connect_timeout: seconds to reach the scheduler.
+
+    Raises:
+        ParameterError: for a malformed address, ``retries`` < 0 or ``connect_timeout``
+            <= 0.
+    """
+
+    def __init__(self, scheduler: str, *, retries: int = RETRIES,
+                 connect_timeout: float = CONNECT_TIMEOUT) -> None:
+        address = _parse_address(scheduler, source="scheduler")
+        if address is None:
+            raise ParameterError(
+                f"scheduler must be an address tcp://HOST:PORT, got {scheduler!r}")
+        self.address = address
+        self.retries = require_int("retries", retries, minimum=0)
+        if not connect_timeout > 0:
+            raise ParameterError(f"connect_timeout must be > 0 s, got {connect_timeout!r}")
+        self.connect_timeout = float(connect_timeout)
+        self._client: Any = None
+
+    def __repr__(self) -> str:
+        return f"DaskEvaluator({self.address!r})"
+
+    def __enter__(self) -> "DaskEvaluator":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the client, if one was connected (a later call connects again)."""
+        if self._client is not None:
+            client, self._client = self._client, None
+            client.close()
+
+    def __call__(
+        self,
+        gaits: Gait | Sequence[Gait] | np.ndarray,
+        robot: Robot = Robot(),
+        *,
+        backend: str = "mujoco",
+        ground: str = "contact",
+        controller: Controller = Controller(),
+        sim: Simulation = Simulation(),
+        nthread: int | None = None,
+        batch_size: int | None = None,
+        progress: Progress | None = None,
+        step_control: bool | None = None,
+        setup: Setup | None = None,
+    ) -> Evaluation:
+        """:func:`~snakemj.engine.evaluate.evaluate` on the cluster, bit for bit.
+
+        Arguments as :func:`~snakemj.engine.evaluate.evaluate`, except ``nthread``: each
+        task runs on one thread of a worker (the workers' threads are the parallelism), so
+        it is only checked. ``progress`` is called in the calling thread with the number of
+        gaits of each batch as it finishes (batches finish in any order).
+
+        Returns:
+            An :class:`Evaluation` of shape (B,) in the order of ``gaits``.
+
+        Raises:
+            ParameterError: as :func:`~snakemj.engine.evaluate.evaluate`, and for a
+                scheduler that cannot be reached within ``connect_timeout``.
+            distributed.KilledWorker: if a batch's workers died more often than the
+                scheduler allows.
+        """
+        G = as_gait_array(gaits)
+        setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
+                          sim=sim)
+        indices, parts = [], []
+        for idx, part in self.batches(G, setup=setup, nthread=nthread, batch_size=batch_size,
+                                      step_control=step_control):
+            indices.append(idx)
+            parts.append(part)
+            if progress is not None:
+                progress(len(idx))
+        if not parts:  # no gaits: the local engine's empty Evaluation, nothing simulated
+            return evaluate(G, setup=setup, nthread=1, step_control=step_control)
+        return Evaluation.concatenate(parts).take(np.argsort(np.concatenate(indices)))
+
+    def batches(
+        self,
+        gaits: Gait | Sequence[Gait] | np.ndarray,
+        robot: Robot = Robot(),
+        *,
+        backend: str = "mujoco",
+        ground: str = "contact",
+        controller: Controller = Controller(),
+        sim: Simulation = Simulation(),
+        nthread: int | None = None,
+        batch_size: int | None = None,
+        step_control: bool | None = None,
+        setup: Setup | None = None,
+    ) -> Iterator[tuple[np.ndarray, Evaluation]]:
+        """:func:`~snakemj.engine.evaluate.evaluate_batches` on the cluster.
+
+        Every batch of the local plan is submitted at once; each is yielded, with its
+        indices into ``gaits``, as it finishes (in any order). A consumer that stops early
+        cancels the batches not yet finished. Arguments as :meth:`__call__`.
+
+        Raises:
+            ParameterError: as :meth:`__call__`.
+        """
+        G = as_gait_array(gaits)
+        setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
+                          sim=sim)
+        # The local engine checks the options (no gaits: it simulates nothing).
+        for _ in evaluate_batches(G[:0], setup=setup, nthread=nthread, batch_size=batch_size,
+                                  step_control=step_control):
+            pass
+        if not len(G):
+            return
+        model = setup.make_backend()
+        if batch_size is None:
+            batch_size = KINEMATIC_BATCH if model.vectorised else DEFAULT_BATCH
+        plan = batch_plan(G, model, int(batch_size))
+        yield from self._run(G, plan, setup, step_control)
+
+    def _connected(self) -> Any:
+        if self._client is None:
+            self._client = _connect(self.address, self.connect_timeout)
+        return self._client
+
+    def _run(self, G: np.ndarray, plan: list[np.ndarray], setup: Setup,
+             step_control: bool | None) -> Iterator[tuple[np.ndarray, Evaluation]]:
+        """One task per batch of ``plan``; yields (indices, Evaluation) as they finish."""
+        from distributed import as_completed
+
+        client = self._connected()
+        # Pure tasks: identical batches share one key and are computed once.
+        unique: dict[Any, Any] = {}
+        where: dict[Any, list[int]] = {}
+        for j, idx in enumerate(plan):
+            future = client.submit(evaluate_batch, G[idx], setup=setup, nthread=1,
+                                   step_control=step_control, pure=True, retries=self.retries)
+            unique.setdefault(future.key, future)
+            where.setdefault(future.key, []).append(j)
+        try:
+            for future, result in as_completed(list(unique.values()), with_results=True,
+                                               loop=client.loop):
+                for j in where[future.key]:
+                    yield plan[j], result
+        finally:
+            client.cancel(list(unique.values()))
 
 
 def evaluate_distributed(
@@ -130,24 +303,24 @@ def evaluate_distributed(
     connect_timeout: float = CONNECT_TIMEOUT,
     **evaluate_options: Any,
 ) -> Evaluation:
-    """Score gaits like :func:`snakemj.engine.evaluate.evaluate`, one chunk per Dask task.
+    """Score gaits like :func:`snakemj.engine.evaluate.evaluate`, one batch of ``chunk`` per Dask task.
 
-    Connects a client to a running scheduler, submits one task per chunk (one
-    MuJoCo thread each: a worker's threads are the parallelism), and gathers the
-    chunks back into the order of ``gaits``.
+    Connects a client to a running scheduler for this call (a :class:`DaskEvaluator`),
+    submits one task per batch (one MuJoCo thread each: a worker's threads are the
+    parallelism), and gathers the batches back into the order of ``gaits``.
 
     Args:
         gaits: one :class:`Gait`, a sequence of them, or a (B, 3) array of
             (alpha rad, beta rad, omega rad/s).
         robot: robot parameters.
         scheduler: scheduler address, ``tcp://HOST:PORT`` (see :func:`scheduler_address`).
-        chunk: gaits per task; also the ``batch_size`` of each task.
+        chunk: gaits per task: the ``batch_size`` of the local plan.
         progress: called in the calling thread with the number of gaits of each
-            chunk as it finishes (chunks finish in any order).
-        retries: extra runs of a chunk whose task raised.
+            batch as it finishes (batches finish in any order).
+        retries: extra runs of a batch whose task raised.
         connect_timeout: seconds to reach the scheduler.
         **evaluate_options: ``backend``, ``ground``, ``controller``, ``sim``,
-            passed to :func:`evaluate` unchanged.
+            ``step_control``, ``setup``, passed to :func:`evaluate` unchanged.
 
     Returns:
         An :class:`Evaluation` of shape (B,) in the order of ``gaits``, bit-identical
@@ -158,27 +331,15 @@ def evaluate_distributed(
             (``nthread``, ``batch_size``), an unknown backend or ground, ``chunk`` or
             ``retries`` out of range, a malformed address, or a scheduler that cannot
             be reached within ``connect_timeout``.
-        distributed.KilledWorker: if a chunk's workers died more often than the
+        distributed.KilledWorker: if a batch's workers died more often than the
             scheduler allows.
     """
     G = as_gait_array(gaits)
-    address = _parse_address(scheduler, source="scheduler")
-    if address is None:
-        raise ParameterError(f"scheduler must be an address tcp://HOST:PORT, got {scheduler!r}")
+    evaluator = DaskEvaluator(scheduler, retries=retries, connect_timeout=connect_timeout)
     _check_options(evaluate_options)
     chunk = require_int("chunk", chunk, minimum=1)
-    retries = require_int("retries", retries, minimum=0)
-    if not connect_timeout > 0:
-        raise ParameterError(f"connect_timeout must be > 0 s, got {connect_timeout!r}")
-    if len(G) == 0:
-        return evaluate(G, robot, nthread=1, **evaluate_options)
-    chunks = chunk_indices(G, chunk)
-    with _connect(address, connect_timeout) as client:
-        parts = _run_chunks(client, G, chunks, robot, chunk=chunk, retries=retries,
-                            progress=progress, evaluate_options=evaluate_options)
-    inverse = np.empty(len(G), dtype=np.int64)
-    inverse[np.concatenate(chunks)] = np.arange(len(G))
-    return Evaluation.concatenate(parts).take(inverse)
+    with evaluator:
+        return evaluator(G, robot, batch_size=chunk, progress=progress, **evaluate_options)
 
 
 def _connect(address: str, timeout: float) -> Any:
@@ -197,30 +358,6 @@ def _connect(address: str, timeout: float) -> Any:
             f"cannot reach the Dask scheduler at {address} within {timeout:g} s ({exc}); "
             f"start one with `dask scheduler` or unset {SCHEDULER_ENV} to run locally"
         ) from None
-
-
-def _run_chunks(client: Any, G: np.ndarray, chunks: list[np.ndarray], robot: Robot, *,
-                chunk: int, retries: int, progress: Progress | None,
-                evaluate_options: Mapping[str, Any]) -> list[Evaluation]:
-    """One task per chunk; returns the chunks' evaluations in the order of ``chunks``."""
-    from distributed import as_completed
-
-    # Pure tasks: identical chunks share one key and are computed once.
-    unique: dict[Any, Any] = {}
-    where: dict[Any, list[int]] = {}
-    for j, idx in enumerate(chunks):
-        future = client.submit(evaluate, G[idx], robot, nthread=1, batch_size=chunk,
-                               **evaluate_options, pure=True, retries=retries)
-        unique.setdefault(future.key, future)
-        where.setdefault(future.key, []).append(j)
-    parts: list[Evaluation] = [None] * len(chunks)  # type: ignore[list-item]
-    for future, result in as_completed(list(unique.values()), with_results=True,
-                                       loop=client.loop):
-        for j in where[future.key]:
-            parts[j] = result
-            if progress is not None:
-                progress(len(chunks[j]))
-    return parts
 
 
 def _check_options(options: Mapping[str, Any]) -> None:

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluators import Evaluator
 from snakemj.files import jsonable
 from snakemj.params import ParameterError, Robot, SearchSpace
 from snakemj.pipeline.cache import Progress, StageTiming, cached_stage
@@ -297,6 +298,9 @@ class StageContext:
     timings: dict[str, StageTiming]
     report: Progress
     nthread: int | None
+    # Where the run's model is simulated (snakemj.engine.evaluators; None: this process).
+    # The perfect-tracking stages here run in this process whatever it is.
+    evaluator: Evaluator | None = None
 
     @property
     def settings(self) -> ReferenceSettings:

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluators import Evaluator
 from snakemj.engine.machine import MachineMeter
 from snakemj.physics.native import kernel_form
 from snakemj.pipeline.cache import (
@@ -91,13 +92,17 @@ def simulation_objective(
     *,
     nthread: int | None = None,
     on_call: Callable[[int], None] | None = None,
+    evaluator: Evaluator | None = None,
 ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """The AS objective: X (B, 3) -> (power W, speed m/s), one :func:`evaluate` call per batch.
 
     Gaits already in ``store`` are not simulated again; new results are added and the
     store is saved after every call. Unstable gaits give NaN (a failed gait to NSGA-II).
+    The new gaits of a call are one batch, simulated by ``evaluator`` (None: this process),
+    which gives the same numbers wherever it runs the batch.
     """
     robot = config.robot_for(friction)
+    run = evaluate if evaluator is None else evaluator
 
     def objective(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X = np.asarray(X, dtype=float)
@@ -105,9 +110,9 @@ def simulation_objective(
         if not hit.all():
             # Duplicates inside one population are simulated once.
             missing = np.unique(np.round(X[~hit], EvaluationStore._DECIMALS), axis=0)
-            result = evaluate(missing, robot, backend=config.backend, ground=config.ground,
-                              controller=config.controller, sim=config.sim, nthread=nthread,
-                              batch_size=max(len(missing), 1))
+            result = run(missing, robot, backend=config.backend, ground=config.ground,
+                         controller=config.controller, sim=config.sim, nthread=nthread,
+                         batch_size=max(len(missing), 1))
             store.add(missing, result.power, result.speed, result.status)
             store.save()
             power, speed, _ = store.lookup(X)
@@ -124,6 +129,7 @@ def reproduce(
     nthread: int | None = None,
     chunk_size: int | None = None,
     progress: Progress | None = None,
+    evaluator: Evaluator | None = None,
 ) -> ReproduceResult:
     """Run (or resume, or reread) the whole pipeline.
 
@@ -136,6 +142,11 @@ def reproduce(
             see :func:`~snakemj.study.grid.compute_grid`).
         progress: ``progress(label, advance, total)`` after each unit of work (grid gaits,
             generations, study cycles, simulated populations).
+        evaluator: Where the run's model is simulated: the grids, NSGA-II on the
+            simulation, the model's reference fronts and the dry ground's cross-evaluation
+            (:func:`snakemj.engine.evaluators.evaluator_for`; None: this process). The
+            perfect-tracking reference stages and everything on the surrogate run here.
+            The numbers are the same bit for bit.
 
     Returns:
         The per-case data, the wall time per stage and the summary.
@@ -146,7 +157,8 @@ def reproduce(
     cache = Path(out_dir) / "cache"
     cache.mkdir(parents=True, exist_ok=True)
     ctx = StageContext(config=config, cache=cache, timings={},
-                       report=progress or (lambda label, advance, total: None), nthread=nthread)
+                       report=progress or (lambda label, advance, total: None), nthread=nthread,
+                       evaluator=evaluator)
     t_start = time.perf_counter()
     machine = MachineMeter()
     # Case-major up to the study, so that one case's surrogate results exist before the
@@ -163,14 +175,15 @@ def reproduce(
             as_gaits=as_gaits, as_archives=as_archives)
     if config.compare_backend is not None:
         for f in config.frictions:
-            compare = _grid_stage(config, f, config.compare_backend, cache, ctx.timings,
-                                  ctx.report, nthread, chunk_size, prefix="compare grid")
+            compare = _grid_stage(ctx, f, config.compare_backend, chunk_size,
+                                  prefix="compare grid")
             cases[f] = dataclasses.replace(cases[f], compare_grid=compare,
                                            compare_known=known_front(compare))
     references, robots, dry = None, None, None
     if config.reference.enabled:
         def objective_for(f: str) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-            return simulation_objective(config, f, stores[f], nthread=nthread)
+            return simulation_objective(config, f, stores[f], nthread=nthread,
+                                        evaluator=evaluator)
 
         references, robots = reference_stages(ctx, cases, stores, objective_for)
         if config.ground == "coulomb":
@@ -189,8 +202,7 @@ def _surrogate_stages(ctx: StageContext, f: str, chunk_size: int | None
     """
     config, report = ctx.config, ctx.report
     space = config.grid.extent  # NSGA-II searches the box the surrogate covers
-    grid = _grid_stage(config, f, config.backend, ctx.cache, ctx.timings, report, ctx.nthread,
-                       chunk_size)
+    grid = _grid_stage(ctx, f, config.backend, chunk_size)
     known = known_front(grid)
     surrogate = CubicSurrogate(grid.spec.axes, grid.objectives(),
                                method=config.surrogate_method, nan_policy="nearest")
@@ -254,7 +266,8 @@ def _as_stages(ctx: StageContext, f: str, study: tuple
 
         def run_as(seed=seed, label=label) -> dict:
             objective = simulation_objective(config, f, store, nthread=ctx.nthread,
-                                             on_call=lambda n: report(label, 1, gen))
+                                             on_call=lambda n: report(label, 1, gen),
+                                             evaluator=ctx.evaluator)
             res = run_nsga2(objective, pop_size=pop, n_gen=gen, seed=seed,
                             v_max=config.v_max, space=space)
             return result_to_dict(res)
@@ -265,14 +278,13 @@ def _as_stages(ctx: StageContext, f: str, study: tuple
                 "seeds": list(config.as_seeds), "v_max": config.v_max,
                 "space": dataclasses.asdict(space)}
     gaits = cached_stage(ctx.cache, "as-gaits", settings,
-                         lambda: _as_record(config, f, store, pop, gen, space, ctx.nthread).to_dict(),
+                         lambda: _as_record(config, f, store, pop, gen, space, ctx).to_dict(),
                          ctx.timings, f"AS {f} gaits", report, 1)
 
     def archives() -> dict:
         out = []
         for seed in config.as_seeds:
-            X, P, v = _as_record(config, f, store, pop, gen, space, ctx.nthread,
-                                 seeds=(seed,)).arrays()
+            X, P, v = _as_record(config, f, store, pop, gen, space, ctx, seeds=(seed,)).arrays()
             idx = front_indices(P, v)
             out.append({"seed": seed, "X": X[idx].tolist(), "power": P[idx].tolist(),
                         "speed": v[idx].tolist(), "simulated": int(len(P))})
@@ -285,14 +297,15 @@ def _as_stages(ctx: StageContext, f: str, study: tuple
 
 
 def _as_record(config: ReproduceConfig, f: str, store: EvaluationStore, pop: int, gen: int,
-               space, nthread: int | None, seeds: tuple[int, ...] | None = None) -> RunRecord:
+               space, ctx: StageContext, seeds: tuple[int, ...] | None = None) -> RunRecord:
     """The gaits the AS runs simulated, from replaying them on the store.
 
     NSGA-II with the same seed and the same values makes the same calls, and every value
     is in the store (a missing one is simulated again, to the same value), so the replay
     costs the optimiser's own time and gives the run's gaits whatever else the store holds.
     """
-    objective = simulation_objective(config, f, store, nthread=nthread)
+    objective = simulation_objective(config, f, store, nthread=ctx.nthread,
+                                     evaluator=ctx.evaluator)
     record = RunRecord()
 
     def recording(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -359,18 +372,19 @@ def _eval_settings(config: ReproduceConfig, friction: str) -> dict:
     return settings
 
 
-def _grid_stage(config: ReproduceConfig, friction: str, backend: str, cache: Path,
-                timings: dict[str, StageTiming], report: Progress, nthread: int | None,
-                chunk_size: int | None, prefix: str = "grid") -> GridData:
+def _grid_stage(ctx: StageContext, friction: str, backend: str, chunk_size: int | None,
+                prefix: str = "grid") -> GridData:
+    """The grid of one case and backend, simulated by the run's evaluator."""
+    config, report = ctx.config, ctx.report
     label = f"{prefix} {friction} ({backend})"
     total = config.grid.size
     t0 = time.perf_counter()
     report(label, 0, total)
-    data = compute_grid(config.grid, config.robot_for(friction), cache_dir=cache, backend=backend,
-                        ground=config.ground, controller=config.controller, sim=config.sim,
-                        nthread=nthread, chunk_size=chunk_size,
-                        progress=lambda n: report(label, n, total))
+    data = compute_grid(config.grid, config.robot_for(friction), cache_dir=ctx.cache,
+                        backend=backend, ground=config.ground, controller=config.controller,
+                        sim=config.sim, nthread=ctx.nthread, chunk_size=chunk_size,
+                        progress=lambda n: report(label, n, total), evaluator=ctx.evaluator)
     seconds = time.perf_counter() - t0
     computed = float(data.metadata.get("compute_seconds", seconds))
-    timings[label] = StageTiming(seconds, computed, cached=seconds < 0.5 * computed)
+    ctx.timings[label] = StageTiming(seconds, computed, cached=seconds < 0.5 * computed)
     return data

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from snakemj.engine.evaluate import FIELDS, evaluate_batches
+from snakemj.engine.evaluators import Evaluator
 from snakemj.engine.setup import Setup
 
 from snakemj.files import atomic_savez, atomic_write_text, dumps, jsonable
@@ -274,6 +275,7 @@ def compute_grid(
     nthread: int | None = None,
     chunk_size: int | None = None,
     progress: Progress | None = None,
+    evaluator: Evaluator | None = None,
 ) -> GridData:
     """Evaluate every node of a grid, reusing and resuming the stored dataset.
 
@@ -299,6 +301,10 @@ def compute_grid(
             gait falls with the batch (the perfect-tracking model is vectorised over it).
         progress: Called with the number of gaits finished after each chunk, and once
             with the number already stored when a run resumes.
+        evaluator: Where the chunks are simulated (a Dask cluster's
+            :class:`~snakemj.engine.distributed.DaskEvaluator`, whose chunks finish in any
+            order and are stored as they come); None: this process. The numbers are the
+            same bit for bit.
 
     Returns:
         The complete grid.
@@ -329,8 +335,8 @@ def compute_grid(
     # One evaluate_batches call for everything left, so that each chunk's warm start
     # overlaps the previous chunk's rollout; every chunk is stored as it comes.
     todo = np.flatnonzero(~done)
-    batches = evaluate_batches(G[todo], setup=setup, nthread=nthread,
-                               batch_size=int(chunk_size))
+    run = evaluate_batches if evaluator is None else evaluator.batches
+    batches = run(G[todo], setup=setup, nthread=nthread, batch_size=int(chunk_size))
     t0 = time.perf_counter()
     for local, result in batches:
         idx = todo[local]
