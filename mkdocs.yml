@@ -26,6 +26,7 @@ validation:
 nav:
   - Overview: index.md
   - The model: model.md
+  - Your robot's optimal gait: your-robot.md
   - Measurement: measurement.md
   - Validation: validation.md
   - Reproducing the report: reproduction.md

@@ -167,7 +167,7 @@ def optimal_gait(
     setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
                       sim=sim)
     wanted = _targets(speeds, front)
-    if not len(wanted) and not top_speed:
+    if not len(wanted) and not front and not top_speed:
         raise ParameterError("ask for at least one target: speeds, front or top_speed")
     cheap = dataclasses.replace(setup, backend="kinematic")
     kinematic = _objective(cheap, nthread)
