@@ -116,7 +116,7 @@ class SnakeBatch:
         self.avg = cumulative_matrix(self.n).mean(axis=0)  # mean link angle = yaw + avg . phi
         self.nstate = mujoco.mj_stateSize(model, STATE_SPEC)
         self.state = np.tile(self.rest_state(np.zeros((1, self.n - 1))), (num, 1))
-        self._ctrl = np.zeros((num, 1, model.nu))
+        self._buffers: dict[int, tuple] = {}  # b -> the rollout's inputs and outputs for b snakes
 
     # --- states ---------------------------------------------------------------------------
 
@@ -176,20 +176,30 @@ class SnakeBatch:
         a = np.clip(np.asarray(action, dtype=float).reshape(len(rows), self.n - 1), -1.0, 1.0)
         start = self.state[rows]
         kp, kd = self._act0 + self.lay.kp_act, self._act0 + self.lay.kd_act
-        ctrl = self._ctrl[: len(rows)]
+        models, ctrl, st, sd = self._buffers_for(len(rows))
         if self.config.action == "reference":
             rate = (a * self.config.max_angle - start[:, kp]) / self.config.control_dt
             start[:, kd] = rate
-            ctrl[:, 0, self.lay.kp_ctrl] = rate
+            ctrl[:, :, self.lay.kp_ctrl] = rate[:, None, :]
         else:
             start[:, kp] = a * self.config.max_torque
             start[:, kd] = 0.0
-            ctrl[:, 0, :] = 0.0
         t0 = start[:, 0].copy()
-        st, sd = self._pool.rollout(self.model, self._datas, start, ctrl, nstep=self.K)
-        end = st[:, -1]
+        # Shapes and types are fixed here, so the rollout's own checks are skipped.
+        self._pool.rollout(models, self._datas, start, ctrl, nstep=self.K, state=st,
+                           sensordata=sd, skip_checks=True)
+        end = st[:, -1].copy()
         self.state[rows] = end
         return self._measure(t0, end, st, sd)
+
+    def _buffers_for(self, b: int) -> tuple:
+        """The rollout's model list, controls (b, K, nu), states and sensor data for b snakes."""
+        if b not in self._buffers:
+            m = self.model
+            self._buffers[b] = ([m] * b, np.zeros((b, self.K, m.nu)),
+                                np.empty((b, self.K, self.nstate)),
+                                np.empty((b, self.K, m.nsensordata)))
+        return self._buffers[b]
 
     def _measure(self, t0, end, st, sd) -> StepResult:
         lay = self.lay
