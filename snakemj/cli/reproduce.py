@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from snakemj.cli import EXIT_INTERRUPTED, EXIT_OK, HelpFormatter
+from snakemj.cli.cluster import add_scheduler_option, evaluator_from
 from snakemj.cli.options import (
     add_controller_options,
     add_robot_options,
@@ -55,6 +56,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="seeds of NSGA-II on the surrogate (default 5, quick 2); the simulation "
                         "runs use the first min(N, 2) (quick: 1)")
     add_threads_option(p)
+    add_scheduler_option(p, what="the grids, NSGA-II on the simulation and the model's "
+                                  "reference fronts")
     p.add_argument("--compare-backend", choices=BACKENDS + ("none",), default=None,
                    help="second model on the same grid (default kinematic: eq. 4 with the joints "
                         "prescribed; analytic: eq. 4 under the PD loop, much slower)")
@@ -167,9 +170,12 @@ def run(args: argparse.Namespace) -> int:
     config = config_from(args)
     args.out = output_folder(args)
     check_output_folder(args.out)
+    evaluator = evaluator_from(args)
     bars = _Bars(enabled=not args.no_progress)
     try:
-        result = reproduce(config, args.out, nthread=args.threads, progress=bars)
+        with evaluator:
+            result = reproduce(config, args.out, nthread=args.threads, progress=bars,
+                               evaluator=evaluator)
     except KeyboardInterrupt:
         bars.close()
         print(f"snakemj: interrupted; run the same command again to resume from {args.out}/cache",

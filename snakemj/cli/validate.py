@@ -17,6 +17,7 @@ import argparse
 import sys
 
 from snakemj.cli import EXIT_OK, HelpFormatter
+from snakemj.cli.cluster import add_scheduler_option, evaluator_from
 from snakemj.cli.options import (
     add_controller_options,
     add_robot_options,
@@ -41,6 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--only", choices=("viscous", "coulomb"), default=None,
                    help="run one block: the viscous law or the dry coulomb ground")
     add_threads_option(p)
+    add_scheduler_option(p, what="the closed-loop runs (MuJoCo and the analytic PD loop)")
     add_robot_options(p, friction=False)
     add_controller_options(p)
     p.set_defaults(func=run)
@@ -89,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     from snakemj.study.validate import COULOMB_RUNS, VISCOUS_RUNS
 
     robot, controller = robot_from(args), controller_from(args)
+    evaluator = evaluator_from(args)
     progress = Progress()
     blocks, verdicts = {}, []
     try:
@@ -96,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
                                   ("coulomb", _coulomb, COULOMB_RUNS)):
             if args.only in (None, name):
                 progress.start(name, runs)
-                data, verdict = block(robot, controller, args, progress)
+                data, verdict = block(robot, controller, args, progress, evaluator)
                 progress.close()
                 if not args.json:
                     print(verdict.line(), flush=True)
@@ -104,18 +107,19 @@ def run(args: argparse.Namespace) -> int:
                 verdicts.append(verdict)
     finally:
         progress.close()
+        evaluator.close()
     passed = all(v.passed for v in verdicts)
     if args.json:
         print(dumps({**blocks, "passed": passed}))
     return EXIT_OK if passed else EXIT_CHECK_FAILED
 
 
-def _viscous(robot, controller, args: argparse.Namespace, progress: Progress):
+def _viscous(robot, controller, args: argparse.Namespace, progress: Progress, evaluator):
     from snakemj.study.validate import cross_validation, format_table, worst_case
     from snakemj.study.verdict import viscous_verdict
 
     rows = cross_validation(robot, controller=controller, nthread=args.threads,
-                            progress=progress)
+                            progress=progress, evaluator=evaluator)
     progress.close()
     if not args.json:
         print(format_table(rows))
@@ -141,7 +145,7 @@ def _print_left_out(rows) -> None:
           f"{unsteady}: power {w['power']:.2e}, speed {w['speed']:.2e}")
 
 
-def _coulomb(robot, controller, args: argparse.Namespace, progress: Progress):
+def _coulomb(robot, controller, args: argparse.Namespace, progress: Progress, evaluator):
     import dataclasses
 
     from snakemj.params import FRICTION_CASES, Gait
@@ -154,7 +158,7 @@ def _coulomb(robot, controller, args: argparse.Namespace, progress: Progress):
     from snakemj.study.verdict import coulomb_verdict
 
     rows = coulomb_validation(robot, controller=controller, nthread=args.threads,
-                              progress=progress)
+                              progress=progress, evaluator=evaluator)
     gait = Gait.from_degrees(30.0, 60.0, 2.0)
     forces = []
     for f in FRICTION_CASES:

@@ -1,4 +1,4 @@
-"""Distributed evaluation on a Dask cluster: :class:`DaskEvaluator` and :func:`evaluate_distributed`.
+"""Evaluation on a Dask cluster: :class:`DaskEvaluator` and :func:`evaluate_distributed`.
 
 Everything stays local by default: :func:`scheduler_address` returns None unless
 an address is given or ``SNAKEMJ_SCHEDULER`` is set, and nothing here starts a
@@ -153,6 +153,8 @@ class DaskEvaluator:
             <= 0.
     """
 
+    side_by_side = True  # calls made at once run on different workers
+
     def __init__(self, scheduler: str, *, retries: int = RETRIES,
                  connect_timeout: float = CONNECT_TIMEOUT) -> None:
         address = _parse_address(scheduler, source="scheduler")
@@ -303,7 +305,7 @@ def evaluate_distributed(
     connect_timeout: float = CONNECT_TIMEOUT,
     **evaluate_options: Any,
 ) -> Evaluation:
-    """Score gaits like :func:`snakemj.engine.evaluate.evaluate`, one batch of ``chunk`` per Dask task.
+    """Score gaits like :func:`snakemj.engine.evaluate.evaluate`, a batch of ``chunk`` per task.
 
     Connects a client to a running scheduler for this call (a :class:`DaskEvaluator`),
     submits one task per batch (one MuJoCo thread each: a worker's threads are the

@@ -36,6 +36,10 @@ class Evaluator(Protocol):
     the evaluator is a context manager that closes on exit.
     """
 
+    # Whether calls made at once run side by side (a cluster's workers) rather than
+    # share this machine's cores, each of which a local call already keeps busy.
+    side_by_side: bool
+
     def __call__(
         self,
         gaits: Gait | Sequence[Gait] | np.ndarray,
@@ -82,6 +86,8 @@ class Evaluator(Protocol):
 
 class LocalEvaluator:
     """This process: :func:`~snakemj.engine.evaluate.evaluate` and ``evaluate_batches``."""
+
+    side_by_side = False  # a call keeps every core busy
 
     def __repr__(self) -> str:
         return "LocalEvaluator()"

@@ -6,6 +6,7 @@ formats them as a table.
 
 from __future__ import annotations
 
+import concurrent.futures
 import copy
 import dataclasses
 import math
@@ -14,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluators import Evaluator
 from snakemj.params import FRICTION_CASES, Controller, Gait, Robot, Simulation
 
 Progress = Callable[[str, int, int], None]  # (block label, runs just done, runs in the block)
@@ -72,6 +74,20 @@ def _ticker(progress: Progress | None, label: str, total: int):
     return tick
 
 
+def _run_all(calls: dict, evaluator: Evaluator | None, tick) -> dict:
+    """The runs ``{key: call}`` as ``{key: Evaluation}``, ticked in order as each is taken.
+
+    In this process one after the other, each on all the cores; on a cluster
+    (:attr:`~snakemj.engine.evaluators.Evaluator.side_by_side`) all at once, one calling
+    thread each, so that the cluster's workers run them side by side.
+    """
+    if evaluator is None or not evaluator.side_by_side:
+        return {label: tick(call()) for label, call in calls.items()}
+    with concurrent.futures.ThreadPoolExecutor(len(calls)) as pool:
+        futures = {label: pool.submit(call) for label, call in calls.items()}
+        return {label: tick(future.result()) for label, future in futures.items()}
+
+
 def cross_validation(
     robot: Robot = Robot(),
     *,
@@ -80,6 +96,7 @@ def cross_validation(
     controller: Controller = Controller(),
     nthread: int | None = None,
     progress: Progress | None = None,
+    evaluator: Evaluator | None = None,
 ) -> list[ValidationRow]:
     """Evaluate every gait with every backend, in both friction cases.
 
@@ -90,6 +107,10 @@ def cross_validation(
         controller: joint PD gains of the closed-loop backends (MuJoCo, analytic).
         nthread: MuJoCo threads (default: all cores); does not change results.
         progress: called with ("viscous", 1, VISCOUS_RUNS) after each backend's run.
+        evaluator: where the closed-loop runs (MuJoCo's and the analytic PD loop) are
+            simulated, all of them at once (:mod:`snakemj.engine.evaluators`; None: this
+            process, one after the other); the perfect-tracking runs stay here. The
+            numbers are the same bit for bit.
 
     Returns:
         One :class:`ValidationRow` per (friction case, gait).
@@ -97,15 +118,22 @@ def cross_validation(
     gaits = [Gait.from_degrees(*g) for g in gaits_deg]
     rows: list[ValidationRow] = []
     loop = dict(sim=sim, controller=controller)
+    run = evaluate if evaluator is None else evaluator
     tick = _ticker(progress, "viscous", VISCOUS_RUNS)
+    calls = {}
     for friction in FRICTION_CASES:
         r = dataclasses.replace(robot, friction=friction)
-        runs = {
-            "mujoco-contact": tick(evaluate(gaits, r, ground="contact", nthread=nthread, **loop)),
-            "mujoco-viscous": tick(evaluate(gaits, r, ground="viscous", nthread=nthread, **loop)),
-            "analytic": tick(evaluate(gaits, r, backend="analytic", **loop)),
-            "kinematic": tick(evaluate(gaits, r, backend="kinematic")),
+        calls |= {
+            (friction, "mujoco-contact"): lambda r=r: run(gaits, r, ground="contact",
+                                                          nthread=nthread, **loop),
+            (friction, "mujoco-viscous"): lambda r=r: run(gaits, r, ground="viscous",
+                                                          nthread=nthread, **loop),
+            (friction, "analytic"): lambda r=r: run(gaits, r, backend="analytic", **loop),
+            (friction, "kinematic"): lambda r=r: evaluate(gaits, r, backend="kinematic"),
         }
+    done = _run_all(calls, evaluator, tick)
+    for friction in FRICTION_CASES:
+        runs = {label: done[friction, label] for label in LABELS}
         visc = runs["mujoco-viscous"]
         for i, g in enumerate(gaits_deg):
             rows.append(
@@ -178,6 +206,7 @@ def coulomb_validation(
     controller: Controller = Controller(),
     nthread: int | None = None,
     progress: Progress | None = None,
+    evaluator: Evaluator | None = None,
 ) -> list[ValidationRow]:
     """MuJoCo's ``coulomb`` ground against the analytic dry-friction model, both cases.
 
@@ -196,20 +225,29 @@ def coulomb_validation(
         is the perfect-tracking model run again, where it was not steady, for up to
         STEADY_CYCLES cycles: the steady value those rows can be compared with.
         ``progress`` is called with ("coulomb", 1, COULOMB_RUNS) after each run.
+        ``evaluator`` simulates the closed-loop runs as in :func:`cross_validation`.
     """
     gaits = [Gait.from_degrees(*g) for g in gaits_deg]
     rows: list[ValidationRow] = []
     loop = dict(sim=sim, controller=controller)
+    run = evaluate if evaluator is None else evaluator
     tick = _ticker(progress, "coulomb", COULOMB_RUNS)
+    calls = {}
     for friction in FRICTION_CASES:
         r = dataclasses.replace(robot, friction=friction)
-        runs = {
-            "mujoco-coulomb": tick(evaluate(gaits, r, ground="coulomb", nthread=nthread,
-                                            **loop)),
-            "analytic": tick(evaluate(gaits, r, backend="analytic", ground="coulomb", **loop)),
-            "kinematic": tick(evaluate(gaits, r, backend="kinematic", ground="coulomb",
-                                       sim=sim)),
+        calls |= {
+            (friction, "mujoco-coulomb"): lambda r=r: run(gaits, r, ground="coulomb",
+                                                          nthread=nthread, **loop),
+            (friction, "analytic"): lambda r=r: run(gaits, r, backend="analytic",
+                                                    ground="coulomb", **loop),
+            (friction, "kinematic"): lambda r=r: evaluate(gaits, r, backend="kinematic",
+                                                          ground="coulomb", sim=sim),
         }
+    done = _run_all(calls, evaluator, tick)
+    for friction in FRICTION_CASES:
+        r = dataclasses.replace(robot, friction=friction)
+        runs = {label: done[friction, label]
+                for label in ("mujoco-coulomb", "analytic", "kinematic")}
         runs["kinematic-steady"] = tick(_steady_kinematic(r, sim, runs["kinematic"]))
         mj = runs["mujoco-coulomb"]
         for i, g in enumerate(gaits_deg):
