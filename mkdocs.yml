@@ -32,5 +32,6 @@ nav:
   - Reproducing the report: reproduction.md
   - Dry friction: dry-friction.md
   - Performance: performance.md
+  - Learning environments: envs.md
   - Command line: cli.md
   - Python API: api.md
