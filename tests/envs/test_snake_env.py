@@ -187,3 +187,26 @@ def test_human_mode_without_a_display_is_one_clear_error(monkeypatch):
     env.reset(seed=0)
     with pytest.raises(gl.RenderBackendError, match="needs a display"):
         env.render()
+
+
+@pytest.mark.parametrize("ground", ["contact", "viscous", "coulomb"])
+def test_ground_forces_oppose_each_links_motion(ground):
+    import mujoco
+
+    env = SnakeEnv(Setup(robot=SMALL, ground=ground), contact_forces=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (2 * 3 + 5 + 2 * 4,) and not obs[-8:].any()  # at rest: no friction
+    for k in range(10):
+        obs, *_ = env.step(np.array([0.3, -0.3, 0.3], np.float32) * (-1) ** k)
+    batch, model = env.batch, env.batch.model
+    data = mujoco.MjData(model)
+    from snakemj.engine.mujoco_backend import STATE_SPEC
+
+    mujoco.mj_setState(model, data, batch.state[0], STATE_SPEC)
+    mujoco.mj_forward(model, data)
+    force = obs[-8:].reshape(4, 2)
+    velocity = np.zeros(6)
+    for i in range(4):
+        mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, model.body(f"link{i}").id,
+                                 velocity, 1)  # in the link's frame: rotation, then translation
+        assert force[i] @ velocity[3:5] < 0  # friction dissipates
