@@ -90,6 +90,9 @@ class Robot:
     10081 (2009): forward 0.11, backward 0.14, transverse 0.20. A MuJoCo contact's
     friction is symmetric in the sliding direction, so the forward/backward
     asymmetry cannot be expressed: ``mu_t`` is the forward value.
+
+    ``radius`` left out is l / 20 (0.05 m for the report's l = 1 m); ``dataclasses.replace``
+    of ``half_length`` alone keeps the old radius.
     """
 
     n_links: int = 6  # links (the report leaves n open; six as in Mehta et al. 2008)
@@ -264,7 +267,9 @@ class Controller:
     robot (about 0.05 deg up to omega = 5 rad/s, power within 0.4 % of perfect tracking).
     :class:`~snakemj.engine.setup.Setup` fits them once; until then an unset gain reads as
     the report's value, so low-level functions given ``Controller()`` run the report's gains.
-    A gain given explicitly is kept as it is.
+    A gain given explicitly is kept as it is. (``dataclasses.replace`` passes every field, so
+    ``replace(Controller(), kp=...)`` gives the report's kd as if given: write
+    ``Controller(kp=...)`` to leave kd to the robot.)
     """
 
     kp: float | None = None  # N m/rad; None: fitted to the robot (the report's 1e5 for its robot)
