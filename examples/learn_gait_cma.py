@@ -24,9 +24,9 @@ from snakemj import Setup
 from snakemj.envs import EnvConfig, SnakeEnv
 from snakemj.output import gl
 
-FRONT = Path(__file__).resolve().parents[1] / "renders" / "paper" / "fronts" / "sliding_reference.csv"
+FRONT = Path(__file__).resolve().parents[1] / "renders/paper/fronts/sliding_reference.csv"
 STEPS_PER_CYCLE = 64  # control steps per period
-# Search box: a1 rad, beta rad, omega rad/s, a3 rad, psi rad (the serpenoid's bounds for the first three).
+# Search box: a1 rad, beta rad, omega rad/s (the serpenoid's bounds), a3 rad, psi rad.
 LOWER = np.array([math.radians(3), math.radians(6), 0.5, -0.3, -math.pi])
 UPPER = np.array([math.radians(90), math.radians(180), 5.0, 0.3, math.pi])
 START = np.array([math.radians(25), math.radians(60), 2.0, 0.0, 0.0])  # the serpenoid optimum

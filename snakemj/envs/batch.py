@@ -228,11 +228,11 @@ class SnakeBatch:
 
         Returns:
             dict of arrays: ``phi`` (b, n-1) rad, ``phi_dot`` (b, n-1) rad/s, ``head``
-            (b,) rad (the head's angle: the last link, the one the snake travels toward), ``heading`` (b,) rad (mean link angle), ``com``
-            (b, 2) m, ``com_vel`` (b, 2) m/s (world frame), ``body_vel`` (b, 3): the CoM
-            velocity along and across the body heading (m/s) and the heading's rate
-            (rad/s), ``reference`` (b, n-1) rad (the ``kp`` activations; torques in N m
-            with the ``torque`` action).
+            (b,) rad (the head's angle: the last link, the one the snake travels toward),
+            ``heading`` (b,) rad (mean link angle), ``com`` (b, 2) m, ``com_vel`` (b, 2)
+            m/s (world frame), ``body_vel`` (b, 3): the CoM velocity along and across the
+            body heading (m/s) and the heading's rate (rad/s), ``reference`` (b, n-1) rad
+            (the ``kp`` activations; torques in N m with the ``torque`` action).
         """
         st = self.state if rows is None else self.state[rows]
         q, v = 1, 1 + self.model.nq
@@ -257,8 +257,8 @@ class SnakeBatch:
         c, s = np.cos(heading), np.sin(heading)
         body = np.stack([c * com_vel[:, 0] + s * com_vel[:, 1],
                          c * com_vel[:, 1] - s * com_vel[:, 0], theta_dot.mean(axis=1)], axis=1)
-        return {"phi": phi, "phi_dot": phi_dot, "head": theta[:, -1], "heading": heading, "com": com,
-                "com_vel": com_vel, "body_vel": body,
+        return {"phi": phi, "phi_dot": phi_dot, "head": theta[:, -1], "heading": heading,
+                "com": com, "com_vel": com_vel, "body_vel": body,
                 "reference": st[:, self._act0 + self.lay.kp_act]}
 
     def ground_forces(self, rows: np.ndarray | None = None) -> np.ndarray:
@@ -275,6 +275,10 @@ class SnakeBatch:
             mujoco.mj_forward(self.model, data)
             out[i] = link_frame_forces(self.model, data, self.n)
         return out
+
+    def close(self) -> None:
+        """Stop the rollout's threads (a closed batch cannot step)."""
+        self._pool.close()
 
     def render_state(self, row: int) -> np.ndarray:
         """(nstate,) the state of snake ``row`` as the base model draws it."""

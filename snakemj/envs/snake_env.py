@@ -1,4 +1,4 @@
-"""The snake as a Gymnasium environment: :class:`SnakeEnv` (ids ``snakemj/Snake-v0`` and one per ground).
+"""The snake as a Gymnasium environment: :class:`SnakeEnv`, ``snakemj/Snake-v0`` and an id a ground.
 
 Spaces (n links, J = n - 1 joints):
 

@@ -79,6 +79,10 @@ class SnakeVectorEnv(VectorEnv):
         self._steps[rows] = 0
         self._ended[rows] = False
 
+    def close_extras(self, **kwargs) -> None:
+        """Stop the rollout's threads."""
+        self.batch.close()
+
     def step(self, actions):
         """One control step of every snake. Returns (obs, rewards, terminations,
         truncations, info), each batched; info's arrays are keyed as the single env's."""

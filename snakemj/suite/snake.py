@@ -61,7 +61,8 @@ class Physics(dm_mujoco.Physics):
             self._count += 1
 
     def metered(self) -> dict[str, float]:
-        """Means since :meth:`reset_meter`: ``power_W``, ``forward_speed_m_s``, ``lateral_speed_m_s``."""
+        """Means since :meth:`reset_meter`: ``power_W``, ``forward_speed_m_s`` and
+        ``lateral_speed_m_s``."""
         mean = self._sums / max(self._count, 1)
         return {"power_W": mean[0], "forward_speed_m_s": mean[1], "lateral_speed_m_s": mean[2]}
 
@@ -128,7 +129,8 @@ class Forward(base.Task):
         """0 (a terminal discount) once the state is not finite or faster than ``max_speed``."""
         m = physics.metered()
         v = np.hypot(m["forward_speed_m_s"], m["lateral_speed_m_s"])
-        if not (np.isfinite(physics.data.qpos).all() and np.isfinite(v)) or v > self._config.max_speed:
+        finite = np.isfinite(physics.data.qpos).all() and np.isfinite(v)
+        if not finite or v > self._config.max_speed:
             return 0.0
         return None
 
@@ -136,14 +138,15 @@ class Forward(base.Task):
 @SUITE.add("benchmarking")
 def forward(setup: Setup | None = None, config: EnvConfig | None = None, random=None,
             environment_kwargs: dict | None = None) -> control.Environment:
-    """The forward task on ``setup`` (default ``Setup()``) with ``config`` (default ``EnvConfig()``).
+    """The forward task on ``setup`` (default ``Setup()``) with ``config`` (``EnvConfig()``).
 
     Raises:
         ParameterError: for a Setup off MuJoCo or a torque action (the task sets references).
     """
     config = EnvConfig() if config is None else config
     if config.action != "reference":
-        raise ParameterError(f"the forward task sets reference angles, got action={config.action!r}")
+        raise ParameterError("the forward task sets reference angles, got "
+                             f"action={config.action!r}")
     batch = SnakeBatch(Setup() if setup is None else setup, config, 1)
     physics = Physics.from_model(dm_mujoco.wrapper.MjModel(copy.copy(batch.model)))
     physics.bind_snake(batch)

@@ -16,7 +16,7 @@ STEPS_PER_CYCLE = 160  # control steps per gait period
 
 
 def play(env: SnakeEnv, gait: np.ndarray, cycles: int) -> tuple[float, float, float]:
-    """Mean power (W), mean forward speed (m/s) and |CoM displacement| / T (m/s) of the last cycle."""
+    """Mean power (W), forward speed (m/s) and |CoM displacement| / T (m/s) of the last cycle."""
     policy = SerpenoidPolicy(gait, n_links=env.setup.robot.n_links, config=env.config)
     _, info = env.reset(options={"gait": gait})
     power, speed, com = [], [], [info["com_m"]]
