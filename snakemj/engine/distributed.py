@@ -277,21 +277,26 @@ class DaskEvaluator:
         from distributed import as_completed
 
         client = self._connected()
-        # Pure tasks: identical batches share one key and are computed once.
-        unique: dict[Any, Any] = {}
+        # Identical batches are computed once. Every call's tasks have keys of their own
+        # (not pure): cancelling one call's unfinished tasks never touches another's.
+        unique: dict[bytes, Any] = {}
         where: dict[Any, list[int]] = {}
         for j, idx in enumerate(plan):
-            future = client.submit(evaluate_batch, G[idx], setup=setup, nthread=1,
-                                   step_control=step_control, pure=True, retries=self.retries)
-            unique.setdefault(future.key, future)
-            where.setdefault(future.key, []).append(j)
+            batch = G[idx]
+            if batch.tobytes() not in unique:
+                unique[batch.tobytes()] = client.submit(
+                    evaluate_batch, batch, setup=setup, nthread=1, step_control=step_control,
+                    pure=False, retries=self.retries)
+            where.setdefault(unique[batch.tobytes()].key, []).append(j)
+        futures = list(unique.values())
         try:
-            for future, result in as_completed(list(unique.values()), with_results=True,
-                                               loop=client.loop):
+            for future, result in as_completed(futures, with_results=True, loop=client.loop):
+                if isinstance(result, BaseException):  # a task cancelled on the scheduler
+                    raise result
                 for j in where[future.key]:
                     yield plan[j], result
         finally:
-            client.cancel(list(unique.values()))
+            client.cancel([f for f in futures if not f.done()])
 
 
 def evaluate_distributed(
