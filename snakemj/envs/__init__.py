@@ -4,20 +4,28 @@
 sliding) and one id per ground, ``snakemj/SnakeContact-v0``, ``snakemj/SnakeViscous-v0``
 and ``snakemj/SnakeCoulomb-v0``; a rolling robot is ``gymnasium.make(id,
 setup=Setup(robot=Robot(friction="rolling"), ground=...))``. Gymnasium is an optional
-dependency: ``pip install "snakemj[envs]"``.
+dependency (``pip install "snakemj[envs]"``): without it the package still imports, so that
+the dm_control task (:mod:`snakemj.suite`) and the baseline work, and :class:`SnakeEnv` and
+:class:`SnakeVectorEnv` say what to install.
 """
 
 from __future__ import annotations
 
-try:
-    import gymnasium
-except ImportError as exc:  # pragma: no cover - depends on the installation
-    raise ImportError('snakemj.envs needs Gymnasium: pip install "snakemj[envs]"') from exc
+import importlib
+from typing import TYPE_CHECKING
 
 from snakemj.envs.baseline import SerpenoidPolicy
 from snakemj.envs.config import ACTIONS, EnvConfig
-from snakemj.envs.snake_env import SnakeEnv
-from snakemj.envs.vector import SnakeVectorEnv
+
+try:
+    import gymnasium
+except ImportError:  # the dm_control task and the baseline need no Gymnasium
+    gymnasium = None
+
+if TYPE_CHECKING:
+    from snakemj.engine.setup import Setup
+    from snakemj.envs.snake_env import SnakeEnv
+    from snakemj.envs.vector import SnakeVectorEnv
 
 __all__ = ["ACTIONS", "EnvConfig", "SerpenoidPolicy", "SnakeEnv", "SnakeVectorEnv", "ENV_IDS",
            "make_setup"]
@@ -29,9 +37,18 @@ ENV_IDS: dict[str, str] = {
     "snakemj/SnakeViscous-v0": "viscous",
     "snakemj/SnakeCoulomb-v0": "coulomb",
 }
+_GYMNASIUM_NAMES = {"SnakeEnv": "snakemj.envs.snake_env", "SnakeVectorEnv": "snakemj.envs.vector"}
 
 
-def make_setup(ground: str, setup=None):
+def __getattr__(name: str) -> object:
+    if name not in _GYMNASIUM_NAMES:
+        raise AttributeError(f"module 'snakemj.envs' has no attribute {name!r}")
+    if gymnasium is None:
+        raise ImportError(f'snakemj.envs.{name} needs Gymnasium: pip install "snakemj[envs]"')
+    return getattr(importlib.import_module(_GYMNASIUM_NAMES[name]), name)
+
+
+def make_setup(ground: str, setup: Setup | None = None) -> Setup:
     """The Setup of an id's ground: ``setup`` if given, else ``Setup(ground=ground)``."""
     from snakemj.engine.setup import Setup
 
@@ -40,12 +57,16 @@ def make_setup(ground: str, setup=None):
 
 def _make(ground: str):
     def make(setup=None, **kwargs) -> SnakeEnv:
+        from snakemj.envs.snake_env import SnakeEnv
+
         return SnakeEnv(make_setup(ground, setup), **kwargs)
     return make
 
 
 def _make_vector(ground: str):
     def make(num_envs: int, setup=None, **kwargs) -> SnakeVectorEnv:
+        from snakemj.envs.vector import SnakeVectorEnv
+
         return SnakeVectorEnv(num_envs, make_setup(ground, setup), **kwargs)
     return make
 
@@ -57,4 +78,5 @@ def _register() -> None:
                                vector_entry_point=_make_vector(ground))
 
 
-_register()
+if gymnasium is not None:
+    _register()

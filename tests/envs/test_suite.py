@@ -45,3 +45,18 @@ def test_unknown_names_are_refused_with_those_there_are():
         suite.load("snake", "reach")
     with pytest.raises(ParameterError, match="reference angles"):
         suite.load("snake", "forward", task_kwargs={"config": EnvConfig(action="torque")})
+
+
+def test_the_task_and_the_baseline_need_no_gymnasium():
+    import subprocess
+    import sys
+
+    probe = ("import sys; sys.modules['gymnasium'] = None\n"
+             "from snakemj import suite\n"
+             "import snakemj.envs as envs\n"
+             "suite.load('snake', 'forward').reset()\n"
+             "envs.SerpenoidPolicy((0.4, 1.0, 2.0), n_links=6, config=envs.EnvConfig())\n"
+             "try:\n    envs.SnakeEnv\nexcept ImportError as exc:\n    print(exc)\n")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert 'needs Gymnasium: pip install "snakemj[envs]"' in out.stdout
