@@ -58,6 +58,27 @@ CAPTION_CLEARANCE = 0.1  # camera aim beyond the CoM, fraction of the snake leng
 Progress = Callable[[int], None]
 
 
+class GaitDivergedError(RuntimeError):
+    """The gait's simulation diverged: there is nothing finite to draw or caption."""
+
+
+def check_finite(gait: Gait | np.ndarray, traj: Trajectory, power: float, speed: float,
+                 setup: Setup) -> None:
+    """Refuse a diverged gait before any file is written.
+
+    Raises:
+        GaitDivergedError: if the frames' states or the caption's mean power or speed are
+            not finite, naming the gains and the likely fix.
+    """
+    if np.isfinite(power) and np.isfinite(speed) and np.isfinite(traj.state).all():
+        return
+    c = setup.controller
+    raise GaitDivergedError(
+        f"the gait diverged (kp {c.kp:g} N m/rad, kd {c.kd:g} N m s/rad): gains too stiff "
+        "for this robot's link inertia at this time step are the likely cause; leave the "
+        "gains out (they then scale with the links' inertia) or lower them")
+
+
 @dataclasses.dataclass(frozen=True)
 class RenderInfo:
     """What a render wrote, and the numbers it showed."""
@@ -416,6 +437,7 @@ def render_gait(
         ParameterError: for a bad extension, size, fps, duration, view or ground, or a
             Setup off the MuJoCo backend or beside ``robot``, ``ground`` or ``controller``.
         RenderBackendError: if no OpenGL back-end works.
+        GaitDivergedError: if the gait's simulation diverges (no file is written).
     """
     out, (width, height), fps, seconds = check_video(out, size=size, fps=fps, seconds=seconds)
     check_view(view)
@@ -423,6 +445,7 @@ def render_gait(
     frames = frame_count(seconds, fps)
     traj = simulate_frames(gait, interval=1.0 / fps, count=frames, setup=setup)
     power, speed = mean_scores(gait, evaluation=evaluation, setup=setup)
+    check_finite(gait, traj, power, speed, setup)
     robot, ground = setup.robot, setup.model_ground
     out.parent.mkdir(parents=True, exist_ok=True)
     with FrameRenderer(size=(width, height), view=view, heading=travel_heading(traj),

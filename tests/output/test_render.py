@@ -213,3 +213,18 @@ def test_cli_writes_video_and_strip(backend, tmp_path, capsys) -> None:
                      "--strip", str(strip))) == 0
     assert out.exists() and strip.exists()
     assert "5 frames 160x90" in capsys.readouterr().out
+
+
+def test_diverged_gait_is_refused_before_any_file(tmp_path: pathlib.Path) -> None:
+    """Gains 1e4 times too stiff for a 0.2 kg, 0.1 m link at the default step diverge: the
+    video is refused with the gains and the fix named, and no file is written (no OpenGL
+    context is needed to find out)."""
+    from snakemj.params import Controller
+
+    robot = Robot(n_links=8, mass=0.2, half_length=0.05, c_t=0.05, c_n=2.0)
+    out = tmp_path / "diverged.gif"
+    with pytest.raises(render.GaitDivergedError, match="kp 100000"):
+        render.render_gait(Gait.from_degrees(30, 60, 2.0), robot,
+                           controller=Controller(kp=1e5, kd=200.0), seconds=0.5, fps=10,
+                           size=(160, 90), out=out)
+    assert not out.exists() and not list(tmp_path.iterdir())
