@@ -145,11 +145,15 @@ class SnakeBatch:
     def gait_state(self, gait: np.ndarray) -> np.ndarray:
         """(1, nstate) the start of ``gait`` (alpha rad, beta rad, omega rad/s) evaluate uses.
 
-        With ``sim.warm_start`` that is the PD loop's periodic orbit at t = 0, references on it.
+        With ``sim.warm_start`` that is the PD loop's periodic orbit at t = 0, references on it
+        (with the ``torque`` action no torque until the first step).
         """
         G = as_gait_array(np.asarray(gait, dtype=float).reshape(1, 3))
         start = self.setup.make_backend().start(G)
-        return initial_mujoco_state(self.model, start.state, G, self.setup.robot)
+        state = initial_mujoco_state(self.model, start.state, G, self.setup.robot)
+        if self.config.action == "torque":
+            state[:, self._act0 + self.lay.kp_act] = state[:, self._act0 + self.lay.kd_act] = 0
+        return state
 
     def set_state(self, rows: np.ndarray, states: np.ndarray) -> None:
         """Put ``states`` (b, nstate) into the snakes ``rows`` (b,)."""
