@@ -36,6 +36,7 @@ _EXPORTS: dict[str, str] = {
     "OptimizationResult": "snakemj.study.optimize",
     "render_gait": "snakemj.output.render",
     "RenderInfo": "snakemj.output.render",
+    "GaitDivergedError": "snakemj.output.render",
     "RenderBackendError": "snakemj.output.gl",
 }
 __all__ = ["__version__", *_EXPORTS]
@@ -46,7 +47,7 @@ if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports the
     from snakemj.engine.setup import Setup
     from snakemj.files import OutputError
     from snakemj.output.gl import RenderBackendError
-    from snakemj.output.render import RenderInfo, render_gait
+    from snakemj.output.render import GaitDivergedError, RenderInfo, render_gait
     from snakemj.params import Controller, Gait, ParameterError, Robot, SearchSpace, Simulation
     from snakemj.study.grid import GridData, GridSpec, compute_grid, load_grid
     from snakemj.study.optimal import OptimalGaits, optimal_gait
