@@ -76,3 +76,19 @@ def test_the_policy_refuses_what_the_env_cannot_play():
         SerpenoidPolicy((0.4, 1.0, 2.0), n_links=6, config=EnvConfig(action="torque"))
     with pytest.raises(ParameterError, match="exceeds max_angle"):
         SerpenoidPolicy((0.4, 1.0, 2.0), n_links=6, config=EnvConfig(max_angle=0.3))
+
+
+def test_over_a_cycle_the_input_power_is_what_the_viscous_ground_dissipates():
+    # At periodic steady state the kinetic energy comes back: power in = power dissipated.
+    setup = Setup(ground="viscous")
+    gait = Gait.from_degrees(30, 50, 1.5).as_array()
+    env = SnakeEnv(setup, EnvConfig(control_dt=2 * math.pi / gait[2] / STEPS_PER_CYCLE))
+    policy = SerpenoidPolicy(gait, n_links=6, config=env.config)
+    _, info = env.reset(options={"gait": gait})
+    power, dissipated = [], []
+    for _ in range(2 * STEPS_PER_CYCLE):
+        _, _, _, _, info = env.step(policy(info["time_s"]))
+        power.append(info["power_W"])
+        dissipated.append(info["dissipated_W"])
+    last = slice(-STEPS_PER_CYCLE, None)
+    assert np.mean(power[last]) == pytest.approx(np.mean(dissipated[last]), rel=2e-3)
