@@ -159,3 +159,20 @@ def test_malformed_scheduler_in_the_environment_is_one_line(command, monkeypatch
     assert main(command) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and SCHEDULER_ENV in err and "malformed" in err
+
+
+@pytest.mark.slow
+def test_quick_reproduce_command_on_a_cluster_equals_the_local_one(cluster, tmp_path,
+                                                                   monkeypatch) -> None:
+    """``snakemj reproduce --quick`` (MuJoCo's contact ground, every reference stage) with
+    ``--scheduler`` writes the summary of the command without it."""
+    monkeypatch.delenv(SCHEDULER_ENV, raising=False)
+    common = ["reproduce", "--quick", "--no-progress", "--no-videos"]
+    assert main(common + ["--out", str(tmp_path / "local")]) == 0
+    assert main(common + ["--out", str(tmp_path / "cluster"),
+                          "--scheduler", cluster.scheduler_address]) == 0
+    local, got = (json.loads((tmp_path / d / "summary.json").read_text())
+                  for d in ("local", "cluster"))
+    for summary, folder in ((local, "local"), (got, "cluster")):  # each run's own folder
+        assert summary["outputs"].pop("cache_dir") == str(tmp_path / folder / "cache")
+    assert numbers(got) == numbers(local)
