@@ -32,6 +32,7 @@ from __future__ import annotations
 import inspect
 import os
 import re
+import threading
 from collections.abc import Iterator
 from typing import Any, Mapping, Sequence
 
@@ -167,6 +168,7 @@ class DaskEvaluator:
             raise ParameterError(f"connect_timeout must be > 0 s, got {connect_timeout!r}")
         self.connect_timeout = float(connect_timeout)
         self._client: Any = None
+        self._lock = threading.Lock()  # calls from several threads share one client
 
     def __repr__(self) -> str:
         return f"DaskEvaluator({self.address!r})"
@@ -179,8 +181,9 @@ class DaskEvaluator:
 
     def close(self) -> None:
         """Close the client, if one was connected (a later call connects again)."""
-        if self._client is not None:
+        with self._lock:
             client, self._client = self._client, None
+        if client is not None:
             client.close()
 
     def __call__(
@@ -267,9 +270,10 @@ class DaskEvaluator:
         yield from self._run(G, plan, setup, step_control)
 
     def _connected(self) -> Any:
-        if self._client is None:
-            self._client = _connect(self.address, self.connect_timeout)
-        return self._client
+        with self._lock:
+            if self._client is None:
+                self._client = _connect(self.address, self.connect_timeout)
+            return self._client
 
     def _run(self, G: np.ndarray, plan: list[np.ndarray], setup: Setup,
              step_control: bool | None) -> Iterator[tuple[np.ndarray, Evaluation]]:
