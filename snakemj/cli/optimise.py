@@ -16,6 +16,7 @@ import pathlib
 import sys
 
 from snakemj.cli import EXIT_FAILED_GAITS, EXIT_OK, HelpFormatter
+from snakemj.cli.cluster import add_scheduler_option, evaluator_from
 from snakemj.cli.options import (
     add_controller_options,
     add_ground_option,
@@ -58,6 +59,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--video", type=pathlib.Path, metavar="FILE",
                    help="render the first result to this .mp4 or .gif (MuJoCo)")
     add_threads_option(p)
+    add_scheduler_option(p, what="the chosen model's gaits")
     add_robot_options(p)
     add_controller_options(p)
     p.set_defaults(func=run)
@@ -88,8 +90,10 @@ def run(args: argparse.Namespace) -> int:
         check_output_path(args.video)
     setup = Setup(robot=robot_from(args), controller=controller_from(args),
                   backend=args.backend, ground=args.ground)
-    result = optimal_gait(args.speed, setup=setup, front=args.front,
-                          top_speed=args.top_speed, nthread=args.threads)
+    with evaluator_from(args) as evaluator:
+        result = optimal_gait(args.speed, setup=setup, front=args.front,
+                              top_speed=args.top_speed, nthread=args.threads,
+                              evaluator=evaluator)
     records = result.records()
     print(format_table(records, setup))
     if args.out is not None:

@@ -33,6 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluators import Evaluator
 from snakemj.engine.setup import Setup, setup_for
 from snakemj.params import (
     GRAVITY,
@@ -143,6 +144,7 @@ def optimal_gait(
     space: SearchSpace = SearchSpace(),
     grid: tuple[int, int, int] = (10, 10, 6),
     nthread: int | None = None,
+    evaluator: Evaluator | None = None,
 ) -> OptimalGaits:
     """The minimum-power gait at each target speed, and optionally the front and top speed.
 
@@ -156,6 +158,9 @@ def optimal_gait(
         space: bounds of the search (eq. 24).
         grid: nodes of the coarse perfect-tracking grid along alpha, beta, omega.
         nthread: threads of the simulation (default: all cores).
+        evaluator: where the chosen model's gaits are simulated (e.g. a Dask cluster's
+            :class:`~snakemj.engine.evaluators.Evaluator`; default this process). The
+            perfect-tracking front is always computed here: it is cheap.
 
     Returns:
         The results, sorted by target (the top speed last).
@@ -184,13 +189,14 @@ def optimal_gait(
     starts = [X[fi[int(np.argmin(np.abs(v[fi] - t)))]] for t in wanted]
     found = _search_all(kinematic, starts, wanted, space, KINEMATIC_SEARCH)
     starts = [r.x for r in found] + ([kin_top.x] if top_speed else [])
-    chosen, counter = _counting(_objective(setup, nthread))
+    run = evaluate if evaluator is None else evaluator
+    chosen, counter = _counting(_objective(setup, nthread, run))
     if not setup.backend_class.tracks_perfectly:
         starts = [r.x for r in _search_all(chosen, starts, goals, space, MODEL_SEARCH)]
-    result = evaluate(np.array(starts), setup=setup, nthread=nthread)
+    result = run(np.array(starts), setup=setup, nthread=nthread)
     counter[0] += len(starts)
     result, grid_power = _grid_check(result, np.array(goals), (X, P, v), chosen, space,
-                                     setup=setup, nthread=nthread)
+                                     setup=setup, nthread=nthread, run=run)
     return _assemble(np.array(goals), result, grid_power, setup, (X, P, v),
                      counter[0])
 
@@ -213,9 +219,9 @@ def _check_targets(wanted: np.ndarray, top: float) -> None:
                              "ask for a lower speed or widen the search space")
 
 
-def _objective(setup: Setup, nthread: int | None):
+def _objective(setup: Setup, nthread: int | None, run=evaluate):
     def objective(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        e = evaluate(np.asarray(X, dtype=float), setup=setup, nthread=nthread)
+        e = run(np.asarray(X, dtype=float), setup=setup, nthread=nthread)
         return e.power, e.speed
     return objective
 
@@ -236,7 +242,7 @@ def _search_all(objective, starts, goals, space: SearchSpace, settings: RefineSe
 
 
 def _grid_check(result: Evaluation, goals: np.ndarray, grid, chosen, space: SearchSpace, *,
-                setup: Setup, nthread: int | None):
+                setup: Setup, nthread: int | None, run=evaluate):
     """Score the grid gaits of similar speed on the chosen model; restart where one is better.
 
     Returns:
@@ -265,7 +271,7 @@ def _grid_check(result: Evaluation, goals: np.ndarray, grid, chosen, space: Sear
         keys = sorted(restarts)
         again = _search_all(chosen, [restarts[k] for k in keys], goals[keys], space,
                             MODEL_SEARCH)
-        better = evaluate(np.array([r.x for r in again]), setup=setup, nthread=nthread)
+        better = run(np.array([r.x for r in again]), setup=setup, nthread=nthread)
         for n, k in enumerate(keys):
             if better.power[n] < result.power[k] and abs(better.speed[n] / goals[k] - 1) <= SPEED_RTOL:
                 result = _replace_row(result, k, better, n)

@@ -154,3 +154,18 @@ def test_validation_on_a_cluster_equals_the_local_rows(cluster) -> None:
                                progress=lambda *a: ticks.append(a))
     assert [r.as_dict() for r in got] == [r.as_dict() for r in local]
     assert len(ticks) == 8
+
+
+def test_optimal_gait_on_a_cluster_equals_the_local_one(cluster) -> None:
+    """``snakemj optimise``'s search sends the chosen model's gaits through the evaluator:
+    on a cluster every search takes the same path and ends on the same numbers."""
+    import snakemj
+
+    robot = Robot(n_links=4)
+    local = snakemj.optimal_gait([2.0], robot, backend="kinematic", nthread=1)
+    with DaskEvaluator(cluster.scheduler_address) as evaluator:
+        remote = snakemj.optimal_gait([2.0], robot, backend="kinematic", nthread=1,
+                                      evaluator=evaluator)
+    np.testing.assert_array_equal(remote.power, local.power)
+    np.testing.assert_array_equal(remote.speed, local.speed)
+    np.testing.assert_array_equal(remote.gaits, local.gaits)
