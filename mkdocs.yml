@@ -8,6 +8,22 @@ theme:
   # highlight.js would be fetched from a CDN when a page is viewed; plain code blocks keep
   # the built site readable offline.
   highlightjs: false
+# The API reference (api.md) is generated from the docstrings by mkdocstrings.
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: false
+            heading_level: 3
+            members_order: source
+            show_if_no_docstring: false
+            filters: ["!^_"]
 markdown_extensions:
   - tables
   - toc:

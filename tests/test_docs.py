@@ -44,10 +44,11 @@ def _pages() -> list[Path]:
 
 def test_site_builds_strict(tmp_path: Path) -> None:
     """Every page, link and anchor of the site resolves (mkdocs' strict mode)."""
-    if importlib.util.find_spec("mkdocs") is None:
+    missing = [m for m in ("mkdocs", "mkdocstrings") if importlib.util.find_spec(m) is None]
+    if missing:
         if os.environ.get("CI"):  # CI installs the test extra: a missing mkdocs is a defect
-            pytest.fail("mkdocs is not installed on CI (it belongs to the test extra)")
-        pytest.skip("mkdocs is not installed: pip install 'mkdocs>=1.6' to build the docs")
+            pytest.fail(f"{', '.join(missing)} not installed on CI (the test extra has them)")
+        pytest.skip(f"{', '.join(missing)} not installed: pip install -e '.[docs]' builds the docs")
     result = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict",
          "--config-file", str(ROOT / "mkdocs.yml"), "--site-dir", str(tmp_path / "site")],

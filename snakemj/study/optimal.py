@@ -150,8 +150,13 @@ def optimal_gait(
 
     Args:
         speeds: target speeds, m/s (> 0, below the robot's top speed in ``space``).
-        robot, backend, ground, controller, sim: the model, as :func:`evaluate` takes it
-            (gains left out follow the robot, :meth:`Controller.fitted`).
+        robot: the robot, as :func:`evaluate` takes it.
+        backend: the model that refines and reports the results, as :func:`evaluate`
+            takes it.
+        ground: the ground model, as :func:`evaluate` takes it.
+        controller: the joint PD gains (gains left out follow the robot,
+            :meth:`Controller.fitted`).
+        sim: simulation and measurement settings.
         setup: the whole model as one Setup, in place of those arguments.
         front: this many targets spread from slow to the top speed (0: none).
         top_speed: also the fastest gait (the last result, its target NaN).

@@ -102,7 +102,8 @@ def cross_validation(
 
     Args:
         robot: the robot (its ``friction`` is replaced by each case in turn).
-        gaits_deg: (alpha deg, beta deg, omega rad/s) of each gait.
+        gaits_deg (Sequence[tuple[float, float, float]]): (alpha deg, beta deg,
+            omega rad/s) of each gait.
         sim: simulation and measurement settings.
         controller: joint PD gains of the closed-loop backends (MuJoCo, analytic).
         nthread: MuJoCo threads (default: all cores); does not change results.
