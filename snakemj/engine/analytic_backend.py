@@ -18,6 +18,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from snakemj.engine.measure import CycleMeter, body_velocity, measure_cycle
+from snakemj.engine.timings import stage
 from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics import orbit
 from snakemj.physics.analytic import (
@@ -95,7 +96,8 @@ def kinematic_cycle_results(
         plus ``orbit_residual`` (B,), ``lag`` and ``lag_rate`` (B, n-1);
         ``steady`` means the orbit closed within 1e-6.
     """
-    out = orbit.periodic_orbit(gaits, robot, measure=measure_cycle, **options)
+    with stage("periodic orbit"):
+        out = orbit.periodic_orbit(gaits, robot, measure=measure_cycle, **options)
     z0, residual = out.pop("z0"), out.pop("residual")
     out["steady"] = out["steady"] & (residual < 1e-6)
     out["orbit_residual"] = residual

@@ -39,6 +39,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
+from snakemj.engine import timings
 from snakemj.engine.coulomb_backend import broyden_update
 from snakemj.engine.measure import MIRROR, SPEED_ATOL, body_velocity
 from snakemj.physics.gait import reference_slopes
@@ -113,13 +114,14 @@ def half_cycle(models, datas, pool, lay, gaits, dt, half, state, chunk_steps: in
         lay: the model's layout. gaits: (B, 3). chunk_steps: steps per rollout call.
     """
     state = state.copy()
+    timings.count("orbit half cycles", len(gaits))
     k0 = 0  # every live gait is at the same step: all start at 0 and advance together
     while (live := np.flatnonzero(half > k0)).size:
         K = int(min(chunk_steps, (half[live] - k0).min()))
         _, slope, slope_dot = reference_slopes(gaits[live], dt[live], first=k0, steps=K,
                                                n_links=lay.phi.size + 1)
-        st, _ = pool.rollout([models[b] for b in live], datas, state[live],
-                             lay.controls(slope, slope_dot))
+        st, _ = timings.rollout(pool, [models[b] for b in live], datas, state[live],
+                                lay.controls(slope, slope_dot))
         state[live] = st[:, -1]
         k0 += K
     return state
@@ -153,12 +155,14 @@ def measured_half_cycle(models, datas, pool, reducer, state: np.ndarray, chunk_s
         (B, nstate) each gait's state after its half cycle.
     """
     half = reducer.meter.half
+    timings.count("orbit half cycles", len(models))
     state, end = state.copy(), np.empty_like(state)
     k0 = 0
     while (live := np.flatnonzero(half + 1 > k0)).size:
         K = int(min(chunk_steps, (half[live] + 1 - k0).min()))
         chunk = reducer.inputs(k0, live, steps=K)
-        st, sd = pool.rollout([models[b] for b in live], datas, state[live], chunk.ctrl)
+        st, sd = timings.rollout(pool, [models[b] for b in live], datas, state[live],
+                                 chunk.ctrl)
         at = half[live] - k0  # the half ends after this many of the chunk's steps
         hit = np.flatnonzero((at >= 1) & (at <= K))
         end[live[hit]] = st[hit, at[hit] - 1]

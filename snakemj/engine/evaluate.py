@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import contextlib
 import dataclasses
 import os
 from typing import TYPE_CHECKING, Callable, Iterator, Sequence
@@ -45,6 +46,7 @@ from snakemj.engine.backends import BACKENDS, Backend  # noqa: F401
 from snakemj.engine import sim_warnings
 from snakemj.engine.executors import INLINE
 from snakemj.engine.setup import Setup, check_backend, setup_for  # noqa: F401
+from snakemj.engine.timings import Timings, carried, collecting, stage
 # The step plan and its error model, importable beside the entry point.
 from snakemj.engine.timestep import power_error_coeff, timestep_for  # noqa: F401
 from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
@@ -188,6 +190,7 @@ def evaluate(
     progress: Progress | None = None,
     step_control: bool | None = None,
     setup: Setup | None = None,
+    timings: Timings | None = None,
 ) -> Evaluation:
     """Score a batch of gaits by mean input power and forward speed.
 
@@ -216,6 +219,9 @@ def evaluate(
             planned step.
         setup: the whole model as one :class:`~snakemj.engine.setup.Setup`, in place of
             ``robot``, ``backend``, ``ground``, ``controller`` and ``sim``.
+        timings: a collector that the call fills with the seconds of each of its stages,
+            its counts and its step plans (:mod:`snakemj.engine.timings`); the results are
+            the same with or without one.
 
     Returns:
         An :class:`Evaluation` in the order of ``gaits``.
@@ -228,12 +234,13 @@ def evaluate(
     setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
                       sim=sim)
     indices, parts = [], []
-    for idx, part in evaluate_batches(G, setup=setup, nthread=nthread, batch_size=batch_size,
-                                      step_control=step_control):
-        indices.append(idx)
-        parts.append(part)
-        if progress is not None:
-            progress(len(idx))
+    with collecting(timings) if timings is not None else contextlib.nullcontext():
+        for idx, part in evaluate_batches(G, setup=setup, nthread=nthread,
+                                          batch_size=batch_size, step_control=step_control):
+            indices.append(idx)
+            parts.append(part)
+            if progress is not None:
+                progress(len(idx))
     if not parts:  # no gaits: an empty Evaluation
         empty = {key: np.zeros(0) for key in FIELDS + ("steady", "unstable")}
         return _as_evaluation(np.zeros((0, 3)), empty, setup)
@@ -287,11 +294,11 @@ def evaluate_batches(
         return
     helper = concurrent.futures.ThreadPoolExecutor(max_workers=1) if nthread > 1 else INLINE
     with helper as ahead:
-        start = ahead.submit(model.start, G[batches[0]])
+        start = ahead.submit(carried(_start), model, G[batches[0]])
         for i, idx in enumerate(batches):
             begun = start.result()
             if i + 1 < len(batches):
-                start = ahead.submit(model.start, G[batches[i + 1]])
+                start = ahead.submit(carried(_start), model, G[batches[i + 1]])
             yield idx, _finish(model, G[idx], begun, nthread=nthread, step_control=step_control)
 
 
@@ -301,6 +308,7 @@ def evaluate_batch(
     setup: Setup,
     nthread: int = 1,
     step_control: bool | None = None,
+    backend: Backend | None = None,
 ) -> Evaluation:
     """One batch, simulated whole as :func:`evaluate_batches` simulates each of its batches.
 
@@ -313,18 +321,24 @@ def evaluate_batch(
         setup: the model.
         nthread: MuJoCo rollout threads; does not change results.
         step_control: as :func:`evaluate`.
+        backend: the backend object to run in place of ``setup.make_backend()``: an
+            instance of a subclass of the Setup's class on that Setup, to measure a variant
+            of its start or run.
 
     Returns:
         An :class:`Evaluation` of shape (B,) in the order of ``gaits``.
 
     Raises:
-        ParameterError: for malformed gaits, or ``step_control`` off MuJoCo's ``coulomb``
-            ground.
+        ParameterError: for malformed gaits, ``step_control`` off MuJoCo's ``coulomb``
+            ground, or a ``backend`` that is not of the Setup's class on the Setup.
     """
     G = as_gait_array(gaits)
-    model = setup.make_backend()
+    model = setup.make_backend() if backend is None else backend
+    if not isinstance(model, setup.backend_class) or model.setup != setup:
+        raise ParameterError(f"backend must be a {setup.backend_class.__name__} (or a "
+                             f"subclass) on the given Setup, got {type(model).__name__}")
     step_control = _step_control(model, step_control)
-    return _finish(model, G, model.start(G), nthread=int(nthread), step_control=step_control)
+    return _finish(model, G, _start(model, G), nthread=int(nthread), step_control=step_control)
 
 
 def _step_control(model: Backend, step_control: bool | None) -> bool:
@@ -342,13 +356,21 @@ def _step_control(model: Backend, step_control: bool | None) -> bool:
     return bool(step_control)
 
 
+def _start(model: Backend, G: np.ndarray) -> object:
+    """A batch's start, timed as the stage ``start``."""
+    with stage("start"):
+        return model.start(G)
+
+
 def _finish(model: Backend, G: np.ndarray, begun: object, *, nthread: int,
             step_control: bool) -> Evaluation:
     """One batch from its warm start: the rollout, the refinement, the Evaluation."""
     with sim_warnings.gathered(len(G)) as diverged:
-        out = model.run(G, begun, nthread=nthread)
+        with stage("run"):
+            out = model.run(G, begun, nthread=nthread)
         if step_control:
-            out = model.refine(G, out, begun, nthread=nthread)
+            with stage("refine"):
+                out = model.refine(G, out, begun, nthread=nthread)
         diverged[0] = int(np.count_nonzero(out["unstable"]))
     return _as_evaluation(G, out, model.setup)
 
@@ -384,8 +406,8 @@ def _side_by_side(G, batches, model: Backend, nthread: int):
     with concurrent.futures.ThreadPoolExecutor(nthread) as pool:
         try:
             for idx in batches:
-                flight.append((idx, pool.submit(model.run, G[idx], model.start(G[idx]),
-                                                nthread=1)))
+                flight.append((idx, pool.submit(carried(_run), model, G[idx],
+                                                _start(model, G[idx]))))
                 if len(flight) >= nthread:
                     done, future = flight.popleft()
                     yield done, _as_evaluation(G[done], future.result(), model.setup)
@@ -395,6 +417,12 @@ def _side_by_side(G, batches, model: Backend, nthread: int):
         finally:
             for _, future in flight:
                 future.cancel()
+
+
+def _run(model: Backend, G: np.ndarray, begun: object) -> dict:
+    """A vectorised batch's run on one thread, timed as the stage ``run``."""
+    with stage("run"):
+        return model.run(G, begun, nthread=1)
 
 
 def _as_evaluation(G: np.ndarray, out: dict, setup: Setup) -> Evaluation:

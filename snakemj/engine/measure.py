@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from snakemj.engine.timings import timed
+
 SPEED_ATOL = 1.0e-6  # m/s, absolute slack of the steady-state test for gaits that barely move
 WINDOWS: tuple[str, ...] = ("half", "cycle")
 MIRROR = np.array([1.0, -1.0, -1.0])  # xi = (u_x, u_y, theta_0') half a cycle later, on the orbit
@@ -140,6 +142,7 @@ class CycleMeter:
         self.add_boundaries(k0, power.shape[1], rows, where, com[where], heading[where],
                             None if body is None else body[where])
 
+    @timed("meter sums")
     def add_sums(
         self,
         k0: int,
@@ -181,6 +184,7 @@ class CycleMeter:
         return np.nonzero((rel >= 0) & (np.remainder(rel, self.half[rows, None]) == 0)
                           & (rel <= self.max_halves * self.half[rows, None]))
 
+    @timed("meter boundaries")
     def add_boundaries(
         self,
         k0: int,

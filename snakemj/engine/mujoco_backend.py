@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from snakemj.engine import dry_orbit
+from snakemj.engine import dry_orbit, timings
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.executors import INLINE
 from snakemj.engine.layout import Layout
@@ -159,6 +159,7 @@ def simulate(
     chunk_steps: int = 256,
     max_dt: np.ndarray | None = None,
     orbit_jacobian: np.ndarray | None = None,
+    metered_search: bool = True,
 ) -> dict[str, np.ndarray]:
     """Simulate B gaits in MuJoCo and measure them.
 
@@ -171,6 +172,9 @@ def simulate(
         max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
         orbit_jacobian: (B, 3, 3) the ``coulomb`` ground's first inverse Jacobian of its
             orbit search (:func:`snakemj.engine.dry_orbit.orbit_search`), or None for -I.
+        metered_search: on the ``coulomb`` ground with the half window, the search's last
+            half cycle is the measurement; False measures by a plain run (settle, then
+            the window) from the search's result instead.
 
     Returns:
         The :meth:`CycleMeter.results` dict, plus ``unstable`` (B,) bool.
@@ -181,7 +185,9 @@ def simulate(
     models = _models_with_steps(base, dt)
     datas = [mujoco.MjData(base) for _ in range(max(nthread, 1))]
     pool = _pool(0 if nthread <= 1 else nthread)
-    state = initial_mujoco_state(base, y0, gaits, robot)
+    with timings.stage("initial state"):
+        state = initial_mujoco_state(base, y0, gaits, robot)
+    timings.record_plan(gaits, y0, dt, half, settle)
     out, rest = None, np.arange(len(gaits))
     if lay.contact_found.size and sim.warm_start:  # coulomb: on MuJoCo's own orbit
         def measure(rows: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -195,7 +201,7 @@ def simulate(
             return end, {**meter.results(), "unstable": reducer.unstable}
 
         # With the half window, the search's last half cycle is the measurement.
-        metered = sim.window == "half" and sim.min_cycles <= 0.5
+        metered = metered_search and sim.window == "half" and sim.min_cycles <= 0.5
         found = dry_orbit.orbit_search(models, datas, pool, lay, gaits, dt, half, state,
                                        rtol=sim.steady_rtol, lever=robot.half_length,
                                        inverse_jacobian=orbit_jacobian,
@@ -306,11 +312,12 @@ class ChunkReducer:
         The ctrl of step k is the slope of the reference over [t_k, t_k+1].
         """
         K = self.K if steps is None else int(steps)
-        phi_r, slope, slope_dot = reference_slopes(self.gaits[rows], self.dt[rows], first=k0 - 1,
-                                                   steps=K + 1,
-                                                   n_links=self.lay.phi.size + 1)
-        return Chunk(k0, rows, phi_r, slope, slope_dot,
-                     self.lay.controls(slope[:, 1:], slope_dot[:, 1:]))
+        with timings.stage("reference"):
+            phi_r, slope, slope_dot = reference_slopes(self.gaits[rows], self.dt[rows],
+                                                       first=k0 - 1, steps=K + 1,
+                                                       n_links=self.lay.phi.size + 1)
+            return Chunk(k0, rows, phi_r, slope, slope_dot,
+                         self.lay.controls(slope[:, 1:], slope_dot[:, 1:]))
 
     def ends_half(self, chunk: Chunk) -> bool:
         """Whether the chunk ends a half cycle of some gait (only then can a gait be done)."""
@@ -422,8 +429,9 @@ class ChunkRunner:
         pending: Rolled | None = None
         while chunk.rows.size:
             rows = chunk.rows
-            job = self.ahead.submit(self.pool.rollout, [self.models[b] for b in rows],
-                                    self.datas, self.state[rows], chunk.ctrl)
+            job = self.ahead.submit(timings.carried(timings.rollout), self.pool,
+                                    [self.models[b] for b in rows], self.datas,
+                                    self.state[rows], chunk.ctrl)
             if pending is not None:
                 reducer.reduce(pending)
                 pending = None

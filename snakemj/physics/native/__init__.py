@@ -25,6 +25,7 @@ cannot load a half-written file). Without a compiler, or with ``SNAKEMJ_NATIVE=0
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -35,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -144,9 +146,31 @@ def _library():
     return lib
 
 
+_numpy_forced = [0]  # open numpy_kernels() blocks
+
+
+@contextlib.contextmanager
+def numpy_kernels() -> Iterator[None]:
+    """Every kernel in its numpy form while the block runs, in every thread of the process.
+
+    For measuring one form against the other; :func:`kernel_form` says ``"numpy"`` inside
+    the block, so that results computed there are keyed as the numpy form's.
+    """
+    _numpy_forced[0] += 1
+    try:
+        yield
+    finally:
+        _numpy_forced[0] -= 1
+
+
+def _kernels():
+    """The loaded library, or None where the numpy form is asked for or nothing loads."""
+    return None if _numpy_forced[0] else _library()
+
+
 def available() -> bool:
     """True when the compiled kernels are in use (built, loaded and not disabled)."""
-    return _library() is not None
+    return _kernels() is not None
 
 
 def kernel_form() -> str:
@@ -178,7 +202,7 @@ def orbit_cycle(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray):
     Returns:
         xi(T) (B, 3), the monodromy matrix (B, 3, 3) and xi at every step (B, S+1, 3).
     """
-    lib = _library()
+    lib = _kernels()
     if lib is None:
         return None
     A, b, xi0, h = _stage_grid("orbit_cycle", A, b, xi0, h)
@@ -203,7 +227,7 @@ def orbit_newton(A: np.ndarray, b: np.ndarray, xi0: np.ndarray, h: np.ndarray, *
         xi(0) (B, 3), residual (B,), xi at every step of the last cycle (B, S+1, 3), and
         the full and light cycles run (B, 2).
     """
-    lib = _library()
+    lib = _kernels()
     if lib is None:
         return None
     A, b, x, h = _stage_grid("orbit_newton", A, b, xi0, h)
@@ -242,7 +266,7 @@ def kinematic_affine(shape, chain, constants):
     Returns:
         b (R, 3) and A (R, 3, 3).
     """
-    lib, n = _library(), chain.H.shape[0]
+    lib, n = _kernels(), chain.H.shape[0]
     if lib is None or n > MAX_LINKS:
         return None
     rows = _rows(shape, n)
@@ -262,7 +286,7 @@ def kinematic_rhs(z, shape, chain, constants):
     Returns:
         z' (R, 6), input power (R,) W, dissipated power (R,) W, joint torques (R, n-1) N m.
     """
-    lib, n = _library(), chain.H.shape[0]
+    lib, n = _kernels(), chain.H.shape[0]
     if lib is None or n > MAX_LINKS:
         return None
     rows = _rows(shape, n)
