@@ -39,15 +39,21 @@ validation:
     anchors: warn
     absolute_links: warn
     unrecognized_links: warn
+# Diataxis: a tutorial to start, how-to guides for tasks, reference, and explanation.
 nav:
   - Overview: index.md
-  - The model: model.md
-  - Your robot's optimal gait: your-robot.md
-  - Measurement: measurement.md
-  - Validation: validation.md
-  - Reproducing the report: reproduction.md
-  - Dry friction: dry-friction.md
-  - Performance: performance.md
-  - Learning environments: envs.md
-  - Command line: cli.md
-  - Python API: api.md
+  - Tutorial: tutorial.md
+  - How-to:
+      - Your robot's optimal gait: your-robot.md
+      - Running on a cluster: cluster.md
+      - The dry ground: dry-friction.md
+      - Reproducing the report: reproduction.md
+      - Learning environments: envs.md
+  - Reference:
+      - Command line: cli.md
+      - Python API: api.md
+  - Explanation:
+      - The model: model.md
+      - Measurement: measurement.md
+      - Validation: validation.md
+      - Performance: performance.md

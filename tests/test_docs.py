@@ -9,6 +9,9 @@
   elsewhere shows up here rather than as a dead reference.
 * The README's commands parse with the current command line, its Python example runs, and its
   test command is the one ``.ci/run`` runs.
+* The tutorial (``docs/tutorial.md``) runs as printed, in an empty folder: its commands and
+  its Python blocks in order, each one's printed output compared with the ``text`` block
+  that follows it (numbers to the digits shown).
 
 Run as a script, ``python tests/test_docs.py`` prints the results table and ``--write``
 replaces the README's copy.
@@ -20,6 +23,9 @@ import importlib
 import importlib.util
 import json
 import os
+import contextlib
+import io
+import math
 import re
 import shlex
 import subprocess
@@ -32,6 +38,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DOCS = ROOT / "docs"
+TUTORIAL = DOCS / "tutorial.md"
 SUMMARY = ROOT / "renders" / "paper" / "summary.json"
 TABLE_START = "<!-- results-table:"
 TABLE_END = "<!-- /results-table -->"
@@ -110,6 +117,98 @@ def test_readme_python_snippet_runs_and_scores_its_gaits() -> None:
     assert list(out.status) == ["ok", "ok"]
     assert all(p > 0 for p in out.power) and all(v > 0 for v in out.speed)
     assert out.record(0)["power"] == out.power[0]
+
+
+def _tutorial_steps() -> list[tuple[str, str, str | None]]:
+    """The tutorial's ``bash`` and ``python`` blocks in order, each with the ``text`` block
+    (its printed output) that follows it, or None."""
+    blocks = re.findall(r"```(\w+)\n(.*?)```", TUTORIAL.read_text(), flags=re.DOTALL)
+    steps = []
+    for k, (language, code) in enumerate(blocks):
+        if language in ("bash", "python"):
+            after = blocks[k + 1] if k + 1 < len(blocks) else None
+            steps.append((language, code, after[1] if after and after[0] == "text" else None))
+    return steps
+
+
+def _number(token: str) -> float | None:
+    try:
+        return float(token)
+    except ValueError:
+        return None
+
+
+def _agrees(printed: str, shown: str) -> bool:
+    """Same lines and words; a number agrees to the digits the page shows (or 2e-3 relative)."""
+    lines, expected = printed.strip().splitlines(), shown.strip().splitlines()
+    if len(lines) != len(expected):
+        return False
+    for line, want in zip(lines, expected):
+        got, wanted = line.split(), want.split()
+        if len(got) != len(wanted):
+            return False
+        for a, b in zip(got, wanted):
+            x, y = _number(a), _number(b)
+            if x is None or y is None:
+                if a != b:
+                    return False
+                continue
+            decimals = len(b.split(".")[1].split("e")[0]) if "." in b else 0
+            if not math.isclose(x, y, rel_tol=2e-3, abs_tol=1.5 * 10.0 ** -decimals):
+                return False
+    return True
+
+
+def _tutorial_commands(code: str) -> list[list[str]]:
+    return [shlex.split(ln)[1:] for ln in code.splitlines() if ln.startswith("snakemj ")]
+
+
+def _run_command(argv: list[str]) -> str:
+    result = subprocess.run([sys.executable, "-m", "snakemj", *argv], capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 0, f"snakemj {' '.join(argv)}: {result.stderr}"
+    return result.stdout
+
+
+def test_tutorial_runs_as_printed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tutorial's commands and Python blocks run in order and print what the page shows.
+
+    The video's command is run by :func:`test_tutorial_video`, which needs OpenGL.
+    """
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    steps = _tutorial_steps()
+    assert sum(lang == "python" for lang, _, _ in steps) >= 3, "the tutorial shows its code"
+    for language, code, shown in steps:
+        if language == "bash":
+            printed = "".join(_run_command(argv) for argv in _tutorial_commands(code)
+                              if argv[0] != "render")
+        else:
+            buffer = io.StringIO()
+            with contextlib.redirect_stdout(buffer):
+                exec(compile(code, str(TUTORIAL), "exec"), scope)  # noqa: S102 - the page's code
+            printed = buffer.getvalue()
+        if shown is not None:
+            assert _agrees(printed, shown), f"the tutorial shows\n{shown}\nbut this prints\n{printed}"
+
+
+def test_tutorial_video(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tutorial's ``snakemj render`` command writes its video."""
+    from snakemj.output import gl
+
+    try:
+        gl.choose_backend()
+    except gl.RenderBackendError as exc:
+        if os.environ.get("CI"):  # CI installs an EGL stack (.ci/run): never skip there
+            pytest.fail(f"no OpenGL back-end on CI: {exc}")
+        pytest.skip(f"no OpenGL back-end: {exc}")
+    monkeypatch.chdir(tmp_path)
+    renders = [argv for _, code, _ in _tutorial_steps()
+               for argv in _tutorial_commands(code) if argv[0] == "render"]
+    assert renders, "the tutorial films a gait"
+    for argv in renders:
+        _run_command(argv)
+        assert Path(argv[argv.index("--out") + 1]).stat().st_size > 0
 
 
 def _cited_paths(text: str) -> set[str]:
