@@ -28,39 +28,33 @@ at TIGHT for the others (``--quick`` uses MuJoCo viscous at TIGHT for those; the
 exact viscous MJCF agrees with it to ~1e-7). Every first call (model compilation
 and calibration) is made before timing.
 
-Usage: ``python scripts/benchmark.py [--quick] [--seed S] [--out DIR]``; the results go to
-``renders/benchmarks/benchmark.{md,json}`` unless ``--out`` names another folder.
+The stage breakdown is :mod:`benchmark_breakdown`'s, on the same sample.
+
+Usage: ``python scripts/benchmark.py [--seed S] [--repeats N] [--quick] [--out DIR]``; the
+results go to ``renders/benchmarks/benchmark.{md,json}`` unless ``--out`` names another folder.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import copy
 import dataclasses
-import inspect
-import json
 import math
 import os
 import platform
-import statistics
-import subprocess
 import sys
-import threading
 import time
-from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import mujoco
 import numpy as np
 import scipy
 
-from snakemj.engine import analytic_backend, measure, mujoco_backend
+import _bench as bench
+from _bench import Clock, EnginePlan
+from benchmark_breakdown import all_backends, table
+from snakemj.engine import analytic_backend, mujoco_backend
 from snakemj.engine.evaluate import Evaluation, evaluate
-from snakemj.engine.machine import MachineMeter
-from snakemj.model.mjcf import MODELS_DIR
 from snakemj.params import TIGHT, Controller, Robot, Simulation
-from snakemj.physics import orbit
 from snakemj.physics.gait import reference_slopes
 
 GROUNDS = ("viscous", "contact")
@@ -69,8 +63,6 @@ PROBE_DEG = (30.0, 60.0)  # alpha, beta of the probes, deg
 GRID_POINTS = 9000
 IVP_RTOL, IVP_ATOL = 1e-6, 1e-9
 FAST_SPEED = 0.1  # m/s; relative speed errors are quoted only for gaits at least this fast
-BENCHMARKS_DIR = Path(__file__).resolve().parents[1] / "renders" / "benchmarks"
-CHUNK_STEPS = inspect.signature(mujoco_backend.simulate).parameters["chunk_steps"].default
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,131 +84,9 @@ class Plan:
 # batch runs as long as its slowest gait, so FULL compares it on fewer gaits than MuJoCo.
 FULL = Plan(sample=512, error_probes=(0, 1, 2), error_sample=8, analytic_error_sample=4,
             ivp_sample=4, repeats=5, cheap_s=2.0, analytic_tight=True)
-# QUICK (< 3 min): references only at omega 2 and 5 (omega 0.5 at TIGHT alone takes ~45 s).
-QUICK = Plan(sample=8, error_probes=(1, 2), error_sample=0, analytic_error_sample=0,
-             ivp_sample=0, repeats=1, cheap_s=0.0, analytic_tight=False, ceiling_steps=10000)
-
-
-def report_grid() -> np.ndarray:
-    """The 30 x 30 x 10 grid of the graphical method, (9000, 3) in rad, rad, rad/s."""
-    a = np.radians(np.arange(3.0, 90.0 + 1e-9, 3.0))
-    b = np.radians(np.arange(6.0, 180.0 + 1e-9, 6.0))
-    w = np.arange(0.5, 5.0 + 1e-9, 0.5)
-    return np.stack(np.meshgrid(a, b, w, indexing="ij"), axis=-1).reshape(-1, 3)
-
-
-class Clock:
-    """Wall time and CPU time of this process (all threads), s, since construction."""
-
-    def __init__(self) -> None:
-        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
-
-    def read(self) -> tuple[float, float]:
-        return time.perf_counter() - self.wall0, time.process_time() - self.cpu0
-
-
-def timed(fn: Callable[[], Any], plan: Plan) -> tuple[float, float, Any]:
-    """Median wall and CPU time of fn() over repeats (one run unless cheap), and its result."""
-    clock = Clock()
-    out = fn()
-    runs = [clock.read()]
-    while runs[0][0] < plan.cheap_s and len(runs) < plan.repeats:
-        clock = Clock()
-        out = fn()
-        runs.append(clock.read())
-    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs), out
-
-
-def repeat_inner(fn: Callable[[], tuple[np.ndarray, Any]], plan: Plan) -> tuple[np.ndarray, Any]:
-    """Like :func:`timed` for a fn that times itself: returns median (wall, CPU) and its result."""
-    t, out = fn()
-    runs = [np.asarray(t).reshape(2)]
-    while runs[0][0] < plan.cheap_s and len(runs) < plan.repeats:
-        t, out = fn()
-        runs.append(np.asarray(t).reshape(2))
-    return np.median(runs, axis=0), out
-
-
-@dataclasses.dataclass(frozen=True)
-class EnginePlan:
-    """What the MuJoCo engine did for B gaits, in the caller's order (recorded, not re-derived)."""
-
-    gaits: np.ndarray  # (B, 3)
-    y0: np.ndarray  # (B, 2n+4) analytic start state at t = 0
-    dt: np.ndarray  # (B,) s
-    half: np.ndarray  # (B,) steps per half cycle
-    settle: np.ndarray  # (B,) settling steps
-    rollout_steps: int  # gait-steps summed over every rollout call
-
-    def steps(self, ev: Evaluation) -> np.ndarray:
-        """(B,) steps the engine took: whole rollout chunks up to the last measured boundary."""
-        halves = np.where(np.isfinite(ev.cycles), np.round(2 * ev.cycles), 0).astype(np.int64)
-        need = self.settle + halves * self.half + 1
-        return -(-need // CHUNK_STEPS) * CHUNK_STEPS
-
-
-def recorded_evaluate(gaits: np.ndarray, **options: Any) -> tuple[Evaluation, EnginePlan]:
-    """evaluate(backend="mujoco", ...) that also records the engine's step plan and start states."""
-    parts: list[tuple] = []
-    last_plan: list[tuple] = []
-    steps = [0]
-    real_simulate, real_plan, real_pool = (mujoco_backend.simulate, mujoco_backend.step_plan,
-                                           mujoco_backend._pool)
-
-    def plan(*args, **kwargs):
-        last_plan.append(real_plan(*args, **kwargs))
-        return last_plan[-1]
-
-    def simulate(G, y0, *args, **kwargs):
-        out = real_simulate(G, y0, *args, **kwargs)
-        parts.append((G.copy(), y0.copy()) + tuple(last_plan[-1]))
-        return out
-
-    class CountingPool:
-        def __init__(self, pool) -> None:
-            self._pool = pool
-
-        def rollout(self, models, datas, state, ctrl, *args, **kwargs):
-            steps[0] += int(np.prod(np.shape(ctrl)[:2]))
-            return self._pool.rollout(models, datas, state, ctrl, *args, **kwargs)
-
-    mujoco_backend.simulate, mujoco_backend.step_plan = simulate, plan
-    mujoco_backend._pool = lambda nthread: CountingPool(real_pool(nthread))
-    try:
-        ev = evaluate(gaits, backend="mujoco", **options)
-    finally:
-        mujoco_backend.simulate, mujoco_backend.step_plan = real_simulate, real_plan
-        mujoco_backend._pool = real_pool
-    G, y0, dt, half, settle = (np.concatenate(x) for x in zip(*parts))
-    # evaluate() reorders gaits by period; put the records back in the caller's order.
-    where = {tuple(g): i for i, g in enumerate(G)}
-    order = np.array([where[tuple(g)] for g in ev.gaits])
-    return ev, EnginePlan(G[order], y0[order], dt[order], half[order], settle[order], steps[0])
-
-
-def _models(ground: str, plan: EnginePlan, robot: Robot):
-    base = mujoco_backend.compiled_model(robot, ground, Controller(), Simulation().integrator)
-    states = mujoco_backend.initial_mujoco_state(base, plan.y0, plan.gaits, robot)
-    models = []
-    for b in range(len(plan.gaits)):
-        model = copy.copy(base)
-        model.opt.timestep = plan.dt[b]
-        models.append(model)
-    return models, states
-
-
-def bare_steps(ground: str, plan: EnginePlan, steps: np.ndarray, robot: Robot) -> np.ndarray:
-    """(B, 2) wall and CPU s of mj_step(nstep=steps[b]) from the engine's start state, ctrl 0."""
-    models, states = _models(ground, plan, robot)
-    data = mujoco.MjData(models[0])
-    out = np.empty((len(models), 2))
-    for b, model in enumerate(models):
-        mujoco.mj_setState(model, data, states[b], mujoco_backend.STATE_SPEC)
-        data.ctrl[:] = 0.0
-        clock = Clock()
-        mujoco.mj_step(model, data, nstep=int(steps[b]))
-        out[b] = clock.read()
-    return out
+# QUICK (about a minute): the reference only at omega 5 (omega 0.5 at TIGHT alone takes ~45 s).
+QUICK = Plan(sample=4, error_probes=(2,), error_sample=0, analytic_error_sample=0,
+             ivp_sample=0, repeats=1, cheap_s=0.0, analytic_tight=False, ceiling_steps=2000)
 
 
 def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int, halves: int,
@@ -230,7 +100,7 @@ def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int, ha
         half twice its component along the mirror axis (the mean heading at its ends).
     """
     n = robot.n_links
-    models, states = _models(ground, plan, robot)
+    models, states = bench.plan_models(ground, plan, robot)
     model, g = models[0], plan.gaits
     dt, half = float(plan.dt[0]), int(plan.half[0])
     data = mujoco.MjData(model)
@@ -263,12 +133,6 @@ def python_loop(ground: str, plan: EnginePlan, steps: int, measured_end: int, ha
     return seconds, (power / (halves * half), speed)
 
 
-def take_plan(plan: EnginePlan, i: int) -> EnginePlan:
-    """Gait i of a plan as a plan of one."""
-    sl = slice(i, i + 1)
-    return EnginePlan(plan.gaits[sl], plan.y0[sl], plan.dt[sl], plan.half[sl], plan.settle[sl], 0)
-
-
 def run_ivp(gaits: np.ndarray, robot: Robot, sim: Simulation) -> tuple[np.ndarray, np.ndarray,
                                                                          np.ndarray]:
     """(B, 2) wall and CPU seconds (warm start included), (B,) power W and speed m/s."""
@@ -285,141 +149,12 @@ def run_ivp(gaits: np.ndarray, robot: Robot, sim: Simulation) -> tuple[np.ndarra
     return sec, power, speed
 
 
-# --- where time goes inside evaluate ------------------------------------------------
-
-class Stopwatch:
-    """Accumulated CPU time of wrapped functions in the thread that runs them, s.
-
-    Thread time, not process time: with 2 or more threads the rollout threads work
-    while the caller's thread reduces the previous chunk and another thread computes
-    the next batch's warm start, so a process clock would count the same second in
-    several stages. Also records which threads ran each stage.
-    """
-
-    def __init__(self) -> None:
-        self.totals: dict[str, float] = {}
-        self.calls: dict[str, int] = {}
-        self.threads: dict[str, set[int]] = {}
-
-    def wrap(self, name: str, fn: Callable) -> Callable:
-        def timed_fn(*args, **kwargs):
-            t0 = time.thread_time()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                self.totals[name] = self.totals.get(name, 0.0) + time.thread_time() - t0
-                self.calls[name] = self.calls.get(name, 0) + 1
-                self.threads.setdefault(name, set()).add(threading.get_ident())
-        return timed_fn
-
-
-class _CountingPool:
-    def __init__(self, pool, sw: Stopwatch) -> None:
-        self._pool = pool
-        self.rollout = sw.wrap("rollout calls", pool.rollout)  # its time: the pool's own threads
-
-
-@contextlib.contextmanager
-def instrumented(sw: Stopwatch) -> Iterator[None]:
-    """Time the stages of evaluate by wrapping module attributes (restored on exit)."""
-    real_pool = mujoco_backend._pool
-    patches = [
-        (analytic_backend, "warm_start", sw.wrap("warm start (periodic orbit)", analytic_backend.warm_start)),
-        (orbit, "periodic_orbit", sw.wrap("periodic orbit", orbit.periodic_orbit)),
-        (analytic_backend, "simulate_kinematic", sw.wrap("backend total", analytic_backend.simulate_kinematic)),
-        (analytic_backend, "simulate_closed_loop",
-         sw.wrap("backend total", analytic_backend.simulate_closed_loop)),
-        (mujoco_backend, "simulate", sw.wrap("backend total", mujoco_backend.simulate)),
-        (mujoco_backend, "initial_mujoco_state",
-         sw.wrap("initial MuJoCo states", mujoco_backend.initial_mujoco_state)),
-        (mujoco_backend, "reference_slopes",
-         sw.wrap("reference + ctrl arrays", mujoco_backend.reference_slopes)),
-        (mujoco_backend, "_pool", lambda nthread: _CountingPool(real_pool(nthread), sw)),
-        (measure.CycleMeter, "add_sums", sw.wrap("CycleMeter.add_sums",
-                                                 measure.CycleMeter.add_sums)),
-        (measure.CycleMeter, "add_boundaries", sw.wrap("CycleMeter.add_boundaries",
-                                                       measure.CycleMeter.add_boundaries)),
-    ]
-    saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
-    try:
-        for obj, name, new in patches:
-            setattr(obj, name, new)
-        yield
-    finally:
-        for obj, name, old in saved:
-            setattr(obj, name, old)
-
-
-def breakdown(gaits: np.ndarray, **options: Any) -> dict[str, float]:
-    """CPU seconds per stage of one evaluate call.
-
-    The Python stages are timed in their own threads. For the MuJoCo backend the call
-    must use one thread (``nthread=1``), which runs everything in the caller's thread:
-    the rollout is then the rollout calls' own thread time, and 'python reduction' is
-    the rest of simulate.
-    """
-    sw = Stopwatch()
-    with instrumented(sw):
-        t0 = time.process_time()
-        evaluate(gaits, **options)
-        total = time.process_time() - t0
-    out = {"evaluate total": total, **sw.totals}
-    if options.get("backend") == "mujoco":
-        if sw.threads.get("rollout calls") != {threading.get_ident()}:
-            raise ValueError("breakdown of the MuJoCo backend needs nthread=1 (one thread)")
-        rollout = out.pop("rollout calls")
-        out["rollout (C, GIL released)"] = rollout
-        inner = sum(sw.totals.get(k, 0.0) for k in (
-            "initial MuJoCo states", "reference + ctrl arrays", "CycleMeter.add_sums",
-            "CycleMeter.add_boundaries"))
-        out["python reduction (rest of simulate)"] = sw.totals["backend total"] - rollout - inner
-        out["rollout calls"] = sw.calls.get("rollout calls", 0)
-    if options.get("backend") != "kinematic":
-        out.pop("periodic orbit", None)  # nested inside the warm start
-    return out
-
-
 # --- the measurement ----------------------------------------------------------------
-
-_BARE_LOOP = """
-import sys, time, mujoco
-model = mujoco.MjModel.from_xml_path(sys.argv[1]); data = mujoco.MjData(model)
-data.ctrl[:] = 0.01
-mujoco.mj_step(model, data, nstep=1000)
-t0 = time.perf_counter(); mujoco.mj_step(model, data, nstep=int(sys.argv[2]))
-print(time.perf_counter() - t0)
-"""
-
-
-def machine_ceiling(nstep: int, repeats: int = 3, ground: str = "viscous") -> dict:
-    """Throughput of two bare-step processes at once over one process (median of repeats).
-
-    Each process runs ``nstep`` mj_step calls on the committed model of ``ground``; the ratio
-    2 t_1 / t_2 is what the machine gives two independent workers, the ceiling of a
-    2-thread speed-up. Also returns the share of CPU time stolen by the hypervisor
-    while the pairs ran.
-    """
-    path = str(MODELS_DIR / f"snake6_{ground}_sliding.xml")
-    cmd = [sys.executable, "-c", _BARE_LOOP, path, str(nstep)]
-
-    def run(k: int) -> float:
-        procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True) for _ in range(k)]
-        return max(float(p.communicate()[0]) for p in procs)
-
-    singles, pairs = [], []
-    meter = MachineMeter()
-    for _ in range(repeats):
-        singles.append(run(1))
-        pairs.append(run(2))
-    return {"nstep": nstep, "one_s": statistics.median(singles), "two_s": statistics.median(pairs),
-            "speedup": 2 * statistics.median(singles) / statistics.median(pairs),
-            "steal_share": meter.read()["steal_share"] or 0.0}
-
 
 def _ceilings(plan: Plan) -> dict:
     """The 2-process ceiling on each ground's model (contact steps cost about twice as much)."""
-    return {"viscous": machine_ceiling(plan.ceiling_steps, ground="viscous"),
-            "contact": machine_ceiling(plan.ceiling_steps // 2, ground="contact")}
+    return {"viscous": bench.machine_ceiling(plan.ceiling_steps, ground="viscous"),
+            "contact": bench.machine_ceiling(plan.ceiling_steps // 2, ground="contact")}
 
 
 def rel_err(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -446,7 +181,7 @@ class Gaits:
     def draw(cls, plan: Plan, seed: int) -> "Gaits":
         probes = np.array([[math.radians(PROBE_DEG[0]), math.radians(PROBE_DEG[1]), w]
                            for w in OMEGAS])
-        grid = report_grid()
+        grid = bench.report_grid()
         sample = grid[np.random.default_rng(seed).choice(len(grid), plan.sample, replace=False)]
         ep = list(plan.error_probes)
         # Error sets: the chosen probes, then the first gaits of the sample.
@@ -552,7 +287,7 @@ def probe_runs(fn: Callable[[int], Any], plan: Plan) -> tuple[np.ndarray, list]:
     """(3, 2) median wall and CPU s of fn(i) for each probe i, and the results."""
     times, outs = np.empty((len(OMEGAS), 2)), []
     for i in range(len(OMEGAS)):
-        wall, cpu, out = timed(lambda: fn(i), plan)
+        wall, cpu, out = bench.timed(lambda: fn(i), repeats=plan.repeats, cheap_s=plan.cheap_s)
         times[i] = wall, cpu
         outs.append(out)
     return times, outs
@@ -571,7 +306,7 @@ def engine_rows(ground: str, gaits: Gaits, plan: Plan, rows: Rows) -> dict:
     eng = {}
     for nthread in (1, 2):
         def run(G, nthread=nthread):
-            return recorded_evaluate(G, ground=ground, nthread=nthread)
+            return bench.recorded_evaluate(G, ground=ground, nthread=nthread)
         probe_t, probe_out = probe_runs(lambda i: run(probes[i:i + 1]), plan)
         sample_t, sample_out = sample_run(lambda: run(sample), len(sample))
         eng[nthread] = (probe_t, probe_out, sample_t, sample_out)
@@ -597,10 +332,10 @@ def floor_rows(ground: str, eng: dict, gaits: Gaits, plan: Plan, rows: Rows,
     """The bare mj_step and Python-loop rows on one ground; returns the step figures."""
     probe_plans, splan = eng["probe_plans"], eng["sample_plan"]
     steps_probe, steps_sample, probe_ev = eng["steps_probe"], eng["steps_sample"], eng["probe_ev"]
-    bare_probe = np.array([repeat_inner(lambda: (bare_steps(
-        ground, probe_plans[i], steps_probe[i:i + 1], robot)[0], None), plan)[0]
-        for i in range(len(OMEGAS))])
-    bare_sample = bare_steps(ground, splan, steps_sample, robot)
+    bare_probe = np.array([bench.repeat_inner(lambda: (bench.bare_steps(
+        ground, probe_plans[i], steps_probe[i:i + 1], robot)[0], None), repeats=plan.repeats,
+        cheap_s=plan.cheap_s)[0] for i in range(len(OMEGAS))])
+    bare_sample = bench.bare_steps(ground, splan, steps_sample, robot)
     bare_us = 1e6 * bare_sample[:, 1].sum() / steps_sample.sum()
     rows.add("bare mj_step (floor)", ground, bare_probe, bare_sample.mean(axis=0),
              len(gaits.sample), None, ground, float(steps_sample.mean()))
@@ -609,8 +344,9 @@ def floor_rows(ground: str, eng: dict, gaits: Gaits, plan: Plan, rows: Rows,
         halves = int(round(2 * probe_ev.cycles[i]))
         end = int(p.settle[0] + halves * p.half[0])
         window = 1 if sim.window == "half" else 2
-        loop.append(repeat_inner(lambda: python_loop(ground, p, int(steps_probe[i]), end,
-                                                     window, robot), plan))
+        loop.append(bench.repeat_inner(lambda: python_loop(ground, p, int(steps_probe[i]), end,
+                                                           window, robot),
+                                       repeats=plan.repeats, cheap_s=plan.cheap_s))
     loop_t = np.array([t for t, _ in loop])
     loop_us = 1e6 * loop_t[:, 1] / steps_probe
     # The loop runs single gaits only; its sample figure is its CPU cost per step
@@ -682,10 +418,7 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
     full_grid = {"kinematic": {"gaits": len(gaits.grid), "wall_s": wall, "cpu_s": cpu,
                                "ok": int((kin_grid.status == "ok").sum())}}
     log("breakdown of evaluate on the sample")
-    stages = {f"mujoco {g}": breakdown(gaits.sample, backend="mujoco", ground=g, nthread=1)
-              for g in GROUNDS}
-    stages["analytic"] = breakdown(gaits.sample, backend="analytic")
-    stages["kinematic"] = breakdown(gaits.sample, backend="kinematic")
+    stages = all_backends(gaits.sample)
     log("machine ceiling again")
     ceiling.append(_ceilings(plan))
     references = {k: {"gaits_deg": _deg(v.gaits), "power": v.power.tolist(),
@@ -706,7 +439,7 @@ def measure_all(plan: Plan, seed: int, log: Callable[[str], None]) -> dict:
 
 def _machine(load_start: tuple[float, float, float]) -> dict:
     return {
-        "cpus": os.cpu_count(), "cpu": _cpu_name(), "python": platform.python_version(),
+        "cpus": os.cpu_count(), "cpu": bench.cpu_name(), "python": platform.python_version(),
         "mujoco": mujoco.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
         "loadavg_start": list(load_start), "loadavg_end": list(os.getloadavg()),
     }
@@ -714,17 +447,6 @@ def _machine(load_start: tuple[float, float, float]) -> dict:
 
 def _deg(gaits: np.ndarray) -> list:
     return np.column_stack([np.degrees(gaits[:, :2]), gaits[:, 2]]).round(6).tolist()
-
-
-def _cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 # --- output -------------------------------------------------------------------------------
@@ -737,7 +459,7 @@ def markdown(result: dict) -> str:
     """The results as markdown: the main table, speed-ups, step costs and the breakdown."""
     return "\n".join(_preamble(result) + _main_table(result) + [""] + _notes(result)
                      + ["", "Where the time goes (one evaluate call on the sample, nthread=1, "
-                        "CPU s):", ""] + _breakdown_table(result))
+                        "CPU s):", ""] + table(result["breakdown_cpu_s"]))
 
 
 def _preamble(result: dict) -> list[str]:
@@ -827,67 +549,17 @@ def _steps_note(ground: str, s: dict) -> str:
             f"{s['estimated_steps_sample']} (rollouts counted {s['rollout_steps_sample']}).")
 
 
-def _breakdown_table(result: dict) -> list[str]:
-    stages = result["breakdown_cpu_s"]
-    names = sorted({k for v in stages.values() for k in v}, key=_stage_order)
-    lines = ["| stage | " + " | ".join(stages) + " |", "|---|" + "---|" * len(stages)]
-    for name in names:
-        lines.append(f"| {name} | " + " | ".join(
-            _fmt(v.get(name), ".3g" if name != "rollout calls" else ".0f") for v in stages.values())
-            + " |")
-    return lines
-
-
-def _stage_order(name: str) -> int:
-    order = ["evaluate total", "warm start (periodic orbit)", "periodic orbit", "backend total",
-             "initial MuJoCo states", "rollout (C, GIL released)", "reference + ctrl arrays",
-             "CycleMeter.add_sums", "CycleMeter.add_boundaries",
-             "python reduction (rest of simulate)", "rollout calls"]
-    return order.index(name) if name in order else len(order)
-
-
-def stamped_log(t0: float) -> Callable[[str], None]:
-    """A progress logger to stderr, each line stamped with the seconds since ``t0``."""
-    return lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr,
-                             flush=True)
-
-
-def write_outputs(name: str, text: str, result: dict, out: str) -> None:
-    """Print ``text`` and write ``<out>/<name>.md`` and ``<out>/<name>.json``.
-
-    Args:
-        out: the folder (created), or "-" to print only.
-    """
-    print(text)
-    if out == "-":
-        return
-    folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / f"{name}.md").write_text(text + "\n")
-    with open(folder / f"{name}.json", "w") as f:
-        json.dump(result, f, indent=1)
-    print(f"wrote {folder / name}.md and .json", file=sys.stderr)
-
-
-def add_out_option(parser: argparse.ArgumentParser) -> None:
-    """The ``--out`` option every benchmark script shares."""
-    parser.add_argument("--out", default=str(BENCHMARKS_DIR), metavar="DIR",
-                        help="folder for the .md and .json results, '-' for none "
-                             "(default: %(default)s)")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="small sample, < 3 minutes")
     parser.add_argument("--seed", type=int, default=0, help="seed of the grid sample")
-    add_out_option(parser)
-    args = parser.parse_args(argv)
-    plan = QUICK if args.quick else FULL
+    bench.add_options(parser, repeats=FULL.repeats)
+    args = bench.parse(parser, argv)
+    plan = dataclasses.replace(QUICK if args.quick else FULL, repeats=args.repeats)
     t0 = time.perf_counter()
-    result = measure_all(plan, args.seed, stamped_log(t0))
+    result = measure_all(plan, args.seed, bench.stamped_log(t0))
     result["wall_s"] = time.perf_counter() - t0
     text = markdown(result) + f"\n\n(benchmark wall time {result['wall_s']:.0f} s)"
-    write_outputs("benchmark", text, result, args.out)
+    bench.write_outputs("benchmark", text, result, args.out)
     return 0
 
 

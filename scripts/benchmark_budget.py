@@ -14,7 +14,8 @@ Every run's histories are checked equal to the one-core run's, bit for bit. The 
 wall times (the point is using both cores), as medians over the repeats, and the ratios are
 medians of the per-repeat ratios, so a host whose speed drifts over the hour moves them less.
 
-Usage: ``python scripts/benchmark_budget.py [--seeds 10] [--gen 40] [--repeats 3] [--out DIR]``;
+Usage: ``python scripts/benchmark_budget.py [--seeds 10] [--gen 40] [--repeats 3] [--quick]
+[--out DIR]``;
 the results go to ``renders/benchmarks/benchmark_budget.{md,json}``.
 """
 
@@ -24,19 +25,15 @@ import argparse
 import functools
 import os
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import benchmark as bm  # noqa: E402  (the shared output options)
-
-from snakemj.engine.machine import MachineMeter  # noqa: E402
-from snakemj.params import Robot  # noqa: E402
-from snakemj.pipeline.reference_study import kinematic_objective  # noqa: E402
-from snakemj.study.budget import nsga2_histories, nsga2_histories_parallel  # noqa: E402
+import _bench as bench
+from snakemj.engine.machine import MachineMeter
+from snakemj.params import Robot
+from snakemj.pipeline.reference_study import kinematic_objective
+from snakemj.study.budget import nsga2_histories, nsga2_histories_parallel
 
 POP = 48  # the report's population
 
@@ -64,9 +61,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--gen", type=int, default=40, help="generations per run")
-    p.add_argument("--repeats", type=int, default=3)
-    bm.add_out_option(p)
-    args = p.parse_args(argv)
+    bench.add_options(p, repeats=3)
+    args = bench.parse(p, argv)
+    if args.quick:
+        args.seeds, args.gen = 2, 2
     seeds = list(range(args.seeds))
     ways = ("one core", "threads", "processes")
     walls: dict[str, list[float]] = {w: [] for w in ways}
@@ -104,7 +102,7 @@ def main(argv=None) -> int:
         lines.append(f"| {w} | {result['wall_s'][w]:.1f} | "
                      f"{result['speedup_over_one_core'][w]:.2f} |")
     lines += ["", f"Processes over threads: {result['processes_over_threads']:.2f}x."]
-    bm.write_outputs("benchmark_budget", "\n".join(lines), result, args.out)
+    bench.write_outputs("benchmark_budget", "\n".join(lines), result, args.out)
     return 0
 
 

@@ -7,7 +7,8 @@ at that omega (seeded), evaluates them as one batch with ``nthread=1`` on each g
 repeats, and reports the median CPU seconds per gait, the steps per gait and, on the
 first ``--check`` gaits, the error against the tight reference (``snakemj.params.TIGHT``).
 
-Usage: ``python scripts/benchmark_omega.py [--gaits 64] [--repeats 3] [--check 4] [--out DIR]``;
+Usage: ``python scripts/benchmark_omega.py [--gaits 64] [--repeats 3] [--check 4] [--quick]
+[--out DIR]``;
 the results go to ``renders/benchmarks/benchmark_omega.{md,json}`` by default.
 """
 
@@ -17,27 +18,25 @@ import argparse
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import benchmark as bm  # noqa: E402  (the shared output options)
-
-from snakemj.engine.evaluate import evaluate  # noqa: E402
-from snakemj.params import TIGHT, Robot  # noqa: E402
-from snakemj.study.grid import GridSpec  # noqa: E402
+import _bench as bench
+from snakemj.engine.evaluate import evaluate
+from snakemj.params import TIGHT, Robot
+from snakemj.study.grid import GridSpec
 
 OMEGAS = (0.5, 2.0, 5.0)
 
 
-def measure(n_gaits: int, repeats: int, check: int, seed: int) -> list[dict]:
+def measure(n_gaits: int, repeats: int, check: int, seed: int,
+            omegas: tuple[float, ...] = OMEGAS) -> list[dict]:
     grid = GridSpec().gaits()
     rows = []
     evaluate(grid[:2], ground="viscous", nthread=1)  # compile and calibrate first
     evaluate(grid[:2], ground="contact", nthread=1)
     for ground in ("viscous", "contact"):
-        for omega in OMEGAS:
+        for omega in omegas:
             pool = grid[np.isclose(grid[:, 2], omega)]
             gaits = pool[np.random.default_rng(seed).choice(len(pool), n_gaits, replace=False)]
             cpu = []
@@ -81,16 +80,18 @@ def markdown(rows: list[dict], n_gaits: int, repeats: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--gaits", type=int, default=64, help="gaits per batch")
-    p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--check", type=int, default=4, help="gaits compared with TIGHT")
     p.add_argument("--seed", type=int, default=0)
-    bm.add_out_option(p)
-    args = p.parse_args(argv)
+    bench.add_options(p, repeats=3)
+    args = bench.parse(p, argv)
+    omegas = OMEGAS
+    if args.quick:  # the fastest omega alone, its TIGHT reference on one gait
+        args.gaits, args.check, omegas = 2, 1, OMEGAS[-1:]
     t0 = time.perf_counter()
-    rows = measure(args.gaits, args.repeats, args.check, args.seed)
+    rows = measure(args.gaits, args.repeats, args.check, args.seed, omegas)
     text = (markdown(rows, args.gaits, args.repeats)
             + f"\n\n(wall time {time.perf_counter() - t0:.0f} s)")
-    bm.write_outputs("benchmark_omega", text, {"rows": rows, "robot": str(Robot())}, args.out)
+    bench.write_outputs("benchmark_omega", text, {"rows": rows, "robot": str(Robot())}, args.out)
     return 0
 
 

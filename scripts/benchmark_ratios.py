@@ -23,7 +23,8 @@ Why a pinned 1-thread figure too: ``nthread=1`` runs the whole call in the calle
 thread (:mod:`snakemj.engine.executors`), so "1 thread" should take one core and no more. The
 child pinned to one CPU checks it: pinned and unpinned walls agree.
 
-Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--ground G] [--out DIR]``;
+Usage: ``python scripts/benchmark_ratios.py [--gaits 128] [--repeats 5] [--ground G] [--quick]
+[--out DIR]``;
 the results go to ``renders/benchmarks/benchmark_ratios.{md,json}`` by default.
 """
 
@@ -37,16 +38,13 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import benchmark as bm  # noqa: E402  (the step plan, the bare loop and the ceiling)
-
-from snakemj.engine.evaluate import evaluate  # noqa: E402
-from snakemj.engine.machine import MachineMeter  # noqa: E402
-from snakemj.params import Robot  # noqa: E402
+import _bench as bench
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.machine import MachineMeter
+from snakemj.params import Robot
 
 GROUNDS = ("viscous", "contact")
 # A repeat in which two bare-step processes got at least this over one ran on a host that
@@ -78,8 +76,7 @@ def one_core(gaits_file: str, ground: str) -> tuple[float, float]:
 
 def measure(n_gaits: int, repeats: int, seed: int, log,
             grounds: tuple[str, ...] = GROUNDS) -> dict:
-    grid = bm.report_grid()
-    sample = grid[np.random.default_rng(seed).choice(len(grid), n_gaits, replace=False)]
+    sample = bench.grid_sample(n_gaits, seed)
     out = {}
     handle, gaits_file = tempfile.mkstemp(suffix=".npy")
     os.close(handle)
@@ -94,20 +91,20 @@ def measure(n_gaits: int, repeats: int, seed: int, log,
 
 def _measure_ground(sample: np.ndarray, gaits_file: str, ground: str, repeats: int,
                     log) -> dict:
-    ev, plan = bm.recorded_evaluate(sample, ground=ground, nthread=1)  # warm-up + plan
+    ev, plan = bench.recorded_evaluate(sample, ground=ground, nthread=1)  # warm-up + plan
     steps = plan.steps(ev)
     runs = []
     meter = MachineMeter()
     for r in range(repeats):
-        bare = bm.bare_steps(ground, plan, steps, Robot()).sum(axis=0)  # (wall, CPU)
-        clock = bm.Clock()
+        bare = bench.bare_steps(ground, plan, steps, Robot()).sum(axis=0)  # (wall, CPU)
+        clock = bench.Clock()
         evaluate(sample, ground=ground, nthread=1)
         one = clock.read()
         pinned = one_core(gaits_file, ground)
-        clock = bm.Clock()
+        clock = bench.Clock()
         evaluate(sample, ground=ground, nthread=2)
         two = clock.read()
-        ceiling = bm.machine_ceiling(int(2.0 / max(bare[1] / steps.sum(), 1e-6)), repeats=1,
+        ceiling = bench.machine_ceiling(int(2.0 / max(bare[1] / steps.sum(), 1e-6)), repeats=1,
                                      ground=ground)["speedup"]
         runs.append({"bare_cpu_s": float(bare[1]), "one_cpu_s": one[1], "one_wall_s": one[0],
                      "one_core_wall_s": pinned[0], "one_core_cpu_s": pinned[1],
@@ -151,17 +148,18 @@ def markdown(result: dict, n_gaits: int, repeats: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--gaits", type=int, default=128, help="grid gaits per evaluate call")
-    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--ground", choices=GROUNDS, help="one ground only (default: both)")
-    bm.add_out_option(p)
-    args = p.parse_args(argv)
+    bench.add_options(p, repeats=5)
+    args = bench.parse(p, argv)
+    if args.quick:
+        args.gaits, args.ground = 2, args.ground or "viscous"
     t0 = time.perf_counter()
-    result = measure(args.gaits, args.repeats, args.seed, bm.stamped_log(t0),
+    result = measure(args.gaits, args.repeats, args.seed, bench.stamped_log(t0),
                      (args.ground,) if args.ground else GROUNDS)
     text = (markdown(result, args.gaits, args.repeats)
             + f"\n\n(wall time {time.perf_counter() - t0:.0f} s)")
-    bm.write_outputs("benchmark_ratios", text, result, args.out)
+    bench.write_outputs("benchmark_ratios", text, result, args.out)
     return 0
 
 

@@ -15,7 +15,7 @@ Every run's results are checked equal to the one-process run's. Wall times (the 
 using both cores), medians over the repeats; the speed-up is the median of the per-repeat
 ratios.
 
-Usage: ``python scripts/benchmark_stages.py [--jobs 6] [--repeats 3] [--out DIR]``; the
+Usage: ``python scripts/benchmark_stages.py [--jobs 6] [--repeats 3] [--quick] [--out DIR]``; the
 results go to ``renders/benchmarks/benchmark_stages.{md,json}``.
 """
 
@@ -25,34 +25,32 @@ import argparse
 import functools
 import os
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import benchmark as bm  # noqa: E402  (the shared output options)
-
-from snakemj.engine.evaluate import evaluate  # noqa: E402
-from snakemj.engine.machine import MachineMeter  # noqa: E402
-from snakemj.params import Robot  # noqa: E402
-from snakemj.pipeline.parallel import Job, pa_job, run_stages  # noqa: E402
-from snakemj.pipeline.reference_study import StageContext  # noqa: E402
-from snakemj.study.budget import grid_spec  # noqa: E402
+import _bench as bench
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.machine import MachineMeter
+from snakemj.params import Robot
+from snakemj.pipeline.parallel import Job, pa_job, run_stages
+from snakemj.pipeline.reference_study import StageContext
+from snakemj.study.budget import grid_spec
 
 POP, GEN = 100, 250  # the pipeline's PA
+QUICK_POP, QUICK_GEN = 12, 3  # --quick
 
 
-def jobs_for(n: int) -> list[Job]:
+def jobs_for(n: int, pop: int = POP, gen: int = GEN) -> list[Job]:
     spec = grid_spec((30, 30, 10))
     robot = Robot()
     e = evaluate(spec.gaits(), robot, backend="kinematic")
     objectives = np.stack([e.power, e.speed], axis=-1).reshape(spec.shape + (2,))
     return [Job("budget-pa", f"PA seed {seed}", {"seed": seed},
-                functools.partial(pa_job, spec.axes, objectives, method="convolution", pop=POP,
-                                  gen=GEN, seed=seed, v_max=7.5, space=spec.extent, robot=robot))
+                functools.partial(pa_job, spec.axes, objectives, method="convolution", pop=pop,
+                                  gen=gen, seed=seed, v_max=7.5, space=spec.extent, robot=robot))
             for seed in range(n)]
 
 
@@ -68,10 +66,12 @@ def run(jobs: list[Job], workers: int) -> tuple[float, list[dict]]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--jobs", type=int, default=6)
-    p.add_argument("--repeats", type=int, default=3)
-    bm.add_out_option(p)
-    args = p.parse_args(argv)
-    jobs = jobs_for(args.jobs)
+    bench.add_options(p, repeats=3)
+    args = bench.parse(p, argv)
+    pop, gen = (QUICK_POP, QUICK_GEN) if args.quick else (POP, GEN)
+    if args.quick:
+        args.jobs = 2
+    jobs = jobs_for(args.jobs, pop, gen)
     ways = {"one process": 1, "processes": 2}
     walls: dict[str, list[float]] = {w: [] for w in ways}
     load = os.getloadavg()[0]  # the host's other work, as the runs start
@@ -87,12 +87,12 @@ def main(argv=None) -> int:
             print(f"repeat {r}: {way} {wall:.1f} s", flush=True)
     machine = {**meter.read(), "load_before": load}
     speedup = statistics.median(a / b for a, b in zip(walls["one process"], walls["processes"]))
-    result = {"jobs": args.jobs, "pop_size": POP, "generations": GEN, "grid": [30, 30, 10],
+    result = {"jobs": args.jobs, "pop_size": pop, "generations": gen, "grid": [30, 30, 10],
               "repeats": args.repeats, "cpus": os.cpu_count(), "machine": machine,
               "wall_s": {w: statistics.median(v) for w, v in walls.items()},
               "speedup": speedup}
     lines = ["# Surrogate stages: one process or two", "",
-             (f"{args.jobs} PA stages (NSGA-II {POP} x {GEN} on the surrogate of the kinematic "
+             (f"{args.jobs} PA stages (NSGA-II {pop} x {gen} on the surrogate of the kinematic "
               f"30 x 30 x 10 grid, front re-simulated), each run on an empty cache; wall s, "
               f"median of {args.repeats} interleaved repeats; speed-up = median of the "
               f"per-repeat ratios. Results equal in every run. Host: {result['cpus']} CPUs, "
@@ -101,7 +101,7 @@ def main(argv=None) -> int:
              "| way | wall s |", "|---|---|"]
     lines += [f"| {w} | {result['wall_s'][w]:.1f} |" for w in ways]
     lines += ["", f"Two processes over one: {speedup:.2f}x."]
-    bm.write_outputs("benchmark_stages", "\n".join(lines), result, args.out)
+    bench.write_outputs("benchmark_stages", "\n".join(lines), result, args.out)
     return 0
 
 
