@@ -30,23 +30,26 @@ Usage: ``python scripts/benchmark_coulomb.py [--gaits 256] [--repeats 1] [--seed
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
-import json
 import sys
 import time
-from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import benchmark as bm  # noqa: E402  (the report's grid)
-
-from snakemj.engine import coulomb_backend, dry_orbit  # noqa: E402
-from snakemj.engine.analytic_backend import cold_start  # noqa: E402
-from snakemj.engine.evaluate import Evaluation, evaluate  # noqa: E402
-from snakemj.params import Robot, Simulation  # noqa: E402
+import _bench as bench
+from snakemj.engine import mujoco_backend
+from snakemj.engine.analytic_backend import cold_start
+from snakemj.engine.backends import MujocoCoulomb, Start
+from snakemj.engine.evaluate import (
+    DEFAULT_BATCH,
+    Evaluation,
+    batch_plan,
+    evaluate,
+    evaluate_batch,
+)
+from snakemj.engine.setup import Setup
+from snakemj.engine.timings import Timings, collecting
+from snakemj.params import Robot, Simulation
 
 STEPS_MS = (1.75, 1.25, 0.875, 0.4375, 0.21875)  # ms, the convergence ladder
 PROBES_DEG = ((30, 60, 0.5), (30, 60, 2.0), (60, 120, 5.0), (10, 30, 1.0))
@@ -58,72 +61,80 @@ def gaits_deg(rows) -> np.ndarray:
     return np.array([[np.radians(a), np.radians(b), w] for a, b, w in rows])
 
 
+class SearchFromRest(MujocoCoulomb):
+    """The orbit search started at rest with H = -I, not on the perfect-tracking orbit."""
+
+    def start(self, gaits):
+        s = self.setup
+        return Start(cold_start(gaits, s.robot), np.full(len(gaits), s.sim.timestep))
+
+
+class MeasuredAfterSearch(MujocoCoulomb):
+    """The search's maps unmetered, and the measurement a plain run (settle, then a half
+    cycle) from its result, as before the last map was the measurement."""
+
+    def run(self, gaits, start, *, nthread):
+        s = self.setup
+        out = mujoco_backend.simulate(gaits, start.state, s.robot, ground=self.ground,
+                                      controller=s.controller, sim=s.sim,
+                                      nthread=min(nthread, len(gaits)), max_dt=start.max_dt,
+                                      orbit_jacobian=start.orbit_jacobian,
+                                      metered_search=False)
+        out["unstable"] = out["unstable"] | out["failed"]
+        return out
+
+
 def timed(gaits: np.ndarray, robot: Robot, ground: str, sim: Simulation,
-          step_control: bool = False) -> tuple[float, Evaluation]:
-    """Wall s of one ``evaluate`` call on one thread, and its result."""
+          step_control: bool = False, variant: type[MujocoCoulomb] | None = None,
+          timings: Timings | None = None) -> tuple[float, Evaluation]:
+    """Wall s of one evaluation on one thread, and its result.
+
+    ``variant``: a subclass of the coulomb ground's backend, run batch by batch as
+    :func:`evaluate` runs its batches (:func:`evaluate_batch` with ``backend=``).
+    """
     t0 = time.perf_counter()
-    ev = evaluate(gaits, robot, ground=ground, sim=sim, nthread=1, step_control=step_control)
+    if variant is None:
+        ev = evaluate(gaits, robot, ground=ground, sim=sim, nthread=1,
+                      step_control=step_control, timings=timings)
+        return time.perf_counter() - t0, ev
+    setup = Setup(robot=robot, sim=sim, ground=ground)
+    model = variant(setup)
+    batches = batch_plan(gaits, model, DEFAULT_BATCH)
+    with collecting(timings or Timings()):
+        parts = [evaluate_batch(gaits[idx], setup=setup, nthread=1, step_control=step_control,
+                                backend=model) for idx in batches]
+    ev = Evaluation.concatenate(parts).take(np.argsort(np.concatenate(batches)))
     return time.perf_counter() - t0, ev
 
 
-@contextlib.contextmanager
-def counted_search(from_rest: bool, measured_after: bool = False) -> Iterator[list[int]]:
-    """Count the orbit search's MuJoCo half cycles (gaits per map, the measured one included).
-
-    ``from_rest``: start the search at rest with H = -I instead of on the perfect-tracking
-    orbit; ``measured_after``: the search's maps unmetered, and the measurement a plain run
-    (settle, then a half cycle) from its result, as before the last map was the measurement.
-    """
-    maps: list[int] = []
-    real_half, real_metered = dry_orbit.half_cycle, dry_orbit.measured_half_cycle
-    real_guess, real_search = coulomb_backend.orbit_guess, dry_orbit.orbit_search
-
-    def half(*args, **kw):
-        maps.append(len(args[4]))
-        return real_half(*args, **kw)
-
-    def metered(*args, **kw):
-        maps.append(len(args[0]))
-        return real_metered(*args, **kw)
-
-    dry_orbit.half_cycle, dry_orbit.measured_half_cycle = half, metered
-    if from_rest:
-        coulomb_backend.orbit_guess = lambda G, robot: (cold_start(G, robot), None)
-    if measured_after:
-        dry_orbit.orbit_search = lambda *a, measure=None, **k: real_search(*a, **k)
-    try:
-        yield maps
-    finally:
-        dry_orbit.half_cycle, dry_orbit.measured_half_cycle = real_half, real_metered
-        coulomb_backend.orbit_guess, dry_orbit.orbit_search = real_guess, real_search
-
-
-def _summary(wall: float, cpu: float, ev: Evaluation, maps: list[int]) -> dict:
+def _summary(wall: float, cpu: float, ev: Evaluation, maps: int) -> dict:
     status, counts = np.unique(ev.status, return_counts=True)
     return {"wall_s": wall, "cpu_s": cpu, "per_gait_s": cpu / len(ev),
-            "mean_cycles": float(ev.cycles.mean()), "search_half_cycles": sum(maps) / len(ev),
+            "mean_cycles": float(ev.cycles.mean()), "search_half_cycles": maps / len(ev),
             "status": {str(s): int(c) for s, c in zip(status, counts)}}
 
 
 def cost(sample: np.ndarray, repeats: int, log) -> dict:
     """CPU and wall s of the sample on contact and coulomb (three starts), interleaved."""
-    runs = {"contact": ("contact", Simulation(), (False, False), False),
-            "coulomb": ("coulomb", Simulation(), (False, False), True),
-            "coulomb_planned_step": ("coulomb", Simulation(), (False, False), False),
-            "coulomb_measured_after_search": ("coulomb", Simulation(), (False, True), False),
-            "coulomb_search_from_rest": ("coulomb", Simulation(), (True, False), False),
-            "coulomb_from_rest": ("coulomb", Simulation(warm_start=False), (False, False),
-                                  False)}
+    runs = {"contact": ("contact", Simulation(), None, False),
+            "coulomb": ("coulomb", Simulation(), None, True),
+            "coulomb_planned_step": ("coulomb", Simulation(), None, False),
+            "coulomb_measured_after_search": ("coulomb", Simulation(), MeasuredAfterSearch,
+                                              False),
+            "coulomb_search_from_rest": ("coulomb", Simulation(), SearchFromRest, False),
+            "coulomb_from_rest": ("coulomb", Simulation(warm_start=False), None, False)}
     cpus: dict[str, list[float]] = {k: [] for k in runs}
     last: dict[str, dict] = {}
     for r in range(repeats):
-        for name, (ground, sim, rest, control) in runs.items():
-            with counted_search(*rest) as maps:
-                c0 = time.process_time()
-                wall, ev = timed(sample, Robot(), ground, sim, step_control=control)
-                cpu = time.process_time() - c0
+        for name, (ground, sim, variant, control) in runs.items():
+            timings = Timings()
+            c0 = time.process_time()
+            wall, ev = timed(sample, Robot(), ground, sim, step_control=control,
+                             variant=variant, timings=timings)
+            cpu = time.process_time() - c0
             cpus[name].append(cpu)
-            last[name] = {"ev": ev, "wall": wall, "maps": list(maps)}
+            last[name] = {"ev": ev, "wall": wall,
+                          "maps": timings.counts.get("orbit half cycles", 0)}
             log(f"repeat {r}: {name} {cpu:.1f} CPU s, {wall:.1f} s wall "
                 f"({cpu / len(sample):.2f} CPU s per gait)")
     out = {name: _summary(last[name]["wall"], float(np.median(c)), last[name]["ev"],
@@ -243,25 +254,18 @@ def markdown(result: dict) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--gaits", type=int, default=256, help="grid gaits in the sample")
-    p.add_argument("--repeats", type=int, default=1, help="interleaved repeats of the cost runs")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--quick", action="store_true", help="4 gaits, two steps of the ladder")
-    p.add_argument("--out", type=Path, default=Path("renders/benchmarks"))
-    args = p.parse_args(argv)
-    n = 4 if args.quick else args.gaits
-    grid = bm.report_grid()
-    sample = grid[np.random.default_rng(args.seed).choice(len(grid), n, replace=False)]
-    log = lambda msg: print(msg, flush=True)  # noqa: E731
+    bench.add_options(p, repeats=1)
+    args = bench.parse(p, argv)
+    n = 2 if args.quick else args.gaits  # --quick: two gaits, two steps of the ladder
+    sample = bench.grid_sample(n, args.seed)
+    log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     evaluate(sample[:1], ground="coulomb", nthread=1)  # compile and warm up both models
     evaluate(sample[:1], ground="contact", nthread=1)
     result = {"sample": n, "seed": args.seed, "repeats": args.repeats,
               "cost": cost(sample, args.repeats, log), "accuracy": accuracy(sample, log),
               "convergence": convergence(log, STEPS_MS[:2] if args.quick else STEPS_MS)}
-    if str(args.out) != "-":  # "-": print only
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "benchmark_coulomb.json").write_text(json.dumps(result, indent=2) + "\n")
-        (args.out / "benchmark_coulomb.md").write_text(markdown(result))
-    print(markdown(result))
+    bench.write_outputs("benchmark_coulomb", markdown(result), result, args.out)
     return 0
 
 

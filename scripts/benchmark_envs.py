@@ -15,23 +15,23 @@ rollout's (target <= 1.3), speed-up = vector env's steps per second / SyncVector
 (target >= 1.5). The medians over repeats are reported.
 
 Usage: ``python scripts/benchmark_envs.py [--envs 16] [--threads 2] [--steps 50]
-[--repeats 5] [--out DIR]``; the results go to ``renders/benchmarks/benchmark_envs.{md,json}``.
+[--repeats 5] [--quick] [--out DIR]``; the results go to ``renders/benchmarks/benchmark_envs.{md,json}``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
+import sys
 import time
-from pathlib import Path
 
 import gymnasium
 import mujoco
 import numpy as np
 from mujoco import rollout
 
+import _bench as bench
 from snakemj.engine.setup import Setup
 from snakemj.envs import EnvConfig, SnakeEnv, SnakeVectorEnv
 
@@ -131,20 +131,19 @@ def markdown(result: dict) -> str:
     ])
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--steps", type=int, default=50)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", type=Path, default=Path("renders/benchmarks"))
-    args = parser.parse_args(argv)
+    bench.add_options(parser, repeats=5)
+    args = bench.parse(parser, argv)
+    if args.quick:
+        args.envs, args.steps = 2, 4
     result = measure(args.envs, args.threads, args.steps, args.repeats)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "benchmark_envs.json").write_text(json.dumps(result, indent=2) + "\n")
-    (args.out / "benchmark_envs.md").write_text(markdown(result))
-    print(markdown(result))
+    bench.write_outputs("benchmark_envs", markdown(result), result, args.out)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -18,76 +18,66 @@ on the first 480 random gaits in batches of 48, compared by their start states.
 It then splits one budget-study NSGA-II run (5 seeds x 48 x ``--generations``, compiled
 kernels) into the model's CPU time and the rest (pymoo's own Python).
 
-Usage: ``python scripts/benchmark_kinematic.py [--repeats 3] [--generations 40] [--out DIR]``;
+Usage: ``python scripts/benchmark_kinematic.py [--repeats 3] [--generations 40] [--quick]
+[--out DIR]``;
 the results go to ``renders/benchmarks/benchmark_kinematic.{md,json}``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import benchmark as bm  # noqa: E402  (the shared output options)
-
-from snakemj.engine.analytic_backend import warm_start  # noqa: E402
-from snakemj.engine.evaluate import evaluate  # noqa: E402
-from snakemj.engine.machine import MachineMeter  # noqa: E402
-from snakemj.params import Controller, Robot, SearchSpace  # noqa: E402
-from snakemj.physics import native  # noqa: E402
-from snakemj.study import budget  # noqa: E402
+import _bench as bench
+from snakemj.engine.analytic_backend import warm_start
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.machine import MachineMeter
+from snakemj.params import Controller, Robot, SearchSpace
+from snakemj.physics import native
+from snakemj.study import budget
 
 BATCH = 240  # 5 seeds x 48: one budget process's request per generation
 WARM_BATCH, WARM_GAITS = 48, 480
 
 
-def gait_sets() -> dict[str, np.ndarray]:
+def gait_sets(size: int | None = None) -> dict[str, np.ndarray]:
+    """The grid and the random draw, each cut to its first ``size`` gaits where given."""
     space = SearchSpace()
     lo = np.radians([space.alpha_deg[0], space.beta_deg[0]])
     hi = np.radians([space.alpha_deg[1], space.beta_deg[1]])
     rng = np.random.default_rng(0)
     random = np.c_[rng.uniform(lo[0], hi[0], 2048), rng.uniform(lo[1], hi[1], 2048),
                    rng.uniform(space.omega[0], space.omega[1], 2048)]
-    return {"grid": bm.report_grid(), "random": random}
+    return {"grid": bench.report_grid()[:size], "random": random[:size]}
 
 
-def _forms(compiled: bool):
+def _form(compiled: bool) -> contextlib.AbstractContextManager:
     """The kernels' form for a block: ``compiled`` as built, else every kernel in numpy."""
-    library = native._library
-    if not compiled:
-        native._library = lambda: None
-    return library
+    return contextlib.nullcontext() if compiled else native.numpy_kernels()
 
 
 def run(gaits: np.ndarray, robot: Robot, compiled: bool) -> tuple[float, np.ndarray]:
     """CPU s for the gaits in batches of BATCH, and their (power, speed) (B, 2)."""
-    library = _forms(compiled)
-    try:
+    with _form(compiled):
         t0 = time.process_time()
         parts = [evaluate(gaits[i:i + BATCH], robot, backend="kinematic", batch_size=256,
                           nthread=1) for i in range(0, len(gaits), BATCH)]
         cpu = time.process_time() - t0
-    finally:
-        native._library = library
     return cpu, np.concatenate([np.c_[e.power, e.speed] for e in parts])
 
 
 def run_warm(gaits: np.ndarray, robot: Robot, compiled: bool) -> tuple[float, np.ndarray]:
     """CPU s of the PD loop's warm start in batches of WARM_BATCH, and the start states."""
-    library = _forms(compiled)
-    try:
+    with _form(compiled):
         t0 = time.process_time()
         parts = [warm_start(gaits[i:i + WARM_BATCH], robot, Controller())[0]
                  for i in range(0, len(gaits), WARM_BATCH)]
         cpu = time.process_time() - t0
-    finally:
-        native._library = library
     return cpu, np.concatenate(parts)
 
 
@@ -135,14 +125,15 @@ def markdown(result: dict, load: float) -> list[str]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--generations", type=int, default=40)
-    bm.add_out_option(p)
-    args = p.parse_args(argv)
+    bench.add_options(p, repeats=3)
+    args = bench.parse(p, argv)
     if not native.available():
         raise SystemExit("the compiled kernels are unavailable: nothing to compare")
-    robot, sets = Robot(), gait_sets()
-    warm_gaits = sets["random"][:WARM_GAITS]
+    if args.quick:
+        args.generations = 2
+    robot, sets = Robot(), gait_sets(BATCH if args.quick else None)
+    warm_gaits = sets["random"][:WARM_BATCH if args.quick else WARM_GAITS]
     warm = {"compiled": [], "numpy": []}
     load = os.getloadavg()[0]
     meter = MachineMeter()
@@ -176,14 +167,14 @@ def main(argv=None) -> int:
             "numpy_ms": 1e3 * statistics.median(n),
             "ratio": statistics.median(b / a for a, b in zip(c, n)), **agreement[name]}
     result["warm_start"] = {
-        "gaits": WARM_GAITS, "batch": WARM_BATCH,
+        "gaits": len(warm_gaits), "batch": WARM_BATCH,
         "compiled_ms": 1e3 * statistics.median(warm["compiled"]),
         "numpy_ms": 1e3 * statistics.median(warm["numpy"]),
         "ratio": statistics.median(b / a for a, b in zip(warm["compiled"], warm["numpy"])),
         "state_max_abs_diff": warm_diff}
     result["nsga2"] = split
     lines = markdown(result, load)
-    bm.write_outputs("benchmark_kinematic", "\n".join(lines), result, args.out)
+    bench.write_outputs("benchmark_kinematic", "\n".join(lines), result, args.out)
     return 0
 
 
