@@ -10,6 +10,7 @@ import pytest
 from conftest import FAST, gait_array
 from snakemj.engine import analytic_backend, mujoco_backend
 from snakemj.engine.evaluate import FIELDS, evaluate, evaluate_batches, timestep_for
+from snakemj.engine.timings import Timings
 from snakemj.model.mjcf import (
     calibrate_friction_damping, compile_model, default_model_path, model_xml, scene,
 )
@@ -96,31 +97,23 @@ def test_chunking_and_pipelining_do_not_change_a_number(ground):
                                    rtol=1e-6)
 
 
-def test_one_thread_does_all_its_work_in_the_calling_thread_with_the_same_numbers(monkeypatch):
+def test_one_thread_does_all_its_work_in_the_calling_thread_with_the_same_numbers():
     """nthread=1 bounds the cores a call uses (a Dask task, one of several processes):
     every rollout and warm start runs in the caller's thread, none on a helper, and the
-    numbers equal those of the overlapped 2-thread path bit for bit."""
+    numbers equal those of the overlapped 2-thread path bit for bit (the stage timings
+    say which threads ran what)."""
     G = gait_array((30, 60, 3.0), (50, 90, 4.5), (20, 40, 3.5), (40, 70, 2.5), (25, 60, 4.0))
-    two = evaluate(G, ground="viscous", sim=FAST, nthread=2, batch_size=2)
-    seen = {"rollout": set(), "warm_start": set()}
-    pool, warm_start = mujoco_backend._pool, analytic_backend.warm_start
-
-    class Recorded:
-        def __init__(self, nthread):
-            self.inner = pool(nthread)
-
-        def rollout(self, *args, **kwargs):
-            seen["rollout"].add(threading.get_ident())
-            return self.inner.rollout(*args, **kwargs)
-
-    def recorded_warm_start(*args, **kwargs):
-        seen["warm_start"].add(threading.get_ident())
-        return warm_start(*args, **kwargs)
-
-    monkeypatch.setattr(mujoco_backend, "_pool", Recorded)
-    monkeypatch.setattr(analytic_backend, "warm_start", recorded_warm_start)
-    one = evaluate(G, ground="viscous", sim=FAST, nthread=1, batch_size=2)
-    assert seen == {"rollout": {threading.get_ident()}, "warm_start": {threading.get_ident()}}
+    overlapped = Timings()
+    two = evaluate(G, ground="viscous", sim=FAST, nthread=2, batch_size=2, timings=overlapped)
+    # The warm starts on a helper; the rollouts of the 2-gait batches waited on one (the
+    # lone gait of the last batch rolls out in the caller's thread).
+    assert threading.get_ident() not in overlapped.stages["start"].threads
+    assert len(overlapped.stages["rollout"].threads) == 2
+    inline = Timings()
+    one = evaluate(G, ground="viscous", sim=FAST, nthread=1, batch_size=2, timings=inline)
+    assert {name: s.threads for name, s in inline.stages.items()
+            if name in ("rollout", "start")} == {"rollout": {threading.get_ident()},
+                                                 "start": {threading.get_ident()}}
     for key in FIELDS + ("steady", "status"):
         np.testing.assert_array_equal(getattr(one, key), getattr(two, key), err_msg=key)
 
