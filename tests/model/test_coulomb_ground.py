@@ -293,22 +293,19 @@ def test_the_orbit_search_starts_the_measurement_on_the_steady_state():
     np.testing.assert_allclose(found.speed, plain.speed, rtol=1e-4)
 
 
-def test_the_perfect_tracking_orbit_shortens_the_search_to_the_same_orbit(monkeypatch):
+def test_the_perfect_tracking_orbit_shortens_the_search_to_the_same_orbit():
     """The coarse orbit of the numpy dry law and its Jacobian against a search from rest."""
-    from snakemj.engine import coulomb_backend, dry_orbit
+    from snakemj.engine import coulomb_backend
+    from snakemj.engine.timings import Timings, collecting
 
     robot, sim = Robot(), Simulation()
     G = gait_array((30, 60, 2.0), (60, 30, 4.0), (15, 90, 1.0))
-    maps = []  # gaits per metered half cycle
-    real = dry_orbit.measured_half_cycle
-    monkeypatch.setattr(dry_orbit, "measured_half_cycle",
-                        lambda *a, **k: maps.append(len(a[0])) or real(*a, **k))
 
     def run(y0, jac):
-        maps.clear()
-        out = mujoco_backend.simulate(G, y0, robot, ground="coulomb", controller=Controller(),
-                                      sim=sim, orbit_jacobian=jac)
-        return out, sum(maps)
+        with collecting(Timings()) as timings:  # counts the search's gait-half-cycles
+            out = mujoco_backend.simulate(G, y0, robot, ground="coulomb",
+                                          controller=Controller(), sim=sim, orbit_jacobian=jac)
+        return out, timings.counts["orbit half cycles"]
 
     rest, from_rest = run(analytic_backend.cold_start(G, robot), None)
     guided, from_guess = run(*coulomb_backend.orbit_guess(G, robot))
