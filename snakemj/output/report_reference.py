@@ -351,7 +351,8 @@ def budget_md(cases: Mapping) -> list[str]:
                "`budget`). The best a front of K points on the reference can read: " + "; ".join(
                    f"{f} IGD+ {fmt(c['budget']['floor']['igd_plus'].get('48'), 3)} (K = 48), "
                    f"{fmt(c['budget']['floor']['igd_plus'].get('grid'), 3)} (K = "
-                   f"{c['budget']['floor_points'].get('grid')}, the grid front's points), "
+                   f"{c['budget']['floor_points'].get('grid')}, the grid front's points "
+                   "inside the window), "
                    f"HV ratio {fmt(c['budget']['floor']['hv_ratio'].get('48'), 4)} and "
                    f"{fmt(c['budget']['floor']['hv_ratio'].get('grid'), 4)}"
                    for f, c in cases.items() if c.get("budget", {}).get("floor")) + ".")
