@@ -7,9 +7,7 @@ Per friction case:
   kinematic one starts from the kinematic grid and every front of the run re-simulated on
   it; the model's from every gait the run simulated (its grid, the NSGA-II runs on the
   simulation), the surrogate's fronts and the kinematic reference re-simulated.
-* ``budget``: error against simulations spent (:mod:`snakemj.study.budget`) on the kinematic
-  model: grids of increasing resolution, the surrogate (PA) of each, NSGA-II at every
-  generation over many seeds.
+* ``budget`` and ``budget-sweep``: in :mod:`snakemj.pipeline.budget_stages`.
 * ``study``: the parametrization study with several seeds per cycle on the surrogate of the
   run's grid, scored later against the reference.
 * ``omega``: at fixed speeds, the least power at each fixed omega (kinematic model).
@@ -26,7 +24,7 @@ import concurrent.futures
 import dataclasses
 import functools
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,19 +34,23 @@ from snakemj.engine.evaluators import Evaluator
 from snakemj.files import jsonable
 from snakemj.params import ParameterError, Robot, SearchSpace
 from snakemj.pipeline.cache import Progress, StageTiming, cached_stage
-from snakemj.pipeline.parallel import Job, pa_job, parallel_map, run_stages, study_job
+from snakemj.pipeline.parallel import Job, parallel_map, run_stages, study_job
+from snakemj.pipeline.reference_io import (
+    dense_from_dict,
+    dense_to_dict,
+    reference_from_dict,
+    reference_to_dict,
+)
 from snakemj.study import budget as budget_mod
 from snakemj.study.grid import (
     GridData,
     compute_grid,
-    known_front,
     settings_dict,
     settings_key,
 )
 from snakemj.study.lockstep import BatchObjective, run_lockstep
 from snakemj.study.optimality import (
     CheckSettings,
-    DenseFront,
     DensifySettings,
     densify,
     with_dense,
@@ -57,7 +59,6 @@ from snakemj.study.reference import (
     CONVERGENCE,
     ReferenceFront,
     RefineSettings,
-    SearchResult,
     refine,
     search,
 )
@@ -231,62 +232,6 @@ def simulate_points(objective: BatchObjective, X: np.ndarray
     return X, np.asarray(power, dtype=float), np.asarray(speed, dtype=float)
 
 
-# --- serialisation ------------------------------------------------------------------------
-
-def _search_to_dict(r: SearchResult) -> dict:
-    return {"x": r.x.tolist(), "power": r.power, "speed": r.speed, "target": r.target,
-            "nit": r.nit, "message": r.message}
-
-
-def _search_from_dict(d: Mapping) -> SearchResult:
-    return SearchResult(x=np.asarray(d["x"], dtype=float), power=float(d["power"]),
-                        speed=float(d["speed"]), target=float(d["target"]), nit=int(d["nit"]),
-                        message=str(d["message"]))
-
-
-def reference_to_dict(ref: ReferenceFront) -> dict:
-    """A reference front as JSON-ready data (NaN targets of top-speed searches as None)."""
-    return {"X": ref.X.tolist(), "power": ref.power.tolist(), "speed": ref.speed.tolist(),
-            "targets": ref.targets.tolist(),
-            "passes": [[_search_to_dict(r) for r in p] for p in ref.passes],
-            "moves": list(ref.moves), "converged": ref.converged,
-            "n_simulated": ref.n_simulated}
-
-
-def reference_from_dict(d: Mapping) -> ReferenceFront:
-    """Inverse of :func:`reference_to_dict`."""
-    def target(r: Mapping) -> Mapping:
-        return {**r, "target": float("nan") if r["target"] is None else r["target"]}
-
-    return ReferenceFront(
-        X=np.asarray(d["X"], dtype=float).reshape(-1, 3),
-        power=np.asarray(d["power"], dtype=float), speed=np.asarray(d["speed"], dtype=float),
-        targets=np.asarray(d["targets"], dtype=float),
-        passes=tuple(tuple(_search_from_dict(target(r)) for r in p) for p in d["passes"]),
-        moves=tuple(float(m) for m in d["moves"]), converged=bool(d["converged"]),
-        n_simulated=int(d["n_simulated"]))
-
-
-def dense_to_dict(d: DenseFront) -> dict:
-    return {"X": d.X.tolist(), "power": d.power.tolist(), "speed": d.speed.tolist(),
-            "searches": [_search_to_dict(r) for r in d.searches], "checks": list(d.checks),
-            "rounds": d.rounds, "n_simulated": d.n_simulated}
-
-
-def dense_from_dict(d: Mapping) -> DenseFront:
-    return DenseFront(X=np.asarray(d["X"], dtype=float).reshape(-1, 3),
-                      power=np.asarray(d["power"], dtype=float),
-                      speed=np.asarray(d["speed"], dtype=float),
-                      searches=tuple(_search_from_dict(r) for r in d["searches"]),
-                      checks=tuple(dict(c) for c in d["checks"]), rounds=int(d["rounds"]),
-                      n_simulated=int(d["n_simulated"]))
-
-
-def _front_dict(X: np.ndarray, power: np.ndarray, speed: np.ndarray) -> dict:
-    return {"X": np.asarray(X).tolist(), "power": np.asarray(power).tolist(),
-            "speed": np.asarray(speed).tolist()}
-
-
 # --- the stages ---------------------------------------------------------------------------
 
 @dataclasses.dataclass
@@ -427,89 +372,6 @@ def model_reference(ctx: StageContext, friction: str, case: object, store: objec
     settings = {**settings, "kinematic_optima": settings_key(jsonable(optima))}
     return dense_stage(ctx, f"dense {label}", settings, objective, ref,
                        ctx.settings.dense_model, extra)
-
-
-def budget_stage(ctx: StageContext, friction: str) -> dict:
-    """Grids, PA and NSGA-II histories on the kinematic model (fronts, not yet scored)."""
-    s = ctx.settings
-    robot = ctx.config.robot_for(friction)  # type: ignore[attr-defined]
-    grids, jobs = [], []
-    for nodes in s.budget_grids:
-        spec = budget_mod.grid_spec(nodes, ctx.space)
-        data = ctx.kinematic_grid(spec, robot, f"budget grid {friction} {'x'.join(map(str, nodes))}")
-        front = known_front(data)
-        jobs += [_pa_job(ctx, friction, data, seed, robot) for seed in s.budget_pa_seeds]
-        grids.append({"nodes": list(nodes), "evaluations": spec.size,
-                      "front": _front_dict(front.X, front.power, front.speed)})
-    pa = iter(run_stages(ctx, jobs, cores(ctx.nthread)))  # NSGA-II on surrogates: processes
-    for g in grids:
-        g["pa"] = [next(pa) for _ in s.budget_pa_seeds]
-    label = f"budget NSGA-II {friction} (kinematic)"
-    settings = {"stage": "budget-nsga2", "model": ctx.kinematic_settings(robot),
-                "seeds": list(s.budget_seeds), "pop": s.budget_pop, "gen": s.budget_gen,
-                "v_max": ctx.config.v_max, "space": dataclasses.asdict(ctx.space),
-                "readouts": list(budget_mod.READOUTS)}
-
-    def compute() -> dict:  # the seeds split over the cores: threads would share one (the GIL)
-        make = functools.partial(kinematic_objective, robot, ground=ctx.kinematic_ground,
-                                 nthread=1)
-        histories = budget_mod.nsga2_histories_parallel(
-            make, seeds=s.budget_seeds, workers=cores(ctx.nthread), pop_size=s.budget_pop,
-            n_gen=s.budget_gen, v_max=ctx.config.v_max, space=ctx.space,  # type: ignore[attr-defined]
-            on_generation=lambda g: ctx.report(label, 1, s.budget_gen))
-        return {"seeds": list(s.budget_seeds),
-                "evaluations": [g.evaluations for g in histories[0]],
-                "fronts": [[[g.power.tolist(), g.speed.tolist()] for g in h] for h in histories],
-                "simulated": [[g.simulated.T.tolist() for g in h] for h in histories]}
-
-    nsga2 = ctx.stage("budget", label, settings, compute, s.budget_gen)
-    return {"grids": grids, "nsga2": nsga2, "sweep": sweep_stage(ctx, friction)}
-
-
-def sweep_stage(ctx: StageContext, friction: str) -> list[dict]:
-    """NSGA-II at equal budgets with different populations (kinematic model), both readouts.
-
-    One stage per (population, generations) of ``ReferenceSettings.sweep``; each stores, per
-    seed, the final population's front and the front of every gait the run simulated.
-    """
-    s = ctx.settings
-    robot = ctx.config.robot_for(friction)  # type: ignore[attr-defined]
-    out = []
-    for pop, gen in s.sweep:
-        label = f"sweep NSGA-II {friction} {pop}x{gen} (kinematic)"
-        settings = {"stage": "budget-sweep", "model": ctx.kinematic_settings(robot),
-                    "seeds": list(s.sweep_seeds), "pop": pop, "gen": gen,
-                    "v_max": ctx.config.v_max, "space": dataclasses.asdict(ctx.space)}
-
-        def compute(pop: int = pop, gen: int = gen, label: str = label) -> dict:
-            make = functools.partial(kinematic_objective, robot, ground=ctx.kinematic_ground,
-                                     nthread=1)
-            histories = budget_mod.nsga2_histories_parallel(
-                make, seeds=s.sweep_seeds, workers=cores(ctx.nthread), pop_size=pop, n_gen=gen,
-                v_max=ctx.config.v_max, space=ctx.space,  # type: ignore[attr-defined]
-                on_generation=lambda g: ctx.report(label, 1, gen))
-            runs = []
-            for h in histories:
-                archive = budget_mod.archive_front([g.simulated for g in h])
-                runs.append({"population": h[-1].front.T.tolist(), "archive": archive.T.tolist(),
-                             "evaluations": h[-1].evaluations})
-            return {"pop_size": pop, "n_gen": gen, "seeds": list(s.sweep_seeds), "runs": runs}
-
-        out.append(ctx.stage("budget-sweep", label, settings, compute, gen))
-    return out
-
-
-def _pa_job(ctx: StageContext, friction: str, data: GridData, seed: int, robot: Robot) -> Job:
-    cfg = ctx.config
-    label = f"budget PA {friction} {'x'.join(map(str, data.spec.shape))} seed {seed}"
-    settings = {"stage": "budget-pa", "grid": data.metadata["settings"], "seed": seed,
-                "method": cfg.surrogate_method, "pop": cfg.pa_pop, "gen": cfg.pa_gen,  # type: ignore[attr-defined]
-                "v_max": cfg.v_max, "space": dataclasses.asdict(data.spec.extent)}  # type: ignore[attr-defined]
-    work = functools.partial(pa_job, data.spec.axes, data.objectives(),
-                             method=cfg.surrogate_method, pop=cfg.pa_pop, gen=cfg.pa_gen,  # type: ignore[attr-defined]
-                             seed=seed, v_max=cfg.v_max, space=data.spec.extent,  # type: ignore[attr-defined]
-                             robot=robot, ground=ctx.kinematic_ground)
-    return Job("budget-pa", label, settings, work)
 
 
 def study_stage(ctx: StageContext, friction: str, grid: GridData) -> dict:

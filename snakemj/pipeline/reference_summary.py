@@ -26,9 +26,9 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from snakemj.pipeline.budget_stages import budget_stage
 from snakemj.pipeline.reference_study import (
     StageContext,
-    budget_stage,
     kinematic_reference,
     model_reference,
     omega_stage,
