@@ -51,3 +51,14 @@ class CountingBatches:
             self.batches += 1
             self.gaits += len(idx)
             yield idx, part
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A local Dask cluster of two single-threaded worker processes (per test module)."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+        dashboard_address=None, silence_logs=50,
+    ) as c:
+        yield c

@@ -51,15 +51,6 @@ def assert_same(a: Evaluation, b: Evaluation) -> None:
 
 
 @pytest.fixture(scope="module")
-def cluster():
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=None, silence_logs=50,
-    ) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
 def client(cluster):
     with distributed.Client(cluster, set_as_default=False) as c:
         c.wait_for_workers(2, timeout=60)

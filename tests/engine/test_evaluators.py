@@ -47,15 +47,6 @@ def assert_same(a: Evaluation, b: Evaluation) -> None:
     assert (a.backend, a.ground) == (b.backend, b.ground)
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=None, silence_logs=50,
-    ) as c:
-        yield c
-
-
 # --- choosing the evaluator (no cluster needed) -------------------------------------------
 
 def test_evaluator_for_reads_the_option_then_the_environment() -> None:
