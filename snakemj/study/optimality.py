@@ -32,8 +32,13 @@ import numpy as np
 from snakemj.params import ParameterError, SearchSpace
 from snakemj.study.indicators import reference_power
 from snakemj.study.lockstep import BatchObjective, run_lockstep
-from snakemj.study.pareto import front_indices
-from snakemj.study.reference import ReferenceFront, RefineSettings, SearchResult, search
+from snakemj.study.reference import (
+    ReferenceFront,
+    RefineSettings,
+    SearchResult,
+    search,
+    union_front,
+)
 
 Front = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(X (M, 3) [alpha rad, beta rad, omega rad/s], power (M,) W, speed (M,) m/s)."""
@@ -114,16 +119,6 @@ class CheckResult:
                 "worst_excess_pct": self.worst_excess_pct, "share_below": self.share_below,
                 "share_below_0_2pct": self.share_below_0_2pct,
                 "tol_pct": 100.0 * self.tol, "seed": self.seed, "passed": self.passed}
-
-
-def union(*parts: Front) -> Front:
-    """The non-dominated set of forward-moving gaits of every part, sorted by speed."""
-    X = np.vstack([np.asarray(p[0], dtype=float).reshape(-1, 3) for p in parts])
-    P = np.concatenate([np.asarray(p[1], dtype=float) for p in parts])
-    v = np.concatenate([np.asarray(p[2], dtype=float) for p in parts])
-    idx = front_indices(P, v)
-    idx = idx[v[idx] > 0]
-    return X[idx], P[idx], v[idx]
 
 
 def prune(front: Front, span: float) -> Front:
@@ -243,7 +238,7 @@ def _met(results: list[SearchResult], rtol: float) -> list[SearchResult]:
 def _starts(front: Front, targets: np.ndarray, beaters: Front) -> np.ndarray:
     """Per target, the cheapest gait within 1 % in speed of it among the front and the
     check's beating samples, else the front point nearest in speed."""
-    pool = union(front, beaters) if len(beaters[2]) else front
+    pool = union_front(front, beaters) if len(beaters[2]) else front
     X, P, v = pool
     out = []
     for t in targets:
@@ -327,7 +322,7 @@ def densify(
     recorded: list[Front] = []
     front = (reference.X, reference.power, reference.speed)
     if extra is not None and len(extra[2]):
-        front = union(front, extra)
+        front = union_front(front, extra)
         calls[0] += len(extra[2])
     front = prune(front, settings.prune_span)
     lo_frac, hi_frac = settings.check.window
@@ -352,7 +347,7 @@ def densify(
             searches += results
             optima = np.concatenate([optima, [r.speed for r in _met(results,
                                                                     settings.search.speed_rtol)]])
-        front = prune(union(front, *recorded), settings.prune_span)
+        front = prune(union_front(front, *recorded), settings.prune_span)
         recorded.clear()
         # The check's seed differs every round, so the last check saw none of its samples
         # before the front it judges was fixed.
@@ -366,7 +361,7 @@ def densify(
         e = excess(front, result.power, result.speed)
         bad = np.flatnonzero(np.nan_to_num(e, nan=0.0) < -settings.check.tol)
         beaters = (result.X[bad], result.power[bad], result.speed[bad])
-        front = prune(union(front, (result.X, result.power, result.speed)),
+        front = prune(union_front(front, (result.X, result.power, result.speed)),
                       settings.prune_span)
     X, P, v = front
     return DenseFront(X=X, power=P, speed=v, searches=tuple(searches), checks=tuple(checks),

@@ -262,9 +262,11 @@ def _nearest_start(X: np.ndarray, speed: np.ndarray, target: float) -> np.ndarra
     return X[int(np.argmin(np.abs(speed - target)))]
 
 
-def _union_front(parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    X = np.vstack([p[0] for p in parts])
+def union_front(*parts: tuple[np.ndarray, np.ndarray, np.ndarray]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The non-dominated set of forward-moving gaits of every (X, power, speed) part,
+    sorted by speed."""
+    X = np.vstack([np.asarray(p[0], dtype=float).reshape(-1, 3) for p in parts])
     P = np.concatenate([p[1] for p in parts])
     v = np.concatenate([p[2] for p in parts])
     idx = front_indices(P, v)
@@ -330,7 +332,7 @@ def refine(
     """
     X0, P0, v0 = (np.asarray(a, dtype=float) for a in seeds)
     X0 = X0.reshape(-1, 3)
-    fX, fP, fv = _union_front([(X0, P0, v0)])
+    fX, fP, fv = union_front((X0, P0, v0))
     if len(fv) < 2:
         raise ParameterError("the seeds need at least two forward-moving gaits on their front")
     targets = target_speeds(fv.max(), settings.n_targets, low=fv.min())
@@ -345,7 +347,7 @@ def refine(
         searches = [search(x, t, space, settings) for x, t in zip(starts, goals)]
         results = tuple(run_lockstep(recorder, searches, on_round=on_round))
         passes.append(results)
-        before, front = front, _union_front([front, *recorder.take()])
+        before, front = front, union_front(front, *recorder.take())
         if len(passes) > 1:
             moves.append(front_move(before, front, targets))
             converged = moves[-1] <= settings.rtol
