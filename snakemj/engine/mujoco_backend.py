@@ -35,7 +35,7 @@ from snakemj.engine.executors import INLINE
 from snakemj.engine.layout import Layout
 from snakemj.engine.measure import CycleMeter, body_velocity
 from snakemj.model import dry as dry_ground
-from snakemj.model.mjcf import compile_model, scene
+from snakemj.model.mjcf import compile_model, ground_spec, scene
 from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics.analytic import chain_matrices, split_state
 from snakemj.physics.gait import cumulative_matrix, joint_reference, reference_slopes
@@ -49,12 +49,13 @@ def compiled_model(
 ) -> mujoco.MjModel:
     """The calibrated, compiled model (cached per robot, ground, controller and integrator).
 
-    On the ``coulomb`` ground the compiled model's normal regulariser is raised past
-    MuJoCo's impedance floor (:func:`snakemj.model.dry.regularise`).
+    On a dry ground (``coulomb``, :attr:`snakemj.model.mjcf.GroundSpec.dry`) the compiled
+    model's normal regulariser is raised past MuJoCo's impedance floor
+    (:func:`snakemj.model.dry.regularise`).
     """
     model = compile_model(scene(robot, ground=ground, controller=controller,
                                 integrator=integrator))
-    if ground == "coulomb":
+    if ground_spec(ground).dry:
         dry_ground.regularise(model, robot, dry_ground.DryContact())
     return model
 

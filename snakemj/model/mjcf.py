@@ -73,7 +73,38 @@ from snakemj.model import dry as dry_ground  # noqa: E402
 from snakemj.model.dry import DryContact  # noqa: E402
 from snakemj.params import GRAVITY, Controller, ParameterError, Robot  # noqa: E402
 
-GROUNDS: tuple[str, ...] = ("contact", "viscous", "coulomb")
+
+
+@dataclasses.dataclass(frozen=True)
+class GroundSpec:
+    """What the builder puts in the scene for one ground (:data:`GROUND_SPECS`).
+
+    A ground with ``contacts`` gives every link a collision capsule on the floor plane and
+    one contact pair; one without has the viscous law as site actuators at the link
+    centres instead (its solver's constraint stage off, their forces and velocities as
+    sensors). Of the grounds with contacts, a ``dry`` one has gravity, vertical slides,
+    dry friction pairs (:mod:`snakemj.model.dry`) with their impedances calibrated and the
+    regulariser raised after compiling; a ``soft`` one has the soft contact friction of
+    :class:`ContactLaw`, its links set ``law.depth`` into the floor (the z offset) and the
+    pairs' damping calibrated.
+    """
+
+    contacts: bool  # collision capsules and one contact pair per link (else site actuators)
+    dry: bool  # Coulomb friction: gravity on, the chain resting on the floor
+    soft: bool  # MuJoCo's soft contact friction tuned to the viscous law, links sunk law.depth
+
+    def __post_init__(self) -> None:
+        if (self.dry or self.soft) != self.contacts or (self.dry and self.soft):
+            raise ValueError(f"a ground with contacts is either dry or soft: {self}")
+
+
+# The one place where the builder reads a ground's name.
+GROUND_SPECS: dict[str, GroundSpec] = {
+    "contact": GroundSpec(contacts=True, dry=False, soft=True),
+    "viscous": GroundSpec(contacts=False, dry=False, soft=False),
+    "coulomb": GroundSpec(contacts=True, dry=True, soft=False),
+}
+GROUNDS: tuple[str, ...] = tuple(GROUND_SPECS)
 # The MJCF files ship inside the package, so a wheel finds them from any directory.
 MODELS_DIR = pathlib.Path(str(importlib.resources.files("snakemj.model") / "xml"))
 BASE_XML = MODELS_DIR / "snake_base.xml"
@@ -113,6 +144,15 @@ def check_ground(ground: str) -> str:
     if ground not in GROUNDS:
         raise ParameterError(f"ground must be one of {', '.join(GROUNDS)}, got {ground!r}")
     return ground
+
+
+def ground_spec(ground: str) -> GroundSpec:
+    """What the builder puts in the scene for ``ground`` (:class:`GroundSpec`).
+
+    Raises:
+        ParameterError: for an unknown ground, listing the allowed names.
+    """
+    return GROUND_SPECS[check_ground(ground)]
 
 
 def contact_geom(robot: Robot) -> list[float]:
@@ -178,13 +218,13 @@ def build_mjcf(
     Raises:
         ParameterError: for an unknown ground.
     """
-    check_ground(ground)
+    spec = ground_spec(ground)
     n, l = robot.n_links, robot.half_length
     root = mjcf.from_path(str(BASE_XML))
     root.model = f"snake{n}_{ground}_{robot.friction}"
     root.option.timestep = timestep
     root.option.integrator = integrator
-    if ground == "contact":
+    if spec.soft:
         root.option.impratio = law.impratio
         # The soft, unbinding contacts make the solver's cost quadratic, so one Newton
         # iteration from the unconstrained acceleration is exact; starting it from the
@@ -192,24 +232,24 @@ def build_mjcf(
         root.option.flag.warmstart = "disable"
     d = np.full(n, dry.impedance) if impedance is None else np.asarray(impedance, dtype=float)
     regulariser = (1.0 - d[0]) / d[0]  # times link 0's inverse weight: set below
-    if ground == "coulomb":
+    if spec.dry:
         root.option.gravity = [0.0, 0.0, -GRAVITY]
         root.option.solver, root.option.tolerance = dry.solver, dry.tolerance
-    _add_links(root, robot, ground, law, dry.own_heights)
-    if ground == "coulomb":
+    _add_links(root, robot, spec, law, dry.own_heights)
+    if spec.dry:
         weight0 = _inverse_weights(root, robot)
         regulariser *= weight0[0]
         # impratio = R / R_f: the friction rows' regulariser is R_f on every contact.
         root.option.impratio = regulariser / dry_ground.friction_regulariser(robot, dry)
         dry_ground.add_pairs(root, robot, dry, d, regulariser)
-    elif ground == "contact":
+    elif spec.soft:
         _add_contact_pairs(root, robot, law, friction_damping)
     else:
         _add_viscous_actuators(root, robot)
         # No contacts or constraints to solve: skipping that pipeline saves ~8 % per step.
         root.option.flag.constraint = "disable"
     _add_joint_actuators(root, robot, controller)
-    _add_sensors(root, robot, ground)
+    _add_sensors(root, robot, spec)
     root.worldbody.add(
         "camera", name="track", mode="trackcom", pos=[0, -3.0 * n * l, 2.5 * n * l],
         xyaxes=[1, 0, 0, 0, 0.64, 0.77],
@@ -218,14 +258,14 @@ def build_mjcf(
     return root
 
 
-def _add_links(root, robot: Robot, ground: str, law: ContactLaw, own_heights: bool) -> None:
+def _add_links(root, robot: Robot, spec: GroundSpec, law: ContactLaw, own_heights: bool) -> None:
     """The chain of links: bodies, joints, inertia, visual capsules, centre sites, contact capsules.
 
-    On the ``coulomb`` ground every link but the first gets its own vertical slide when
-    ``own_heights`` (:class:`~snakemj.model.dry.DryContact`).
+    On a dry ground (the ``coulomb`` one) every link but the first gets its own vertical
+    slide when ``own_heights`` (:class:`~snakemj.model.dry.DryContact`).
     """
     n, l, r = robot.n_links, robot.half_length, robot.radius
-    z0 = r - law.depth if ground == "contact" else r
+    z0 = r - law.depth if spec.soft else r
     inertia = robot.inertia
     parent = root.worldbody
     for i in range(n):
@@ -234,13 +274,13 @@ def _add_links(root, robot: Robot, ground: str, law: ContactLaw, own_heights: bo
         if i == 0:
             body.add("joint", name="root_x", type="slide", axis=[1, 0, 0])
             body.add("joint", name="root_y", type="slide", axis=[0, 1, 0])
-            if ground == "coulomb":
+            if spec.dry:
                 # Vertical only: the chain settles on the floor but never tilts or rolls.
                 body.add("joint", name="root_z", type="slide", axis=[0, 0, 1])
             body.add("joint", name="root_yaw", type="hinge", axis=[0, 0, 1])
         else:
             body.add("joint", name=f"joint{i - 1}", pos=[-l, 0, 0])
-            if ground == "coulomb" and own_heights:
+            if spec.dry and own_heights:
                 # Each link its own height, so that each carries its own weight.
                 body.add("joint", name=f"link{i}_z", type="slide", axis=[0, 0, 1])
         # Explicit inertia: MuJoCo's own capsule inertia would be 0.357, not m l^2/3.
@@ -258,7 +298,7 @@ def _add_links(root, robot: Robot, ground: str, law: ContactLaw, own_heights: bo
             material="head" if i == n - 1 else "link",
         )
         body.add("site", name=f"link{i}_centre", pos=[0, 0, 0])
-        if ground in ("contact", "coulomb"):
+        if spec.contacts:
             body.add(
                 "geom",
                 name=f"link{i}_contact",
@@ -328,7 +368,7 @@ def _add_joint_actuators(root, robot: Robot, controller: Controller) -> None:
         )
 
 
-def _add_sensors(root, robot: Robot, ground: str) -> None:
+def _add_sensors(root, robot: Robot, spec: GroundSpec) -> None:
     s = root.sensor
     # Per-actuator forces: a jointactuatorfrc sensor would also pick up the
     # friction site actuators' generalised forces on the hinge.
@@ -343,12 +383,12 @@ def _add_sensors(root, robot: Robot, ground: str) -> None:
     s.add("subtreelinvel", name="com_vel", body="link0")
     s.add("jointpos", name="yaw", joint="root_yaw")
     s.add("jointvel", name="yaw_rate", joint="root_yaw")
-    if ground == "viscous":
+    if not spec.contacts:
         for act in root.find_all("actuator"):
             if act.name.startswith("friction"):
                 s.add("actuatorfrc", name=f"{act.name}_frc", actuator=act.name)
                 s.add("actuatorvel", name=f"{act.name}_vel", actuator=act.name)
-    elif ground == "coulomb":
+    elif spec.dry:
         dry_ground.add_sensors(root, robot)
 
 
@@ -405,11 +445,12 @@ def scene(
     dry: DryContact = DryContact(),
 ) -> mjcf.RootElement:
     """The complete, calibrated scene for ``robot`` (the one entry point for consumers)."""
+    spec = ground_spec(ground)
     build = dict(controller=controller, timestep=timestep, integrator=integrator)
-    if ground == "contact":
+    if spec.soft:
         damping = calibrate_friction_damping(robot, law, **build)
         return build_mjcf(robot, ground=ground, law=law, friction_damping=damping, **build)
-    if ground == "coulomb":
+    if spec.dry:
         root = build_mjcf(robot, ground=ground, dry=dry, **build)
         d = dry_ground.impedances(robot, _inverse_weights(root, robot), dry)
         return build_mjcf(robot, ground=ground, dry=dry, impedance=d, **build)
