@@ -1,13 +1,13 @@
 """``snakemj view``: MuJoCo's interactive viewer driving a gait live, in real time.
 
-The snake starts on its periodic orbit and the camera follows it from render's oblique
-view (drag the mouse to take the camera over; Home gives it back to the snake). The
-overlay shows the gait, the last cycle's mean input power and forward speed and the cost of
-transport, and says when the gait is steady. Up/Down change alpha, Right/Left beta,
-PgUp/PgDn omega; with --front, F10/F9 step through the file's gaits, showing the power and
-speed it lists beside the live ones. A new gait is reached without a restart. Needs a
-display; without one the error points to ``snakemj render``, which draws the same scene
-off-screen into a video.
+The snake starts where ``snakemj evaluate`` and ``snakemj render`` start the gait, on its
+periodic orbit, and the camera follows it from render's oblique view (drag the mouse to
+take the camera over; Home gives it back to the snake). The overlay shows the gait, the
+last cycle's mean input power and forward speed and the cost of transport, and says when
+the gait is steady. Up/Down change alpha, Right/Left beta, PgUp/PgDn omega; with --front,
+F10/F9 step through the file's gaits, showing the power and speed it lists beside the live
+ones. A new gait is reached without a restart. Needs a display; without one the error
+points to ``snakemj render``, which draws the same scene off-screen into a video.
 """
 
 from __future__ import annotations
@@ -95,11 +95,13 @@ def run(args: argparse.Namespace) -> int:
     front = read_front(args.front) if args.front is not None else ()
     gait, robot, controller = _first_gait(args, front), robot_from(args), controller_from(args)
     check_display()
+    from snakemj.engine.setup import Setup
     from snakemj.output.live import LiveSnake
     from snakemj.output.viewer import run_viewer
 
-    # The live model takes its gains as given: fit the ones left out to the robot here.
-    snake = LiveSnake(gait, robot, ground=args.ground, controller=controller.fitted(robot))
+    # The Setup fits the gains left out to the robot, and its backend starts the gait, as
+    # evaluate() and `snakemj render` start it.
+    snake = LiveSnake(gait, setup=Setup(robot=robot, controller=controller, ground=args.ground))
     try:
         run_viewer(snake, front=front, seconds=args.seconds, launch=_launcher())
     except _ViewerStartError as exc:

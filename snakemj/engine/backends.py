@@ -58,6 +58,9 @@ class Backend(Protocol):
     tracks_perfectly: ClassVar[bool]  # joints on the reference: no controller, no settings keyed
     vectorised: ClassVar[bool]  # cost per gait falls with the batch; batches side by side
     step_controlled: ClassVar[bool]  # refine() evaluates again gaits off the power target
+    # runs its ground's MJCF scene in MuJoCo: its states can be drawn or stepped live, and
+    # each ground is a model of its own (else contact and viscous are one viscous law)
+    simulates_scene: ClassVar[bool]
     setup: Setup
 
     def start(self, gaits: np.ndarray) -> Start:
@@ -105,6 +108,7 @@ class _Model:
     tracks_perfectly: ClassVar[bool] = False
     vectorised: ClassVar[bool] = False
     step_controlled: ClassVar[bool] = False
+    simulates_scene: ClassVar[bool] = False
 
     def refine(self, gaits, out, start, *, nthread):
         return out
@@ -132,6 +136,7 @@ class MujocoViscous(_Model):
     """The MJCF snake with the exact viscous law as actuators, warm-started on the PD orbit."""
 
     ground: ClassVar[str] = "viscous"
+    simulates_scene: ClassVar[bool] = True
 
     def start(self, gaits):
         return self._warm_or_cold(gaits)

@@ -24,10 +24,19 @@ import math
 import mujoco
 import numpy as np
 
-from snakemj.engine import analytic_backend, mujoco_backend
+from snakemj.engine import mujoco_backend
+from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.measure import measure_cycle
-from snakemj.model.mjcf import check_ground
-from snakemj.params import GRAVITY, Controller, Gait, Robot, SearchSpace, Simulation
+from snakemj.engine.setup import Setup, setup_for
+from snakemj.params import (
+    GRAVITY,
+    Controller,
+    Gait,
+    ParameterError,
+    Robot,
+    SearchSpace,
+    Simulation,
+)
 from snakemj.physics.gait import cumulative_matrix
 
 HANDOVER_TIME = 1.0  # s, time alpha, beta and omega take to move to a new gait
@@ -142,47 +151,74 @@ def clamp_gait(gait: np.ndarray, space: SearchSpace = SearchSpace()) -> np.ndarr
 class LiveSnake:
     """The MuJoCo snake on a gait, stepped live; the gait may change at any time.
 
+    The first gait starts where :func:`~snakemj.engine.evaluate.evaluate` and the pictures
+    (:mod:`snakemj.output.render`) start it: the Setup's backend object
+    (:meth:`~snakemj.engine.setup.Setup.make_backend`) gives its initial state and step
+    bound (:meth:`~snakemj.engine.backends.Backend.start`), so a live view, a picture and a
+    number of one gait on one Setup come from the same start. Every gait, the first and
+    each one reached later, runs at the step evaluate() starts it at: the largest dividing
+    its half period within the backend's bound
+    (:func:`~snakemj.engine.analytic_backend.step_plan`).
+
     Args:
-        gait: the first gait; the snake starts on its periodic orbit (at rest on the floor on
-            ``coulomb``, as :func:`~snakemj.engine.evaluate.evaluate` starts it).
-        robot, controller: as for :func:`~snakemj.engine.evaluate.evaluate`.
+        gait: the first gait; the snake starts on its periodic orbit (on ``coulomb`` on the
+            dry law's perfect-tracking orbit, the chain resting on the floor; at rest without
+            ``Simulation.warm_start``).
+        robot, controller: as for :func:`~snakemj.engine.evaluate.evaluate` (gains left out
+            are fitted to the robot, as the Setup fits them).
         ground: ``contact``, ``viscous`` or ``coulomb``.
-        timestep: s, the largest step; each gait's step divides its half period exactly.
+        timestep: s, the largest step (``Simulation.timestep``).
         handover_time: s, how long a change of gait takes (rounded to whole steps).
+        setup: the whole model as one :class:`~snakemj.engine.setup.Setup` (backend
+            ``mujoco``), in place of ``robot``, ``ground``, ``controller`` and ``timestep``.
 
     Raises:
-        ParameterError: for an unknown ground.
+        ParameterError: for an unknown ground, or a Setup off the MuJoCo backend or beside
+            those arguments.
     """
 
     def __init__(self, gait: Gait, robot: Robot = Robot(), *, ground: str = "contact",
                  controller: Controller = Controller(),
                  timestep: float = Simulation().timestep,
-                 handover_time: float = HANDOVER_TIME) -> None:
-        check_ground(ground)
+                 handover_time: float = HANDOVER_TIME, setup: Setup | None = None) -> None:
+        setup = setup_for(setup, robot, ground=ground, controller=controller,
+                          sim=Simulation(timestep=timestep))
+        if not setup.backend_class.simulates_scene:
+            raise ParameterError("the live view steps the MuJoCo model: a Setup with backend "
+                                 f"'mujoco', got {setup.backend!r}")
+        self.setup, self._backend = setup, setup.make_backend()
+        robot, controller = setup.robot, setup.controller
         G = gait.as_array()
-        base = mujoco_backend.compiled_model(robot, ground, controller, "RK4")
+        base = mujoco_backend.compiled_model(robot, setup.model_ground, controller,
+                                             setup.sim.integrator)
         self.model = copy.copy(base)  # the cached model is shared: its time step changes here
         self.data = mujoco.MjData(self.model)
-        if ground == "coulomb":  # as evaluate(): no viscous orbit fits dry friction
-            y0 = analytic_backend.cold_start(G[None, :], robot)
-        else:
-            y0, _ = analytic_backend.warm_start(G[None, :], robot, controller)
-        state0 = mujoco_backend.initial_mujoco_state(base, y0, G[None, :], robot)[0]
+        start = self._backend.start(G[None, :])
+        state0 = mujoco_backend.initial_mujoco_state(base, start.state, G[None, :], robot)[0]
         mujoco.mj_setState(self.model, self.data, state0, mujoco_backend.STATE_SPEC)
         mujoco.mj_forward(self.model, self.data)
-        self.robot, self.controller, self.ground = robot, controller, ground
+        self.robot, self.controller, self.ground = robot, controller, setup.model_ground
         self.lay = mujoco_backend.Layout(self.model, robot.n_links)
         self._avg = cumulative_matrix(robot.n_links).mean(axis=0)
         self._root = self.model.body("link0").id
-        self._timestep, self._handover_time = timestep, handover_time
+        self._handover_time = handover_time
         self.target = G.copy()
         self.cycles: list[Figures] = []  # the measured cycles of the present gait
-        self._begin(Handover(start=0.0, duration=0.0, phase=0.0, old=G, new=G), 0.0)
+        self._begin(Handover(start=0.0, duration=0.0, phase=0.0, old=G, new=G), 0.0,
+                    start.max_dt)
         self._previous = self._slopes(-1)  # the slopes of the step before t = 0
 
-    def _begin(self, handover: Handover, t0: float) -> None:
-        """Start a segment at t0 on ``handover``, at the new gait's step."""
-        self.dt, self.cycle_steps = step_for(handover.new, self._timestep)
+    def _begin(self, handover: Handover, t0: float, max_dt: np.ndarray | None = None) -> None:
+        """Start a segment at t0 on ``handover``, at the new gait's step.
+
+        The step is the one evaluate() starts the new gait at: the largest dividing its half
+        period within ``max_dt`` (1,), s (None: the bound the backend's start gives it).
+        """
+        G = handover.new[None, :]
+        if max_dt is None:
+            max_dt = self._backend.start(G).max_dt
+        dt, half, _ = step_plan(G, self.setup.sim, max_dt)
+        self.dt, self.cycle_steps = float(dt[0]), 2 * int(half[0])
         steps = int(round(handover.duration / self.dt))
         self.handover = dataclasses.replace(handover, duration=steps * self.dt)
         self._t0, self._k, self._handover_steps = t0, 0, steps
