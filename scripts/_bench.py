@@ -5,7 +5,9 @@ script's folder first on ``sys.path``), times the engine through its public inte
 (:class:`snakemj.engine.timings.Timings` and the functions it names) and writes its results
 with :func:`write_outputs`. Each takes the options of :func:`add_options`: ``--out``,
 ``--repeats`` and ``--quick`` (tiny sizes and one repeat, the results printed only unless
-``--out`` names a folder), which ``.ci/run slow`` runs.
+``--out`` names a folder), which ``.ci/run slow`` runs. What ``benchmark.py`` and the scripts
+of its parts (``benchmark_tight``, ``benchmark_mujoco``, ``benchmark_analytic``) share beyond
+this, the table of ways to score a gait, is in ``_bench_methods.py``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import copy
 import dataclasses
 import inspect
 import json
+import math
 import os
 import platform
 import statistics
@@ -26,6 +29,7 @@ from typing import Any, Callable
 
 import mujoco
 import numpy as np
+import scipy
 
 from snakemj.engine import mujoco_backend
 from snakemj.engine.evaluate import Evaluation, evaluate
@@ -82,6 +86,11 @@ def write_outputs(name: str, text: str, result: dict, out: str) -> None:
     print(f"wrote {folder / name}.md and .json", file=sys.stderr)
 
 
+def fmt(x: float | None, spec: str = ".3g") -> str:
+    """``x`` formatted by ``spec`` for a table cell; "-" for None or a non-finite float."""
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
 def stamped_log(t0: float) -> Log:
     """A progress logger to stderr, each line stamped with the seconds since ``t0``."""
     return lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr,
@@ -117,6 +126,18 @@ def timed(fn: Callable[[], Any], *, repeats: int, cheap_s: float) -> tuple[float
     return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs), out
 
 
+def per_gait(fn: Callable[[], Any], n: int) -> tuple[np.ndarray, Any]:
+    """(2,) wall and CPU s per gait of one call fn() on n gaits, and its result."""
+    clock = Clock()
+    out = fn()
+    return np.array(clock.read()) / n, out
+
+
+def rel_err(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """|x - ref| / |ref|, elementwise."""
+    return np.abs(np.asarray(x, float) - ref) / np.abs(ref)
+
+
 def repeat_inner(fn: Callable[[], tuple[np.ndarray, Any]], *, repeats: int,
                  cheap_s: float) -> tuple[np.ndarray, Any]:
     """Like :func:`timed` for a fn that times itself: median (wall, CPU) and its result."""
@@ -142,6 +163,11 @@ def grid_sample(n: int, seed: int) -> np.ndarray:
     """(n, 3) gaits of the report's grid drawn without replacement by ``seed``."""
     grid = report_grid()
     return grid[np.random.default_rng(seed).choice(len(grid), n, replace=False)]
+
+
+def degrees(gaits: np.ndarray) -> list:
+    """(B, 3) gaits as JSON rows: alpha and beta in degrees, omega in rad/s."""
+    return np.column_stack([np.degrees(gaits[:, :2]), gaits[:, 2]]).round(6).tolist()
 
 
 # --- the host -------------------------------------------------------------------------
@@ -191,6 +217,15 @@ def machine_ceiling(nstep: int, repeats: int = 3, ground: str = "viscous") -> di
     return {"nstep": nstep, "one_s": statistics.median(singles), "two_s": statistics.median(pairs),
             "speedup": 2 * statistics.median(singles) / statistics.median(pairs),
             "steal_share": meter.read()["steal_share"] or 0.0}
+
+
+def machine(load_start: tuple[float, float, float]) -> dict:
+    """The host and the library versions, with the load average at ``load_start`` and now."""
+    return {
+        "cpus": os.cpu_count(), "cpu": cpu_name(), "python": platform.python_version(),
+        "mujoco": mujoco.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
+        "loadavg_start": list(load_start), "loadavg_end": list(os.getloadavg()),
+    }
 
 
 def load_average() -> float:
