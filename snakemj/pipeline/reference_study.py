@@ -31,6 +31,7 @@ import numpy as np
 
 from snakemj.engine.evaluate import evaluate
 from snakemj.engine.evaluators import Evaluator
+from snakemj.engine.setup import Setup
 from snakemj.files import jsonable
 from snakemj.params import ParameterError, Robot, SearchSpace
 from snakemj.pipeline.cache import Progress, StageTiming, cached_stage
@@ -263,7 +264,8 @@ class StageContext:
     @property
     def kinematic_ground(self) -> str:
         """The perfect-tracking model's ground: the run's dry ground, else the viscous law."""
-        return "coulomb" if self.config.ground == "coulomb" else "viscous"  # type: ignore[attr-defined]
+        ground = self.config.ground  # type: ignore[attr-defined]
+        return Setup(backend="kinematic", ground=ground).model_ground
 
     def kinematic_settings(self, robot: Robot, ground: str | None = None) -> dict:
         ground = self.kinematic_ground if ground is None else ground

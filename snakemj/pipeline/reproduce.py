@@ -42,6 +42,7 @@ import numpy as np
 from snakemj.engine.evaluate import evaluate
 from snakemj.engine.evaluators import Evaluator
 from snakemj.engine.machine import MachineMeter
+from snakemj.engine.setup import Setup
 from snakemj.physics.native import kernel_form
 from snakemj.pipeline.cache import (
     EvaluationStore,
@@ -186,7 +187,7 @@ def reproduce(
                                         evaluator=evaluator)
 
         references, robots = reference_stages(ctx, cases, stores, objective_for)
-        if config.ground == "coulomb":
+        if Setup(backend=config.backend, ground=config.ground).dry:
             dry = dry_stages(ctx, references, objective_for)
     summary = _summary(ctx, cases, references, robots, dry, t_start, machine)
     return ReproduceResult(config=config, cases=cases, timings=ctx.timings, summary=summary,
