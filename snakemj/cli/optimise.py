@@ -148,7 +148,8 @@ def _video(result, setup, path: pathlib.Path) -> int:
     from snakemj.output import render
     from snakemj.params import Gait
 
-    drawn = setup if setup.backend == "mujoco" else dataclasses.replace(setup, backend="mujoco")
+    drawn = (setup if setup.backend_class.simulates_scene
+             else dataclasses.replace(setup, backend="mujoco"))
     gait = Gait(*(float(x) for x in result.gaits[0]))
     scores = result.evaluation.take([0]) if drawn is setup else evaluate(gait, setup=drawn)
     if scores.status[0] == "unstable":

@@ -25,6 +25,7 @@ from snakemj.cli.options import (
     robot_from,
 )
 from snakemj.engine.evaluate import BACKENDS
+from snakemj.engine.setup import Setup
 from snakemj.files import OutputError, check_output_folder
 from snakemj.model.mjcf import GROUNDS
 
@@ -115,7 +116,7 @@ def config_from(args: argparse.Namespace):
 
     options: dict = {"ground": args.ground, "as_from_study": bool(args.as_from_study),
                      "robot": robot_from(args), "controller": controller_from(args)}
-    if args.ground == "coulomb":
+    if Setup(ground=args.ground).dry:  # the run's MuJoCo model on that ground
         options["reference"] = ReferenceSettings.dry(quick=args.quick)
         options["compare_backend"] = None
     if args.as_size is not None:
@@ -136,7 +137,8 @@ def output_folder(args: argparse.Namespace) -> Path:
     """``--out``, or by default renders/paper (contact ground) or renders/paper-GROUND."""
     if args.out is not None:
         return args.out
-    return DEFAULT_OUT if args.ground == "contact" else Path(f"renders/paper-{args.ground}")
+    default = args.ground == Setup().ground  # the default model's ground: the plain folder
+    return DEFAULT_OUT if default else Path(f"renders/paper-{args.ground}")
 
 
 def _videos(result, out: Path) -> None:

@@ -28,6 +28,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from snakemj.engine.setup import Setup
 from snakemj.files import atomic_write_bytes, atomic_write_text
 from snakemj.output import (
     plots,
@@ -211,15 +212,17 @@ def render_markdown(summary: Mapping[str, object]) -> str:
                   "its numbers are not a reproduction and are expected to differ from the "
                   "report's.", ""]
     g = cfg["grid"]
+    # The ground is named where it is a model of its own: on MuJoCo, or dry on any backend.
+    model = Setup(backend=cfg["backend"], ground=cfg["ground"])
     lines += [
         f"Actual simulation: backend `{cfg['backend']}`"
-        + (f", ground `{cfg['ground']}`" if cfg["backend"] == "mujoco" or cfg["ground"] == "coulomb"
+        + (f", ground `{cfg['ground']}`" if model.backend_class.simulates_scene or model.dry
            else "")
         + f"; robot n = {cfg['robot']['n_links']} links, m = {cfg['robot']['mass']} kg, "
         f"l = {cfg['robot']['half_length']} m, c_t = {cfg['robot']['c_t']}, "
         f"c_n = {cfg['robot']['c_n']} N s/m"
         + (f", mu_t = {cfg['robot']['mu_t']}, mu_n = {cfg['robot']['mu_n']}"
-           if cfg["ground"] == "coulomb" else "")
+           if model.dry else "")
         + f"; PD gains kp = {cfg['controller']['kp']:g} N m/rad, "
         f"kd = {cfg['controller']['kd']:g} N m s/rad.",
         f"Grid: alpha step {g['alpha_step_deg']:g} deg, beta step {g['beta_step_deg']:g} deg, "
