@@ -17,7 +17,7 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from snakemj.engine.measure import CycleMeter, body_velocity, measure_cycle
+from snakemj.engine.measure import CycleMeter, body_velocity, measure_cycle, measure_unit
 from snakemj.engine.timings import stage
 from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics import orbit
@@ -137,21 +137,33 @@ def simulate_kinematic(gaits: np.ndarray, robot: Robot) -> dict[str, np.ndarray]
 
 
 def step_plan(
-    gaits: np.ndarray, sim: Simulation, max_dt: np.ndarray | None = None
+    gaits: np.ndarray, sim: Simulation, max_dt: np.ndarray | None = None, *,
+    unit: float = 0.5,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-gait time step (the largest <= max_dt dividing T/2 exactly), half-cycle and settle steps.
 
     Args:
         max_dt: (B,) largest step per gait, s (default ``sim.timestep`` for all).
+        unit: cycles per measured unit (:func:`~snakemj.engine.measure.measure_unit`):
+            with 1 the step divides T, and ``half`` counts the steps of a whole cycle.
 
     Returns:
-        dt (B,) s, half (B,) steps per half cycle, settle (B,) steps before measuring.
+        dt (B,) s, half (B,) steps per half cycle (per unit), settle (B,) steps before
+        measuring.
     """
     period = 2 * np.pi / gaits[:, 2]
     limit = np.full(len(gaits), sim.timestep) if max_dt is None else np.asarray(max_dt)
-    half = np.ceil(period / (2 * limit)).astype(np.int64)
-    dt = period / (2 * half)
+    if unit == 0.5:
+        half = np.ceil(period / (2 * limit)).astype(np.int64)
+        dt = period / (2 * half)
+    else:
+        half = np.ceil(period * unit / limit).astype(np.int64)
+        dt = period * unit / half
     settle = np.ceil(sim.settle_time / dt).astype(np.int64)
+    if unit != 0.5:
+        # Whole cycles: a gait without the mirror symmetry may turn, and then its chord over
+        # a cycle depends on the phase it starts at; every backend measures from phase 0.
+        settle = -(-settle // half) * half
     return dt, half, settle
 
 
@@ -176,9 +188,11 @@ def measure_rk4(gaits: np.ndarray, y0: np.ndarray, rhs, observe, robot: Robot, s
     Returns:
         :meth:`CycleMeter.results`.
     """
-    dt, half, settle = step_plan(gaits, sim, max_dt)
+    unit = measure_unit(gaits, robot.n_links)
+    dt, half, settle = step_plan(gaits, sim, max_dt, unit=unit)
     meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
-                       rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length)
+                       rtol=sim.steady_rtol, window=sim.window, lever=robot.half_length,
+                       unit_cycles=unit)
     y, t, k = y0.copy(), np.zeros(len(gaits)), 0
     active = np.arange(len(gaits))
     while active.size:

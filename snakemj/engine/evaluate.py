@@ -50,6 +50,8 @@ from snakemj.engine.timings import Timings, carried, collecting, stage
 # The step plan and its error model, importable beside the entry point.
 from snakemj.engine.timestep import power_error_coeff, timestep_for  # noqa: F401
 from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation
+from snakemj.physics.families import GaitFamily, half_wave_symmetric
+from snakemj.physics.families import family as gait_family
 from snakemj.physics.gait import as_gait_array
 
 if TYPE_CHECKING:
@@ -81,6 +83,7 @@ RESULT_COLUMNS: tuple[str, ...] = (
 Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
 KINEMATIC_BATCH = 4096  # the perfect-tracking model's cost per gait falls with the batch
+_LABELS = ("backend", "ground", "family", "param_columns")  # Evaluation's fields of the batch
 FIRST_BATCH = 16  # gaits in the opening batch of a call of >= 96 gaits (see evaluate_batches)
 
 @dataclasses.dataclass(frozen=True)
@@ -107,6 +110,11 @@ class Evaluation:
     status: np.ndarray  # str: ok | not_steady | unstable
     backend: str
     ground: str
+    family: str = "serpenoid"  # the gait family of ``params`` (snakemj.physics.families)
+    # (B, P) the family's parameters (None: the serpenoid's, ``gaits`` itself); ``gaits``
+    # then holds their waveforms, what the backends simulated
+    params: np.ndarray | None = None
+    param_columns: tuple[str, ...] = ("alpha_deg", "beta_deg", "omega_rad_s")
 
     def __len__(self) -> int:
         return len(self.gaits)
@@ -116,13 +124,31 @@ class Evaluation:
         """(B,) True where the gait produced numbers (status is not ``unstable``)."""
         return self.status != "unstable"
 
+    @property
+    def parameters(self) -> np.ndarray:
+        """(B, P) the gaits' parameters in their family's units (rad, rad/s, 1)."""
+        return self.gaits if self.params is None else self.params
+
+    def _param_values(self) -> dict[str, np.ndarray]:
+        """The parameter columns of a result table (angles in degrees), each (B,)."""
+        if self.params is None:
+            return {"alpha_deg": np.degrees(self.gaits[:, 0]),
+                    "beta_deg": np.degrees(self.gaits[:, 1]), "omega_rad_s": self.gaits[:, 2]}
+        deg = [c.endswith("_deg") for c in self.param_columns]
+        values = np.where(deg, np.degrees(self.params), self.params)
+        return dict(zip(self.param_columns, values.T))
+
     def record(self, i: int) -> dict:
-        """Gait i as a flat dict (alpha and beta in degrees) for JSON or CSV."""
-        out = {
-            "alpha_deg": float(np.degrees(self.gaits[i, 0])),
-            "beta_deg": float(np.degrees(self.gaits[i, 1])),
-            "omega": float(self.gaits[i, 2]),
-        }
+        """Gait i as a flat dict (angles in degrees) for JSON or CSV."""
+        if self.params is None:
+            out = {
+                "alpha_deg": float(np.degrees(self.gaits[i, 0])),
+                "beta_deg": float(np.degrees(self.gaits[i, 1])),
+                "omega": float(self.gaits[i, 2]),
+            }
+        else:
+            out = {"family": self.family,
+                   **{k: float(v[i]) for k, v in self._param_values().items()}}
         for name in FIELDS:
             v = float(getattr(self, name)[i])
             out[name] = v if np.isfinite(v) else None
@@ -148,12 +174,13 @@ class Evaluation:
         except ImportError:
             raise ImportError('Evaluation.to_dataframe needs pandas: '
                               'pip install "snakemj[pandas]"') from None
-        columns = {"alpha_deg": np.degrees(self.gaits[:, 0]),
-                   "beta_deg": np.degrees(self.gaits[:, 1]), "omega_rad_s": self.gaits[:, 2]}
+        columns = self._param_values()
         columns.update({FIELD_COLUMNS[f]: getattr(self, f) for f in FIELDS})
         columns.update(steady=self.steady, status=self.status)
-        frame = pd.DataFrame(columns, columns=list(RESULT_COLUMNS))
+        frame = pd.DataFrame(columns, columns=list(self.param_columns) + list(RESULT_COLUMNS[3:]))
         frame.attrs.update(backend=self.backend, ground=self.ground)
+        if self.params is not None:
+            frame.attrs["family"] = self.family
         return frame
 
     @staticmethod
@@ -163,18 +190,24 @@ class Evaluation:
         arrays = {
             f.name: np.concatenate([getattr(p, f.name) for p in parts])
             for f in dataclasses.fields(Evaluation)
-            if f.name not in ("backend", "ground")
+            if f.name not in _LABELS + ("params",)
         }
-        return Evaluation(**arrays, backend=first.backend, ground=first.ground)
+        params = None if first.params is None else np.concatenate([p.params for p in parts])
+        return Evaluation(**arrays, params=params, **first._labels())
 
     def take(self, idx: np.ndarray) -> "Evaluation":
         """The sub-batch at indices ``idx``."""
         arrays = {
             f.name: getattr(self, f.name)[idx]
             for f in dataclasses.fields(Evaluation)
-            if f.name not in ("backend", "ground")
+            if f.name not in _LABELS + ("params",)
         }
-        return Evaluation(**arrays, backend=self.backend, ground=self.ground)
+        params = None if self.params is None else self.params[idx]
+        return Evaluation(**arrays, params=params, **self._labels())
+
+    def _labels(self) -> dict:
+        """The fields that are not per-gait arrays."""
+        return {name: getattr(self, name) for name in _LABELS}
 
 
 def evaluate(
@@ -191,12 +224,14 @@ def evaluate(
     step_control: bool | None = None,
     setup: Setup | None = None,
     timings: Timings | None = None,
+    family: str | GaitFamily | None = None,
 ) -> Evaluation:
     """Score a batch of gaits by mean input power and forward speed.
 
     Args:
         gaits: one :class:`Gait`, a sequence of them, or a (B, 3) array of
-            (alpha rad, beta rad, omega rad/s).
+            (alpha rad, beta rad, omega rad/s); with ``family``, a (B, P) array of that
+            family's parameters.
         robot: robot parameters (n, m, l, c_t, c_n, friction case).
         backend: ``mujoco`` (MJCF model), ``analytic`` (eq. 4 under the same PD
             controller, fixed-step RK4) or ``kinematic`` (perfect tracking).
@@ -222,6 +257,9 @@ def evaluate(
         timings: a collector that the call fills with the seconds of each of its stages,
             its counts and its step plans (:mod:`snakemj.engine.timings`); the results are
             the same with or without one.
+        family: the gait family of ``gaits`` (:mod:`snakemj.physics.families`), by name
+            or object; None is the serpenoid. Other families are simulated as their
+            waveforms, which ``Evaluation.gaits`` holds beside their ``params``.
 
     Returns:
         An :class:`Evaluation` in the order of ``gaits``.
@@ -230,9 +268,10 @@ def evaluate(
         ParameterError: for malformed gaits, an unknown backend or ground, a Setup given
             beside those arguments, or ``step_control`` off MuJoCo's ``coulomb`` ground.
     """
-    G = as_gait_array(gaits)
     setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
                       sim=sim)
+    fam, params = family_gaits(gaits, family, setup.robot.n_links)
+    G = as_gait_array(gaits) if fam is None else fam.waveforms(params, setup.robot.n_links)
     indices, parts = [], []
     with collecting(timings) if timings is not None else contextlib.nullcontext():
         for idx, part in evaluate_batches(G, setup=setup, nthread=nthread,
@@ -243,8 +282,34 @@ def evaluate(
                 progress(len(idx))
     if not parts:  # no gaits: an empty Evaluation
         empty = {key: np.zeros(0) for key in FIELDS + ("steady", "unstable")}
-        return _as_evaluation(np.zeros((0, 3)), empty, setup)
-    return Evaluation.concatenate(parts).take(np.argsort(np.concatenate(indices)))
+        result = _as_evaluation(np.zeros((0, G.shape[1])), empty, setup)
+    else:
+        result = Evaluation.concatenate(parts).take(np.argsort(np.concatenate(indices)))
+    return label_family(result, fam, params)
+
+
+def family_gaits(gaits, family: str | GaitFamily | None, n_links: int
+                 ) -> tuple[GaitFamily | None, np.ndarray | None]:
+    """The family and its (B, P) parameters of ``gaits``; (None, None) for the serpenoid.
+
+    Raises:
+        ParameterError: for an unknown family or parameters of the wrong shape.
+    """
+    if family is None:
+        return None, None
+    fam = family if isinstance(family, GaitFamily) else gait_family(family, n_links=n_links)
+    if fam.name == "serpenoid":
+        return None, None
+    return fam, fam.check(gaits)
+
+
+def label_family(result: Evaluation, fam: GaitFamily | None,
+                 params: np.ndarray | None) -> Evaluation:
+    """``result`` (of the waveforms of ``params``) labelled with its family and parameters."""
+    if fam is None:
+        return result
+    return dataclasses.replace(result, family=fam.name, params=params,
+                               param_columns=fam.columns)
 
 
 def evaluate_batches(
@@ -384,14 +449,27 @@ def batch_plan(G: np.ndarray, backend: str | Backend, batch_size: int) -> list[n
     if isinstance(backend, str):
         backend = Setup(backend=backend).make_backend()
     order = np.argsort(-2 * np.pi / G[:, 2], kind="stable")
+    if G.shape[1] != 3:
+        # A batch shares its measured unit (engine.measure.measure_unit): the gaits with the
+        # half-wave symmetry and the others are batched apart, so neither changes the other's.
+        symmetric = half_wave_symmetric(G[order], backend.setup.robot.n_links)
+        groups = [order[symmetric], order[~symmetric]]
+        return [b for i, part in enumerate(g for g in groups if g.size)
+                for b in _batches(part, backend, batch_size, opening=i == 0)]
+    return _batches(order, backend, batch_size)
+
+
+def _batches(order: np.ndarray, backend: Backend, batch_size: int, *,
+             opening: bool = True) -> list[np.ndarray]:
+    """``order`` cut into batches of ``batch_size``, after an opening batch where it pays."""
     # A call of many gaits opens with a small batch, so that the rest's first warm start
     # overlaps a rollout instead of running alone (measured on 128 gaits, 2 threads: 8 % and
     # 9 % less wall time, viscous and contact). A small call stays one batch: split, its
     # longest gaits would run alone at the end of the first part (48 contact gaits: 12 % more).
-    first = (FIRST_BATCH if not backend.vectorised and len(G) >= 6 * FIRST_BATCH
+    first = (FIRST_BATCH if opening and not backend.vectorised and len(order) >= 6 * FIRST_BATCH
              and batch_size > FIRST_BATCH else batch_size)
-    batches = [order[:first]] + [order[s:s + batch_size] for s in range(first, len(G), batch_size)]
-    return batches
+    return [order[:first]] + [order[s:s + batch_size]
+                              for s in range(first, len(order), batch_size)]
 
 
 def _side_by_side(G, batches, model: Backend, nthread: int):

@@ -23,19 +23,36 @@ second half of every cycle is the mirror image of the first. Two windows use it:
 * ``cycle``: equal consecutive half-cycle averages of power and of |CoM
   displacement|, values averaged over the last whole cycle (two halves).
 
+Gaits of a family with even harmonics (:mod:`snakemj.physics.families`) lack the
+mirror symmetry; their unit is the whole cycle (``unit_cycles`` 1): the ``half`` window
+then measures one cycle and tests xi(t + T) = xi(t), and ``cycle`` compares consecutive
+cycles. A batch shares one unit (:func:`measure_unit`).
+
 Averages use the rectangle rule, which is spectrally accurate for periodic
-samples on an exact period grid (dt = T / (2 N_half)).
+samples on an exact period grid (dt = T / (2 N_half), or T / N_cycle).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from snakemj.physics.families import half_wave_symmetric
+
 from snakemj.engine.timings import timed
 
 SPEED_ATOL = 1.0e-6  # m/s, absolute slack of the steady-state test for gaits that barely move
 WINDOWS: tuple[str, ...] = ("half", "cycle")
 MIRROR = np.array([1.0, -1.0, -1.0])  # xi = (u_x, u_y, theta_0') half a cycle later, on the orbit
+UNITS: tuple[float, ...] = (0.5, 1.0)  # cycles per measured unit: half-wave symmetric or not
+
+
+def measure_unit(gaits: np.ndarray, n_links: int) -> float:
+    """The cycles in one measured unit of a batch: 0.5 where every gait is half-wave symmetric.
+
+    A gait of a family with even harmonics (:mod:`snakemj.physics.families`) has no mirror
+    image half a cycle on, so its unit is the whole cycle and its test the periodicity of xi.
+    """
+    return 0.5 if half_wave_symmetric(gaits, n_links).all() else 1.0
 
 
 def body_velocity(w_dot: np.ndarray, theta0: np.ndarray, rate: np.ndarray) -> np.ndarray:
@@ -67,6 +84,10 @@ class CycleMeter:
             against the half-cycle speed (``half``; theta_0' counts times ``lever``).
         window: ``half`` or ``cycle`` (see the module docstring).
         lever: m, turns the rate mismatch into a velocity (the link half-length).
+        unit_cycles: cycles per unit (:data:`UNITS`): 0.5, the half cycles above, or 1 for
+            gaits without the half-wave symmetry. With 1, ``half_steps`` counts the steps of
+            a whole cycle, the ``half`` window measures one cycle and tests xi for
+            periodicity, xi(t + T) = xi(t), and ``cycle`` compares consecutive cycles.
     """
 
     def __init__(
@@ -80,16 +101,22 @@ class CycleMeter:
         rtol: float,
         window: str = "cycle",
         lever: float = 1.0,
+        unit_cycles: float = 0.5,
     ) -> None:
         if window not in WINDOWS:
             raise ValueError(f"window must be one of {', '.join(WINDOWS)}, got {window!r}")
+        if unit_cycles not in UNITS:
+            raise ValueError(f"unit_cycles must be one of {UNITS}, got {unit_cycles!r}")
+        self.unit = float(unit_cycles)
+        self.mirror = MIRROR if self.unit == 0.5 else np.ones(3)
         self.window = window
         self.lever = float(lever)
         self.settle = np.asarray(settle_steps, dtype=np.int64)
         self.half = np.asarray(half_steps, dtype=np.int64)
         self.dt = np.asarray(dt, dtype=float)
-        self.min_halves = max(int(round(2 * min_cycles)), 1 if window == "half" else 2)
-        self.max_halves = max(int(round(2 * max_cycles)), self.min_halves)
+        per_cycle = 1.0 / self.unit
+        self.min_halves = max(int(round(per_cycle * min_cycles)), 1 if window == "half" else 2)
+        self.max_halves = max(int(round(per_cycle * max_cycles)), self.min_halves)
         self.rtol = float(rtol)
         B, H = self.settle.shape[0], self.max_halves
         self.power = np.zeros((B, H))
@@ -252,7 +279,7 @@ class CycleMeter:
 
     def _mirror_mismatch(self, rows: np.ndarray, h: np.ndarray) -> np.ndarray:
         """max |mirrored xi(end) - xi(start)| of half h, the rate times ``lever``, m/s."""
-        diff = self.body[rows, h + 1] * MIRROR - self.body[rows, h]
+        diff = self.body[rows, h + 1] * self.mirror - self.body[rows, h]
         diff[:, 2] *= self.lever
         return np.abs(diff).max(axis=1)
 
@@ -282,7 +309,11 @@ class CycleMeter:
         """
         rows = np.arange(self.settle.shape[0])
         T = 2 * self.half * self.dt
-        if self.window == "half":
+        if self.window == "half" and self.unit == 1.0:
+            T = self.half * self.dt
+            power, dissipated, disp, motion = self._last_cycle(rows, T, units=1)
+            enough = 1
+        elif self.window == "half":
             power, dissipated, disp, motion = self._last_half(rows, T)
             enough = 1
         else:
@@ -303,7 +334,7 @@ class CycleMeter:
             "max_tracking_error": self.max_error,
             "peak_power": self.peak_power,
             "steady": self.steady & ~failed,
-            "cycles": self.halves_done / 2.0,
+            "cycles": self.halves_done * self.unit,
             "failed": failed,
         }
         for key in ("power", "dissipated", "speed", "vx", "vy", "lateral_speed",
@@ -334,24 +365,31 @@ class CycleMeter:
         speed = np.where(facing >= 0, 2.0, -2.0) * along / T
         return power, dissipated, disp, (speed, nan, nan, nan)
 
-    def _last_cycle(self, rows: np.ndarray, T: np.ndarray) -> tuple:
+    def _last_cycle(self, rows: np.ndarray, T: np.ndarray, units: int = 2) -> tuple:
         """Means over the last two measured halves of each gait (the ``cycle`` window).
+
+        With ``units`` 1, over the last measured unit alone (a whole cycle of a gait
+        without the half-wave symmetry; T its duration).
 
         Returns:
             power W (B,), dissipated W (B,), displacement (B, 2) m, and (speed m/s,
             lateral speed m/s, heading rate rad/s, drift angle rad), each (B,).
         """
         n_half = self.half
-        h1 = np.maximum(self.halves_done - 1, 1)
-        h0 = h1 - 1
-        power = (self.power[rows, h0] + self.power[rows, h1]) / (2 * n_half)
-        dissipated = (self.dissipated[rows, h0] + self.dissipated[rows, h1]) / (2 * n_half)
+        h1 = np.maximum(self.halves_done - 1, units - 1)
+        h0 = h1 - (units - 1)
+        if units == 1:
+            power = self.power[rows, h1] / n_half
+            dissipated = self.dissipated[rows, h1] / n_half
+        else:
+            power = (self.power[rows, h0] + self.power[rows, h1]) / (2 * n_half)
+            dissipated = (self.dissipated[rows, h0] + self.dissipated[rows, h1]) / (2 * n_half)
         disp = self.com[rows, h1 + 1] - self.com[rows, h0]
         # Mean body heading: circular mean of the mean link angle over the cycle. On a
         # mirror-symmetric orbit it lies along the mirror axis, the axis of travel; the
         # heading at one instant can be far off it (a curled body at small beta).
-        hx = self.heading_cos[rows, h0] + self.heading_cos[rows, h1]
-        hy = self.heading_sin[rows, h0] + self.heading_sin[rows, h1]
+        hx = self.heading_cos[rows, h1] + (self.heading_cos[rows, h0] if units == 2 else 0.0)
+        hy = self.heading_sin[rows, h1] + (self.heading_sin[rows, h0] if units == 2 else 0.0)
         norm = np.maximum(np.hypot(hx, hy), 1e-300)
         axis = np.stack([hx / norm, hy / norm], axis=1)
         along = (disp * axis).sum(1)

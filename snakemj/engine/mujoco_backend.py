@@ -33,10 +33,10 @@ from snakemj.engine import dry_orbit, timings
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.executors import INLINE
 from snakemj.engine.layout import Layout
-from snakemj.engine.measure import CycleMeter, body_velocity
+from snakemj.engine.measure import CycleMeter, body_velocity, measure_unit
 from snakemj.model import dry as dry_ground
 from snakemj.model.mjcf import compile_model, ground_spec, scene
-from snakemj.params import Controller, Robot, Simulation
+from snakemj.params import Controller, ParameterError, Robot, Simulation
 from snakemj.physics.analytic import chain_matrices, split_state
 from snakemj.physics.gait import cumulative_matrix, joint_reference, reference_slopes
 
@@ -181,7 +181,8 @@ def simulate(
         The :meth:`CycleMeter.results` dict, plus ``unstable`` (B,) bool.
     """
     base = compiled_model(robot, ground, controller, sim.integrator)
-    dt, half, settle = step_plan(gaits, sim, max_dt)
+    unit = measure_unit(gaits, robot.n_links)
+    dt, half, settle = step_plan(gaits, sim, max_dt, unit=unit)
     lay = Layout(base, robot.n_links)
     models = _models_with_steps(base, dt)
     datas = [mujoco.MjData(base) for _ in range(max(nthread, 1))]
@@ -191,6 +192,9 @@ def simulate(
     timings.record_plan(gaits, y0, dt, half, settle)
     out, rest = None, np.arange(len(gaits))
     if lay.contact_found.size and sim.warm_start:  # coulomb: on MuJoCo's own orbit
+        if unit != 0.5:
+            raise ParameterError("the coulomb ground's orbit search needs half-wave "
+                                 "symmetric gaits (no even harmonic)")
         def measure(rows: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, dict]:
             meter = CycleMeter(np.zeros(rows.size, np.int64), half[rows], dt[rows],
                                min_cycles=0.5, max_cycles=0.5, rtol=sim.steady_rtol,
@@ -212,17 +216,18 @@ def simulate(
             rest = np.flatnonzero(~found.done)
     part = {} if out is not None and not rest.size else _measure(
         [models[b] for b in rest], datas, pool, lay, gaits[rest], dt[rest], half[rest],
-        settle[rest], state[rest], controller, sim, robot.half_length, nthread, chunk_steps)
+        settle[rest], state[rest], controller, sim, robot.half_length, nthread, chunk_steps,
+        unit)
     for key, value in part.items() if out is not None else ():
         out[key][rest] = value
     return part if out is None else out
 
 
 def _measure(models, datas, pool, lay, gaits, dt, half, settle, state, controller, sim, lever,
-             nthread, chunk_steps) -> dict[str, np.ndarray]:
+             nthread, chunk_steps, unit=0.5) -> dict[str, np.ndarray]:
     """Settle and measure gaits from ``state`` (a plain run): :func:`simulate`'s results."""
     meter = CycleMeter(settle, half, dt, min_cycles=sim.min_cycles, max_cycles=sim.max_cycles,
-                       rtol=sim.steady_rtol, window=sim.window, lever=lever)
+                       rtol=sim.steady_rtol, window=sim.window, lever=lever, unit_cycles=unit)
     reducer = ChunkReducer(gaits, dt, lay, meter, controller, steps=chunk_steps)
     runner = ChunkRunner(models=models, datas=datas, state=state, pool=pool,
                          ahead=INLINE if nthread <= 1 else _rollout_thread())

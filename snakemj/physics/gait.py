@@ -9,7 +9,9 @@ Conventions used everywhere in snakemj (0-based indices in code):
   ``phi_j = theta_{j+1} - theta_j`` (eq. 21), i.e. ``D theta = -phi`` with D of eq. 16;
 * the reference is ``phi_j(t) = alpha sin(omega t + j beta)`` (eq. 20 with i = j+1).
 
-Gaits are given as an array ``G`` of shape (B, 3) holding (alpha rad, beta rad, omega rad/s).
+Gaits are given as an array ``G`` of shape (B, 3) holding (alpha rad, beta rad, omega rad/s),
+or as the (B, W) waveforms of another gait family (:mod:`snakemj.physics.families`), whose
+reference :func:`joint_reference` gives likewise.
 """
 
 from __future__ import annotations
@@ -19,10 +21,14 @@ from typing import Sequence
 import numpy as np
 
 from snakemj.params import Gait, ParameterError
+from snakemj.physics.families import SERPENOID_WIDTH, fourier_coefficients
 
 
 def as_gait_array(gaits: Gait | Sequence[Gait] | np.ndarray) -> np.ndarray:
     """Normalise one gait, a sequence of gaits or a (B, 3) array into a (B, 3) float array.
+
+    A (B, W) array of a gait family's waveforms (W = 3 + 2 K (n-1),
+    :meth:`snakemj.physics.families.GaitFamily.waveforms`) passes as it is.
 
     Raises:
         ParameterError: if the array has the wrong shape, is not finite, omega <= 0, or
@@ -35,8 +41,11 @@ def as_gait_array(gaits: Gait | Sequence[Gait] | np.ndarray) -> np.ndarray:
     arr = np.asarray(gaits, dtype=float)
     if arr.ndim == 1 and arr.shape[0] == 3:
         arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ParameterError(f"gaits must have shape (B, 3) (alpha, beta, omega), got {arr.shape}")
+    waveform = arr.ndim == 2 and arr.shape[1] > 3 and (arr.shape[1] - 3) % 2 == 0
+    if arr.ndim != 2 or (arr.shape[1] != 3 and not waveform):
+        raise ParameterError(f"gaits must have shape (B, 3) (alpha, beta, omega), or be the "
+                             f"waveforms of a gait family (snakemj.physics.families), got "
+                             f"{arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ParameterError("gait values must be finite")
     if np.any(arr[:, 2] <= 0):
@@ -65,6 +74,8 @@ def joint_reference(
         phi, phi_dot, phi_ddot, each of shape (B, n-1) for scalar or (B,) t, or
         (B, T, n-1) for (B, T) t; rad, rad/s, rad/s^2.
     """
+    if gaits.shape[1] != SERPENOID_WIDTH:
+        return fourier_reference(gaits, t, n_links)
     alpha, beta, omega = (gaits[:, k] for k in range(3))
     t = np.asarray(t, dtype=float)
     j = np.arange(n_links - 1)
@@ -77,6 +88,42 @@ def joint_reference(
     phase = w * t[..., None] + j * b
     s, c = np.sin(phase), np.cos(phase)
     return a * s, a * w * c, -a * w * w * s
+
+
+def fourier_reference(
+    waveforms: np.ndarray, t: np.ndarray | float, n_links: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`joint_reference` of a gait family's Fourier waveforms (:mod:`snakemj.physics.families`).
+
+    phi_j = sum_k s_kj sin(k omega t) + c_kj cos(k omega t), and its two derivatives.
+
+    Args:
+        waveforms: (B, 3 + 2 K (n-1)) rows of :func:`snakemj.physics.families.fourier_row`.
+        t, n_links: as :func:`joint_reference`.
+
+    Returns:
+        phi, phi_dot, phi_ddot as :func:`joint_reference`.
+
+    Raises:
+        ParameterError: for a width that is no waveform of an ``n_links`` robot.
+    """
+    s, c = fourier_coefficients(waveforms, n_links)  # (B, K, n-1)
+    omega = waveforms[:, 2]
+    t = np.asarray(t, dtype=float)
+    if t.ndim == 0:
+        t = np.broadcast_to(t, omega.shape)
+    extra = (None,) * max(t.ndim - 1, 0)
+    phi = phi_dot = phi_ddot = 0.0
+    for k in range(s.shape[1]):
+        kw = (k + 1) * omega[(slice(None),) + extra + (None,)]
+        sk = s[(slice(None),) + extra + (k,)]
+        ck = c[(slice(None),) + extra + (k,)]
+        phase = kw * t[..., None]
+        sin, cos = np.sin(phase), np.cos(phase)
+        phi = phi + sk * sin + ck * cos
+        phi_dot = phi_dot + kw * (sk * cos - ck * sin)
+        phi_ddot = phi_ddot - kw * kw * (sk * sin + ck * cos)
+    return phi, phi_dot, phi_ddot
 
 
 def reference_slopes(

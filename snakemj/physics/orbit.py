@@ -90,7 +90,8 @@ def coefficients(
     """
     B, K = t.shape
     rows_t = t.reshape(-1)
-    rows_g = np.broadcast_to(gaits[:, None, :], (B, K, 3)).reshape(-1, 3)
+    W = gaits.shape[1]
+    rows_g = np.broadcast_to(gaits[:, None, :], (B, K, W)).reshape(-1, W)
     rows_shape = None if shape is None else tuple(a.reshape(B * K, -1) for a in shape)
     b, A = kinematic_affine(rows_t, rows_g, robot, rows_shape)
     return A.reshape(B, K, 3, 3), b.reshape(B, K, 3)
