@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import math
 
+import numpy as np
+
 from snakemj.params import (
     FRICTION_CASES,
     Controller,
@@ -69,6 +71,49 @@ def gait_from(args: argparse.Namespace) -> Gait:
     gait = Gait.from_degrees(args.alpha, args.beta, args.omega)
     _SPACE.check(gait)
     return gait
+
+
+def add_family_options(p: argparse.ArgumentParser) -> None:
+    """``--family NAME`` and ``--param COLUMN=VALUE`` (repeatable) for gaits of other families."""
+    from snakemj.physics.families import FAMILIES
+
+    p.add_argument("--family", choices=FAMILIES, default="serpenoid",
+                   help="gait family (docs/families.md); one gait of it is the serpenoid of "
+                        "--alpha/--beta/--omega changed by --param, many gaits a --gaits "
+                        "table with the family's columns")
+    p.add_argument("--param", action="append", default=[], metavar="COLUMN=VALUE",
+                   help="with --family: set one parameter of the gait in its column's unit, "
+                        "e.g. --param a3_deg=10 --param psi3_deg=30, or taper=0.5")
+
+
+def family_params_from(args: argparse.Namespace, fam) -> np.ndarray:
+    """The (1, P) parameters of ``--alpha/--beta/--omega`` in ``fam``, with ``--param`` applied.
+
+    Raises:
+        ParameterError: for an unknown column, a value that is not a number, or a gait
+            outside the family's bounds.
+    """
+    from snakemj.output.tables import check_bounds
+
+    gait = gait_from(args)
+    n = fam.n_var
+    params = fam.from_serpenoid(gait.as_array()[None, :], args.links)[0]
+    scale = fam.to_degrees(np.ones(n))
+    for item in args.param:
+        name, _, text = item.partition("=")
+        if name.strip() not in fam.columns:
+            raise ParameterError(f"--param {item}: a {fam.name} gait's columns are "
+                                 f"{', '.join(fam.columns)}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ParameterError(f"--param {item}: the value must be a number") from None
+        if not math.isfinite(value):
+            raise ParameterError(f"--param {item}: the value must be finite")
+        i = fam.columns.index(name.strip())
+        params[i] = value / scale[i]
+    check_bounds(fam, params)
+    return params[None, :]
 
 
 def add_threads_option(p: argparse.ArgumentParser) -> None:

@@ -32,6 +32,7 @@ from snakemj.engine.evaluate import (
 )
 from snakemj.files import atomic_write_text
 from snakemj.params import Gait, ParameterError, SearchSpace
+from snakemj.physics.families import GaitFamily
 from snakemj.study.grid import GridData
 
 LEGACY_GAIT_COLUMNS: dict[str, str] = {"alpha": "alpha_deg", "beta": "beta_deg",
@@ -102,6 +103,67 @@ def read_gait_table(path: pathlib.Path | str, *, space: SearchSpace = SearchSpac
     return GaitTable(gaits=arr, lines=np.array(lines, dtype=int), raw=raw, errors=errors)
 
 
+def read_family_table(path: pathlib.Path | str, fam: GaitFamily) -> GaitTable:
+    """Read the gait rows of a CSV of a gait family's parameters (its :attr:`~GaitFamily.columns`).
+
+    Angles are in degrees (``*_deg`` columns), omega in rad/s, the taper dimensionless;
+    rows outside the family's bounds are refused with their line, as in
+    :func:`read_gait_table`.
+
+    Raises:
+        ParameterError: if the file cannot be read or lacks one of the family's columns.
+    """
+    path = pathlib.Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise ParameterError(f"cannot read gait table {path}: {exc.strerror}") from None
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    names = {h.strip().lower(): h for h in reader.fieldnames or []}
+    missing = [c for c in fam.columns if c.lower() not in names]
+    if missing:
+        raise ParameterError(f"{path}: a {fam.name} gait table names the columns "
+                             f"{','.join(fam.columns)}; missing {', '.join(missing)}")
+    scale = fam.to_degrees(np.ones(fam.n_var))
+    params, lines, raw, errors = [], [], [], {}
+    for row in reader:
+        line = reader.line_num
+        texts = {c: (row.get(names[c.lower()]) or "").strip() for c in fam.columns}
+        raw.append((line, texts))
+        try:
+            values = np.array([float(texts[c]) for c in fam.columns]) / scale
+            fam.check(values)
+            check_bounds(fam, values)
+        except ValueError as exc:
+            errors[line] = (str(exc) if isinstance(exc, ParameterError)
+                            else f"{', '.join(fam.columns)} must be numbers")
+            continue
+        params.append(values)
+        lines.append(line)
+    arr = np.array(params).reshape(-1, fam.n_var)
+    return GaitTable(gaits=arr, lines=np.array(lines, dtype=int), raw=raw, errors=errors)
+
+
+def check_bounds(fam: GaitFamily, values: np.ndarray) -> None:
+    """Raise ParameterError if a parameter vector (P,) lies outside the family's bounds.
+
+    Raises:
+        ParameterError: naming the parameter, its value and the allowed range, in the
+            units of the family's columns.
+    """
+    scale = fam.to_degrees(np.ones(fam.n_var))
+    for i in np.flatnonzero((values < fam.lower - 1e-9) | (values > fam.upper + 1e-9)):
+        raise ParameterError(f"{fam.columns[i]} = {values[i] * scale[i]:g} is outside "
+                             f"[{fam.lower[i] * scale[i]:g}, {fam.upper[i] * scale[i]:g}]")
+
+
+def output_columns(result: Evaluation | None, fam: GaitFamily | None = None) -> tuple[str, ...]:
+    """The columns of a result table: ``line``, the gait's parameters, the results."""
+    gait = fam.columns if fam is not None else (
+        result.param_columns if result is not None else GAIT_COLUMNS)
+    return ("line",) + tuple(gait) + RESULT_COLUMNS[len(GAIT_COLUMNS):]
+
+
 def _cell(value: object) -> object:
     """A CSV cell: floats in full precision (repr), NaN and None as :data:`MISSING`."""
     if value is None:
@@ -114,10 +176,9 @@ def _cell(value: object) -> object:
 def evaluation_rows(result: Evaluation) -> list[dict]:
     """One row of :data:`RESULT_COLUMNS` per gait of ``result`` (gait in deg, deg, rad/s)."""
     rows = []
-    alpha, beta = np.degrees(result.gaits[:, 0]), np.degrees(result.gaits[:, 1])
+    params = result._param_values()
     for i in range(len(result)):
-        row = {"alpha_deg": float(alpha[i]), "beta_deg": float(beta[i]),
-               "omega_rad_s": float(result.gaits[i, 2])}
+        row = {column: float(values[i]) for column, values in params.items()}
         row.update({FIELD_COLUMNS[f]: float(getattr(result, f)[i]) for f in FIELDS})
         row.update(steady=bool(result.steady[i]), status=str(result.status[i]))
         rows.append(row)
@@ -133,6 +194,7 @@ def result_rows(table: GaitTable, result: Evaluation | None) -> list[dict]:
     rows = []
     for line, texts in table.raw:
         out = {k: None for k in OUTPUT_COLUMNS}
+        out.update({k: None for k in texts})
         if line in by_line:
             out.update(by_line[line])
         else:
@@ -159,16 +221,17 @@ def write_csv(stream: TextIO, rows: Iterable[dict], columns: Sequence[str]) -> N
 
 
 def write_rows(rows: list[dict], out: pathlib.Path | str | None, *,
-               stream: TextIO | None = None) -> None:
+               stream: TextIO | None = None,
+               columns: Sequence[str] = OUTPUT_COLUMNS) -> None:
     """Write result rows as CSV to ``out`` atomically, or to ``stream`` when ``out`` is None.
 
     Raises:
         OSError: if ``out`` cannot be written (the rows are then not written anywhere).
     """
     if out is None:
-        write_csv(stream, rows, OUTPUT_COLUMNS)
+        write_csv(stream, rows, columns)
         return
-    atomic_write_text(out, format_rows(rows))
+    atomic_write_text(out, format_rows(rows, columns))
 
 
 def grid_rows(data: GridData) -> list[dict]:
