@@ -29,7 +29,8 @@ EXIT_BAD_INPUT = 2
 EXIT_NO_OPENGL = 3
 EXIT_INTERRUPTED = 130
 # One module per sub-command, in the order of the help.
-COMMANDS: tuple[str, ...] = ("evaluate", "optimise", "validate", "render", "view", "reproduce")
+COMMANDS: tuple[str, ...] = ("evaluate", "optimise", "validate", "render", "view", "reproduce",
+                           "families")
 
 
 class MissingExtra(ImportError):

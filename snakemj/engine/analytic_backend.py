@@ -163,7 +163,9 @@ def step_plan(
     if unit != 0.5:
         # Whole cycles: a gait without the mirror symmetry may turn, and then its chord over
         # a cycle depends on the phase it starts at; every backend measures from phase 0.
-        settle = -(-settle // half) * half
+        # Rounded down: a settling shorter than a cycle is left to the steady test, which
+        # compares whole cycles from phase 0 (the warm start is already on the orbit).
+        settle = (settle // half) * half
     return dt, half, settle
 
 

@@ -221,7 +221,10 @@ def family(name: str, *, n_links: int = 6, space: SearchSpace = SearchSpace()) -
     The serpenoid's parameters keep the bounds of ``space`` (eq. 24) in every family, so
     each family's box contains the serpenoid's. Added parameters: ``taper`` tau in
     [-1, 1]; an added harmonic's amplitude in [0, 45 deg] and its phase in [-180, 180]
-    deg; a ``fourier`` coefficient in [-alpha_max, alpha_max].
+    deg; a ``fourier`` coefficient of the first harmonic in [-alpha_max, alpha_max], of a
+    higher one in [-45, 45] deg. The bounds leave joint angles above alpha_max possible;
+    the families study admits a gait only within it
+    (:func:`snakemj.study.families.peak_angle`).
 
     Raises:
         ParameterError: for an unknown name, listing the known ones.
@@ -249,10 +252,11 @@ def family(name: str, *, n_links: int = 6, space: SearchSpace = SearchSpace()) -
         J = n_links - 1
         names = ("omega",) + tuple(f"{sc}{k}_{j}" for j in range(J) for k in range(1, K + 1)
                                    for sc in ("s", "c"))
-        a_max = hi[0]
+        # The first harmonic spans the serpenoid's amplitudes; higher ones the added
+        # harmonic's of the harmonic families.
+        a_max = np.array([hi[0] if n.startswith(("s1_", "c1_")) else amp for n in names[1:]])
         return GaitFamily(name, names, ("rad/s",) + ("rad",) * (len(names) - 1),
-                          np.append(lo[2], np.full(len(names) - 1, -a_max)),
-                          np.append(hi[2], np.full(len(names) - 1, a_max)),
+                          np.append(lo[2], -a_max), np.append(hi[2], a_max),
                           tuple(range(1, K + 1)), partial(_fourier_build, K=K),
                           partial(_fourier_embed, K=K))
     raise ParameterError(f"gait family must be one of {', '.join(FAMILIES)}, got {name!r}")
@@ -260,3 +264,42 @@ def family(name: str, *, n_links: int = 6, space: SearchSpace = SearchSpace()) -
 
 FOURIER: tuple[str, ...] = ("fourier1", "fourier2", "fourier3")
 FAMILIES: tuple[str, ...] = ("serpenoid", "taper", "harmonic", "harmonic2") + FOURIER
+
+# Which families each family contains (besides itself): a front of one of these, written in
+# the containing family's parameters by :func:`convert`, is a front of that family too.
+CONTAINS: dict[str, tuple[str, ...]] = {
+    "serpenoid": (),
+    "taper": ("serpenoid",),
+    "harmonic": ("serpenoid",),
+    "harmonic2": ("serpenoid", "harmonic"),
+    "fourier1": ("serpenoid", "taper"),
+    "fourier2": ("serpenoid", "taper", "fourier1"),
+    "fourier3": ("serpenoid", "taper", "harmonic", "harmonic2", "fourier1", "fourier2"),
+}
+
+
+def convert(src: GaitFamily, params: np.ndarray, dst: GaitFamily, n_links: int) -> np.ndarray:
+    """The gaits ``params`` (B, P_src) of ``src`` as parameters (B, P_dst) of ``dst``.
+
+    The two give the same joint references (to rounding); ``dst`` must contain ``src``
+    (:data:`CONTAINS`).
+
+    Raises:
+        ParameterError: where ``dst`` does not contain ``src``.
+    """
+    params = src.check(params)
+    if src.name == dst.name:
+        return params.copy()
+    if src.name not in CONTAINS.get(dst.name, ()):
+        raise ParameterError(f"the {dst.name} family does not contain {src.name} gaits")
+    if src.name == "serpenoid":
+        return dst.from_serpenoid(params, n_links)
+    if dst.name == "harmonic2":  # from harmonic: no 2nd harmonic
+        return np.column_stack([params, np.zeros((len(params), 2))])
+    s, c = fourier_coefficients(src.waveforms(params, n_links), n_links)  # (B, K', n-1)
+    K = len(dst.harmonics)
+    pad = ((0, 0), (0, K - s.shape[1]), (0, 0))
+    s, c = np.pad(s, pad), np.pad(c, pad)
+    block = np.stack([s, c], axis=-1).transpose(0, 2, 1, 3)  # (B, n-1, K, 2)
+    return np.column_stack([params[:, src.names.index("omega")],
+                            block.reshape(len(params), -1)])

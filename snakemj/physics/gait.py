@@ -115,6 +115,8 @@ def fourier_reference(
     extra = (None,) * max(t.ndim - 1, 0)
     phi = phi_dot = phi_ddot = 0.0
     for k in range(s.shape[1]):
+        if not (s[:, k].any() or c[:, k].any()):
+            continue  # a harmonic no gait of the batch has (adding its zeros changes nothing)
         kw = (k + 1) * omega[(slice(None),) + extra + (None,)]
         sk = s[(slice(None),) + extra + (k,)]
         ck = c[(slice(None),) + extra + (k,)]

@@ -177,7 +177,7 @@ def perturbations(front: Front, space: SearchSpace, settings: CheckSettings) -> 
     span = space.upper - space.lower
     u = (X[rng.choice(centres, n)] - space.lower) / span
     sigma = rng.choice(np.asarray(settings.scales), n)[:, None]
-    u = np.clip(u + sigma * rng.standard_normal((n, 3)), 0.0, 1.0)
+    u = np.clip(u + sigma * rng.standard_normal((n, X.shape[1])), 0.0, 1.0)
     return space.lower + u * span
 
 
@@ -333,7 +333,7 @@ def densify(
     optima = optima[np.isfinite(optima) & (optima > 0)]
     searches: list[SearchResult] = []
     checks: list[dict] = []
-    beaters: Front = (np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    beaters: Front = (np.zeros((0, front[0].shape[1])), np.zeros(0), np.zeros(0))
     for k in range(settings.max_rounds):
         top = float(front[2].max())
         targets = gap_targets(optima, lo_frac * top, top, settings.max_gap)

@@ -74,7 +74,8 @@ class GaitProblem(Problem):
                 speed m/s (B,)), NaN for a failed gait.
             v_max: Offset of eq. 26, m/s; speeds above it give a negative second objective,
                 which is harmless for minimisation.
-            space: Bounds of the variables (eq. 24).
+            space: Bounds of the variables (eq. 24), or a gait family
+                (:mod:`snakemj.physics.families`): its ``lower`` and ``upper`` set n_var.
 
         Raises:
             ParameterError: if objective is not callable or v_max is not finite.
@@ -83,7 +84,8 @@ class GaitProblem(Problem):
             raise ParameterError(f"objective must be callable, got {objective!r}")
         if not np.isfinite(v_max):
             raise ParameterError(f"v_max must be finite, got {v_max!r}")
-        super().__init__(n_var=3, n_obj=2, n_ieq_constr=1, xl=space.lower, xu=space.upper)
+        super().__init__(n_var=len(space.lower), n_obj=2, n_ieq_constr=1, xl=space.lower,
+                         xu=space.upper)
         self.objective = objective
         self.v_max = float(v_max)
         self.n_evaluations = 0
@@ -132,11 +134,19 @@ class OptimizationResult:
         return np.column_stack([self.power, self.speed])
 
 
-def nsga2_algorithm(pop_size: int) -> NSGA2:
+def nsga2_algorithm(pop_size: int, *, n_var: int = 3,
+                    initial: np.ndarray | None = None, seed: int = 0) -> NSGA2:
     """NSGA-II with the report's operators (see the module docstring).
+
+    The mutation's per-variable probability is 1 / n_var (the report's 1/3 for three).
 
     Args:
         pop_size: Population size N (>= 2).
+        n_var: Number of variables.
+        initial: (K, n_var) gaits to start from (K <= N), the rest of the first
+            population drawn uniformly from ``bounds`` by ``seed``; None: pymoo's random
+            sampling.
+        seed: Seed of that draw.
 
     Returns:
         An unconfigured pymoo NSGA2 instance.
@@ -145,11 +155,14 @@ def nsga2_algorithm(pop_size: int) -> NSGA2:
         ParameterError: if pop_size is not an integer >= 2.
     """
     pop_size = require_int("pop_size", pop_size, minimum=2)
+    options = {} if initial is None else {"sampling": initial}
     return NSGA2(
         pop_size=pop_size,
         crossover=SBX(prob=P_CROSSOVER, eta=ETA_CROSSOVER),
-        mutation=PM(prob=1.0, prob_var=P_MUTATION_VAR, eta=ETA_MUTATION),
+        mutation=PM(prob=1.0, prob_var=P_MUTATION_VAR if n_var == 3 else 1.0 / n_var,
+                    eta=ETA_MUTATION),
         eliminate_duplicates=True,
+        **options,
     )
 
 
@@ -162,6 +175,7 @@ def run_nsga2(
     v_max: float = V_MAX,
     space: SearchSpace = DEFAULT_SPACE,
     callback: Callable[[object], None] | None = None,
+    initial: np.ndarray | None = None,
 ) -> OptimizationResult:
     """Run NSGA-II on eq. 26 and return the final population's non-dominated set.
 
@@ -178,8 +192,11 @@ def run_nsga2(
         n_gen: Generations including the initial one (>= 1).
         seed: Seed of pymoo's random generator; the same seed gives the same front.
         v_max: Offset of eq. 26, m/s.
-        space: Bounds of the variables (eq. 24).
+        space: Bounds of the variables (eq. 24), or a gait family
+            (:mod:`snakemj.physics.families`) whose parameters are then the variables.
         callback: Called with the pymoo algorithm after every generation.
+        initial: (K, n_var) gaits in the first population (K <= pop_size; the rest
+            uniform in the bounds, drawn by ``seed``); None: pymoo's random sampling.
 
     Returns:
         The front with its design variables, sorted by increasing speed, and counts.
@@ -192,9 +209,9 @@ def run_nsga2(
     problem = GaitProblem(objective, v_max=v_max, space=space)
     # pymoo 0.6.2 calls algorithm.callback unconditionally: pass one only when given.
     options = {} if callback is None else {"callback": callback}
-    res = minimize(
-        problem, nsga2_algorithm(pop_size), ("n_gen", n_gen), seed=seed, verbose=False, **options
-    )
+    start = None if initial is None else _first_population(initial, space, pop_size, seed)
+    algorithm = nsga2_algorithm(pop_size, n_var=problem.n_var, initial=start)
+    res = minimize(problem, algorithm, ("n_gen", n_gen), seed=seed, verbose=False, **options)
     pop = res.algorithm.pop
     X = np.asarray(pop.get("X"), dtype=float)
     power = np.asarray(pop.get("power"), dtype=float).reshape(-1)
@@ -212,6 +229,22 @@ def run_nsga2(
         n_gen=n_gen,
         v_max=float(v_max),
     )
+
+
+def _first_population(initial: np.ndarray, space: SearchSpace, pop_size: int,
+                      seed: int) -> np.ndarray:
+    """``initial`` clipped into the bounds, topped up with uniform gaits to ``pop_size``.
+
+    Raises:
+        ParameterError: for more initial gaits than ``pop_size`` or the wrong width.
+    """
+    lo, hi = np.asarray(space.lower, float), np.asarray(space.upper, float)
+    X = np.asarray(initial, dtype=float).reshape(-1, len(lo))
+    if len(X) > pop_size:
+        raise ParameterError(f"initial holds {len(X)} gaits, more than pop_size {pop_size}")
+    rng = np.random.default_rng(seed)
+    fill = lo + rng.random((pop_size - len(X), len(lo))) * (hi - lo)
+    return np.vstack([np.clip(X, lo, hi), fill])
 
 
 @dataclasses.dataclass(frozen=True)

@@ -143,16 +143,19 @@ class _Recorder:
 
 
 def search(x0: np.ndarray, target: float, space: SearchSpace, settings: RefineSettings,
-           *, free: tuple[bool, bool, bool] = (True, True, True)
+           *, free: tuple[bool, ...] | None = None
            ) -> Callable[[Ask], SearchResult]:
     """One SLSQP search for :func:`snakemj.study.lockstep.run_lockstep`.
 
     Args:
         x0: Start (alpha rad, beta rad, omega rad/s), clipped into the bounds.
         target: Speed v* in m/s: minimise P subject to v = v*; NaN: maximise v.
-        space: Bounds.
+        space: Bounds: a :class:`SearchSpace`, or anything with ``lower`` and ``upper``
+            arrays, such as a gait family (:mod:`snakemj.physics.families`) whose
+            parameters x0 then holds.
         settings: Tolerances and iterations.
-        free: Which of (alpha, beta, omega) the search may change; the others stay at x0.
+        free: Which of the variables the search may change (None: all); the others stay
+            at x0.
 
     Returns:
         ``run(ask) -> SearchResult``.
@@ -165,10 +168,10 @@ class _Search:
     simulated point memoised, so that a gradient reuses the point it is taken at."""
 
     def __init__(self, x0: np.ndarray, target: float, space: SearchSpace,
-                 settings: RefineSettings, free: tuple[bool, bool, bool], ask: Ask) -> None:
+                 settings: RefineSettings, free: tuple[bool, ...] | None, ask: Ask) -> None:
         self.lo, self.span = space.lower, space.upper - space.lower
         self.base = np.clip((np.asarray(x0, dtype=float) - self.lo) / self.span, 0.0, 1.0)
-        self.mask = np.asarray(free, dtype=bool)
+        self.mask = np.ones(len(self.lo), dtype=bool) if free is None else np.asarray(free, bool)
         self.target, self.top = target, not np.isfinite(target)
         self.settings, self.ask = settings, ask
         self.memo: dict[bytes, tuple[float, float]] = {}
@@ -266,7 +269,7 @@ def union_front(*parts: tuple[np.ndarray, np.ndarray, np.ndarray]
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The non-dominated set of forward-moving gaits of every (X, power, speed) part,
     sorted by speed."""
-    X = np.vstack([np.asarray(p[0], dtype=float).reshape(-1, 3) for p in parts])
+    X = np.vstack([np.asarray(p[0], dtype=float).reshape(len(p[1]), -1) for p in parts])
     P = np.concatenate([p[1] for p in parts])
     v = np.concatenate([p[2] for p in parts])
     idx = front_indices(P, v)
@@ -331,7 +334,7 @@ def refine(
         ParameterError: if the seeds hold fewer than two forward-moving gaits.
     """
     X0, P0, v0 = (np.asarray(a, dtype=float) for a in seeds)
-    X0 = X0.reshape(-1, 3)
+    X0 = X0.reshape(len(P0), -1)
     fX, fP, fv = union_front((X0, P0, v0))
     if len(fv) < 2:
         raise ParameterError("the seeds need at least two forward-moving gaits on their front")

@@ -1,0 +1,269 @@
+"""The families study: each gait family's reference front beside the serpenoid's.
+
+For every ground (the viscous law and the dry ``coulomb`` ground, on the perfect-tracking
+model), friction case and family, one stage finds the family's reference front
+(:func:`snakemj.study.families.family_reference`), seeded with the fronts of the families
+it contains (:data:`snakemj.physics.families.CONTAINS`); a second stage checks it with
+CMA-ES. The best gaits are re-simulated on MuJoCo. Every stage is cached under the output
+folder's ``cache`` by its settings and written atomically, so a second run reads files and
+an interrupted one resumes at the stage it was in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluators import Evaluator
+from snakemj.engine.setup import Setup
+from snakemj.files import jsonable
+from snakemj.params import FRICTION_CASES, ParameterError, Robot, SearchSpace
+from snakemj.physics.families import CONTAINS, FAMILIES, GaitFamily, convert, family
+from snakemj.pipeline.cache import Progress, StageTiming, cached_stage
+from snakemj.study.families import (
+    CmaesSettings,
+    FamilyFront,
+    FamilySettings,
+    JointLimits,
+    cmaes_check,
+    family_objective,
+    family_reference,
+    savings,
+)
+from snakemj.study.grid import settings_key
+from snakemj.study.optimality import CheckSettings, DensifySettings
+from snakemj.study.reference import RefineSettings
+
+GROUNDS: tuple[str, ...] = ("viscous", "coulomb")  # the perfect-tracking model's grounds
+MUJOCO_GROUND = {"viscous": "contact", "coulomb": "coulomb"}  # where each is validated
+VALIDATE_FRACTIONS: tuple[float, ...] = (0.25, 0.5, 0.75)  # of the serpenoid's top speed
+
+# The dry law's perfect-tracking model costs about 5 s a batch however small (its orbit
+# search steps the batch's longest period) and 20-50 ms a gait: fewer, larger rounds there.
+VISCOUS_SETTINGS = FamilySettings(
+    pop_size=48, n_gen=30, refine=RefineSettings(n_targets=24, max_passes=2),
+    densify=DensifySettings(max_gap=0.03, max_rounds=4, max_new=48,
+                            check=CheckSettings(samples=3000, centres=64)))
+DRY_SETTINGS = FamilySettings(
+    pop_size=48, n_gen=10, refine=RefineSettings(n_targets=16, max_passes=1, maxiter=15),
+    densify=DensifySettings(max_gap=0.05, max_rounds=2, max_new=24,
+                            search=RefineSettings(maxiter=12),
+                            check=CheckSettings(samples=800, centres=32)))
+# fourier3 (1 + 6 (n-1) parameters) is left to --families: its searches cost several times
+# fourier2's.
+STUDY_FAMILIES: tuple[str, ...] = tuple(f for f in FAMILIES if f != "fourier3")
+
+
+@dataclasses.dataclass(frozen=True)
+class FamiliesConfig:
+    """What the families study computes (see the module docstring).
+
+    ``families`` lists the families in the order they are computed; each is seeded with
+    the fronts of those before it that it contains, so the serpenoid comes first. Families
+    with even harmonics are left out on the dry ground, whose orbit search needs the
+    half-wave symmetry.
+    """
+
+    robot: Robot = Robot()
+    space: SearchSpace = SearchSpace()
+    frictions: tuple[str, ...] = FRICTION_CASES
+    grounds: tuple[str, ...] = GROUNDS
+    families: tuple[str, ...] = STUDY_FAMILIES
+    viscous: FamilySettings = VISCOUS_SETTINGS
+    dry: FamilySettings = DRY_SETTINGS
+    cmaes: CmaesSettings = CmaesSettings()
+    validate: bool = True  # the best gaits re-simulated on MuJoCo
+
+    def __post_init__(self) -> None:
+        for name in self.families:
+            family(name)  # raises for an unknown name
+        if not self.families or self.families[0] != "serpenoid":
+            raise ParameterError("the families study starts with the serpenoid, which every "
+                                 f"family is compared with; got {self.families!r}")
+        for ground in self.grounds:
+            if ground not in GROUNDS:
+                raise ParameterError(f"grounds must be among {', '.join(GROUNDS)}, "
+                                     f"got {ground!r}")
+
+    @classmethod
+    def quick_config(cls, **options: object) -> "FamiliesConfig":
+        """A small study for a first look and the tests: 4 links, three families, small searches."""
+        small = FamilySettings(
+            pop_size=16, n_gen=6, refine=RefineSettings(n_targets=8, max_passes=1, maxiter=10),
+            densify=DensifySettings(max_gap=0.1, max_rounds=2, max_new=16,
+                                    check=CheckSettings(samples=300, centres=16)))
+        dry = dataclasses.replace(small, pop_size=8, n_gen=3,
+                                  refine=RefineSettings(n_targets=4, max_passes=1, maxiter=5),
+                                  densify=dataclasses.replace(
+                                      small.densify, max_rounds=1, max_new=4,
+                                      check=CheckSettings(samples=48, centres=8)))
+        defaults = dict(robot=Robot(n_links=4), families=("serpenoid", "taper", "harmonic"),
+                        viscous=small, dry=dry, cmaes=CmaesSettings(iterations=8, popsize=8),
+                        frictions=("sliding",), grounds=("viscous",))
+        defaults.update(options)
+        return cls(**defaults)  # type: ignore[arg-type]
+
+    def families_on(self, ground: str) -> tuple[str, ...]:
+        """The families studied on ``ground``."""
+        if not Setup(backend="kinematic", ground=ground).dry:
+            return self.families
+        return tuple(f for f in self.families if family(f).symmetric)
+
+    def settings_for(self, ground: str) -> FamilySettings:
+        return self.dry if Setup(backend="kinematic", ground=ground).dry else self.viscous
+
+    @property
+    def limits(self) -> JointLimits:
+        return JointLimits.of(self.space)
+
+
+@dataclasses.dataclass(frozen=True)
+class FamiliesResult:
+    """Every front, check and validation of the study, and the stages' timings."""
+
+    config: FamiliesConfig
+    fronts: dict[tuple[str, str, str], FamilyFront]  # (ground, friction, family) -> front
+    cmaes: dict[tuple[str, str, str], list[dict]]  # the CMA-ES check of each front
+    savings: dict[tuple[str, str, str], dict]  # against the serpenoid (not for itself)
+    validation: dict[tuple[str, str], list[dict]]  # (ground, friction) -> MuJoCo rows
+    timings: dict[str, StageTiming]
+
+
+def front_to_dict(f: FamilyFront) -> dict:
+    return {"family": f.family, "X": f.X.tolist(), "power": f.power.tolist(),
+            "speed": f.speed.tolist(), "nsga2_simulated": f.nsga2_simulated,
+            "n_simulated": f.n_simulated, "checks": list(f.checks)}
+
+
+def front_from_dict(d: dict) -> FamilyFront:
+    return FamilyFront(family=d["family"], X=np.asarray(d["X"], dtype=float),
+                       power=np.asarray(d["power"], dtype=float),
+                       speed=np.asarray(d["speed"], dtype=float),
+                       nsga2_simulated=int(d["nsga2_simulated"]),
+                       n_simulated=int(d["n_simulated"]), checks=tuple(d["checks"]))
+
+
+def _seeds(fam: GaitFamily, done: dict[str, FamilyFront], n_links: int) -> tuple | None:
+    """The fronts of the families ``fam`` contains, in its parameters (their numbers kept:
+    the same gaits, whose numbers agree to rounding)."""
+    parts = [(convert(family(src, n_links=n_links), done[src].X, fam, n_links),
+              done[src].power, done[src].speed)
+             for src in CONTAINS[fam.name] if src in done]
+    if not parts:
+        return None
+    return (np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate([p[2] for p in parts]))
+
+
+def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress | None = None,
+                 nthread: int | None = None,
+                 evaluator: Evaluator | None = None) -> FamiliesResult:
+    """Compute (or read from ``out``/cache) every stage of the families study.
+
+    Args:
+        config: what to compute.
+        out: the output folder; stages are cached in ``out``/cache.
+        progress: ``progress(label, advance, total)`` as stages advance.
+        nthread: threads of the perfect-tracking model (default 2 where there are 2 cores).
+        evaluator: where gaits are simulated (a Dask cluster's,
+            :mod:`snakemj.engine.evaluators`); None: this process. The numbers are the same.
+
+    Returns:
+        The fronts, checks, savings and MuJoCo validation, with every stage's timing.
+    """
+    cache = Path(out) / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    report = progress or (lambda label, advance, total: None)
+    timings: dict[str, StageTiming] = {}
+    t0 = time.perf_counter()
+    fronts, checks, saved, validation = {}, {}, {}, {}
+    n = config.robot.n_links
+    for ground in config.grounds:
+        for friction in config.frictions:
+            robot = dataclasses.replace(config.robot, friction=friction)
+            setup = Setup(robot=robot, backend="kinematic", ground=ground)
+            done: dict[str, FamilyFront] = {}
+            for name in config.families_on(ground):
+                fam = family(name, n_links=n, space=config.space)
+                objective = family_objective(fam, setup, limits=config.limits, nthread=nthread,
+                                             evaluator=evaluator)
+                key = _key(config, setup, name, ground, done)
+                label = f"{name} {friction} {ground}"
+                stored = cached_stage(
+                    cache, "family-front", key,
+                    lambda: front_to_dict(family_reference(
+                        objective, fam, seeds=_seeds(fam, done, n),
+                        settings=config.settings_for(ground),
+                        on_round=lambda live, gaits, label=label: report(label, 1, 0))),
+                    timings, label, report, 0)
+                done[name] = front = front_from_dict(stored)
+                fronts[ground, friction, name] = front
+                checks[ground, friction, name] = cached_stage(
+                    cache, "family-cmaes", {**key, "cmaes": dataclasses.asdict(config.cmaes),
+                                            "front": settings_key(jsonable(front.X))},
+                    lambda: {"rows": cmaes_check(objective, fam,
+                                                 (front.X, front.power, front.speed),
+                                                 settings=config.cmaes)},
+                    timings, f"CMA-ES {label}", report, 0)["rows"]
+                if name != "serpenoid":
+                    saved[ground, friction, name] = savings(done["serpenoid"].front, front.front)
+            if config.validate:
+                validation[ground, friction] = _validate(config, cache, ground, robot, done,
+                                                         timings, report, evaluator)
+    timings["total"] = StageTiming(time.perf_counter() - t0,
+                                   sum(t.computed_seconds for t in timings.values()), False)
+    return FamiliesResult(config=config, fronts=fronts, cmaes=checks, savings=saved,
+                          validation=validation, timings=timings)
+
+
+def _key(config: FamiliesConfig, setup: Setup, name: str, ground: str,
+         done: dict[str, FamilyFront]) -> dict:
+    """A front stage's settings: the model, the family, the search, and its seeds' fronts."""
+    return {"stage": "family-front", "model": setup.settings(), "family": name,
+            "space": dataclasses.asdict(config.space),
+            "limits": dataclasses.asdict(config.limits),
+            "search": dataclasses.asdict(config.settings_for(ground)),
+            "seeds": {src: settings_key(jsonable(done[src].X))
+                      for src in CONTAINS[name] if src in done}}
+
+
+def best_gaits(front: FamilyFront, top: float, fractions=VALIDATE_FRACTIONS) -> list[int]:
+    """Indices of the front points nearest to ``fractions`` of the speed ``top``."""
+    return [int(np.argmin(np.abs(front.speed - f * top))) for f in fractions]
+
+
+def _validate(config: FamiliesConfig, cache: Path, ground: str, robot: Robot,
+              done: dict[str, FamilyFront], timings: dict, report: Callable,
+              evaluator: Evaluator | None) -> list[dict]:
+    """Each family's optima at 25/50/75 % of the serpenoid's top speed, on MuJoCo."""
+    setup = Setup(robot=robot, backend="mujoco", ground=MUJOCO_GROUND[ground])
+    top = float(done["serpenoid"].speed.max())
+    n = robot.n_links
+
+    def compute() -> dict:
+        rows = []
+        for name, front in done.items():
+            fam = family(name, n_links=n, space=config.space)
+            pick = best_gaits(front, top)
+            W = front.X[pick] if name == "serpenoid" else fam.waveforms(front.X[pick], n)
+            e = (evaluate if evaluator is None else evaluator)(W, setup=setup)
+            for f, i, p, v, status in zip(VALIDATE_FRACTIONS, pick, e.power, e.speed,
+                                          e.status):
+                rows.append({"family": name, "fraction": f, "x": front.X[i].tolist(),
+                             "kinematic_power": float(front.power[i]),
+                             "kinematic_speed": float(front.speed[i]),
+                             "mujoco_power": float(p), "mujoco_speed": float(v),
+                             "status": str(status)})
+        return {"rows": rows}
+
+    key = {"stage": "family-validate", "model": setup.settings(),
+           "fronts": {k: settings_key(jsonable(f.X)) for k, f in done.items()},
+           "fractions": list(VALIDATE_FRACTIONS)}
+    label = f"MuJoCo {robot.friction} {ground}"
+    return cached_stage(cache, "family-validate", key, compute, timings, label, report,
+                        0)["rows"]

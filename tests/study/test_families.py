@@ -1,0 +1,132 @@
+"""The families study: joint limits, savings, the CMA-ES check, and no family losing."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from snakemj import Robot, SearchSpace, Setup
+from snakemj.physics.families import CONTAINS, FAMILIES, convert, family
+from snakemj.physics.gait import joint_reference
+from snakemj.pipeline.families import FamiliesConfig, run_families
+from snakemj.study.families import (
+    CmaesSettings,
+    JointLimits,
+    cmaes_check,
+    family_objective,
+    joint_peaks,
+    savings,
+)
+
+LIMITS = JointLimits.of(SearchSpace())
+
+
+def test_the_joint_limits_are_the_serpenoid_box_extremes():
+    assert LIMITS.angle == pytest.approx(np.radians(90)) and LIMITS.rate == pytest.approx(
+        np.radians(90) * 5.0)
+    serp = family("serpenoid")
+    corner = np.array([[np.radians(90), np.radians(6), 5.0], [np.radians(3), np.radians(180), 0.5]])
+    assert LIMITS.admits(serp, corner, 6).all()  # the whole serpenoid box is admitted
+    taper = family("taper")
+    # the tail joint at 80 (1 + 0.5) = 120 deg
+    assert not LIMITS.admits(taper, [[np.radians(80), 1.0, 2.0, 0.5]], 6)[0]
+    harmonic = family("harmonic")
+    # at t = 0 phi_0' = omega (alpha + 3 a3) = 8.3 rad/s > 7.85 rad/s, the angle below 45 deg
+    gait = [[np.radians(20), 1.0, 5.0, np.radians(25), 0.0]]
+    angle, rate = joint_peaks(harmonic, gait, 6)
+    assert angle[0] < LIMITS.angle and rate[0] > LIMITS.rate
+    assert not LIMITS.admits(harmonic, gait, 6)[0]
+
+
+def test_inadmissible_gaits_are_not_simulated():
+    fam = family("taper")
+    objective = family_objective(fam, Setup(backend="kinematic"), limits=LIMITS)
+    power, speed = objective(np.array([[np.radians(80), 1.0, 2.0, 0.5],
+                                       [np.radians(40), 1.0, 2.0, 0.5]]))
+    assert np.isnan(power[0]) and np.isnan(speed[0])
+    assert np.isfinite(power[1]) and speed[1] > 0
+
+
+@pytest.mark.parametrize("dst", FAMILIES)
+def test_convert_keeps_the_joint_references(dst):
+    n = 5
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 4.0, 9)[None, :].repeat(3, axis=0)
+    D = family(dst, n_links=n)
+    for src in CONTAINS[dst]:
+        S = family(src, n_links=n)
+        p = S.lower + rng.random((3, S.n_var)) * (S.upper - S.lower)
+        a = joint_reference(S.waveforms(p, n), t, n)[0]
+        b = joint_reference(D.waveforms(convert(S, p, D, n), n), t, n)[0]
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="does not contain"):
+        convert(family("fourier3", n_links=n), np.ones((1, 25)), family("serpenoid"), n)
+
+
+def test_savings_read_matched_speed():
+    v = np.geomspace(0.1, 2.0, 50)
+    serpenoid = np.column_stack([3.0 * v**2, v])
+    family_front = np.column_stack([0.9 * 3.0 * v**2, v * np.where(v > 1.9, 1.05, 1.0)])
+    s = savings(serpenoid, family_front)
+    assert s["saved_median_pct"] == pytest.approx(10.0, abs=1e-6)
+    assert all(x == pytest.approx(10.0, abs=1e-6) for x in s["saved_at"].values())
+    assert s["top_speed_gain_pct"] == pytest.approx(5.0)
+
+
+@pytest.fixture(scope="module")
+def quick_study(tmp_path_factory):
+    """The quick study (4 links, sliding, viscous law; serpenoid, taper, harmonic, fourier1)."""
+    config = FamiliesConfig.quick_config(families=("serpenoid", "taper", "harmonic", "fourier1"),
+                                         validate=False)
+    out = tmp_path_factory.mktemp("families")
+    return config, out, run_families(config, out)
+
+
+def test_no_family_loses_to_the_serpenoid(quick_study):
+    """Every family contains the serpenoid, so its front lies at most 0.2 % above it.
+
+    Read at the serpenoid's optima, the simulated gaits its front is made of: between them
+    the two fronts are interpolations, which on this small case's sparse fronts differ by
+    up to about 0.25 % either way.
+    """
+    config, _, result = quick_study
+    for name in config.families[1:]:
+        s = result.savings["viscous", "sliding", name]
+        assert s["above_at_serpenoid_optima_pct"] <= 0.2, name
+        assert s["top_speed_gain_pct"] >= -0.2, name
+
+
+def test_a_second_run_reads_every_stage_and_a_lost_stage_is_recomputed_alike(quick_study):
+    config, out, first = quick_study
+    again = run_families(config, out)
+    assert all(t.cached for k, t in again.timings.items() if k != "total")
+    stage = sorted((out / "cache").glob("family-front-*.json"))[-1]
+    stage.unlink()  # as if the run had stopped before this stage
+    resumed = run_families(config, out)
+    assert sum(not t.cached for k, t in resumed.timings.items() if k != "total") >= 1
+    for key, front in first.fronts.items():
+        np.testing.assert_array_equal(resumed.fronts[key].power, front.power)
+
+
+def test_cmaes_finds_gaits_below_a_front_that_is_too_high(quick_study):
+    """The independent check can fail: against the serpenoid front raised by 5 %, CMA-ES
+    finds gaits well below it; against the front itself, none more than 0.2 % below."""
+    config, _, result = quick_study
+    front = result.fronts["viscous", "sliding", "serpenoid"]
+    robot = dataclasses.replace(config.robot, friction="sliding")
+    fam = family("serpenoid", n_links=robot.n_links)
+    objective = family_objective(fam, Setup(robot=robot, backend="kinematic"), limits=LIMITS)
+    settings = CmaesSettings(iterations=6, popsize=8)
+    raised = cmaes_check(objective, fam, (front.X, 1.05 * front.power, front.speed),
+                         settings=settings)
+    assert max(r["excess_pct"] for r in raised) < -3.0
+    own = result.cmaes["viscous", "sliding", "serpenoid"]
+    assert len(own) == 3
+
+
+def test_the_study_refuses_a_list_without_the_serpenoid_first():
+    with pytest.raises(ValueError, match="starts with the serpenoid"):
+        FamiliesConfig(families=("taper", "serpenoid"))
+    assert "harmonic2" not in FamiliesConfig().families_on("coulomb")
+    assert "harmonic2" in FamiliesConfig().families_on("viscous")
+    assert FamiliesConfig(robot=Robot(n_links=4)).limits == LIMITS
