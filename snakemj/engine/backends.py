@@ -160,8 +160,8 @@ class MujocoViscous(_Model):
 
     def run(self, gaits, start, *, nthread):
         s = self.setup
-        # More rollout threads than gaits only add pool overhead (measured: a lone viscous
-        # gait took 1.2-1.35x as long on 2 threads as on 1).
+        # More rollout threads than gaits only add pool overhead: a thread without a gait
+        # has nothing to roll out, so a lone gait runs slower on two threads than on one.
         out = mujoco_backend.simulate(gaits, start.state, s.robot, ground=self.ground,
                                       controller=s.controller, sim=s.sim,
                                       nthread=min(nthread, len(gaits)), max_dt=start.max_dt,

@@ -20,11 +20,8 @@ The symmetric orbit is the one a plain run settles onto: on 488 gaits of the rep
 grid (both friction cases) the mirror map's Jacobian there has a spectral radius of at
 most 0.952.
 
-Cost, measured on one thread (CPU time; alpha 30 deg, beta 60 deg, omega 2 rad/s, the
-default six-link sliding robot, v_reg = 1e-3 m/s: steps of 1.02 ms perfect tracking,
-0.51 ms PD loop): perfect tracking 0.050 s per gait in batches of 64, 0.13 s in batches
-of 16, 1.7 s alone; the PD loop 0.75 s, 2.9 s and 31 s. A step's numpy calls cost about
-the same for one gait as for a hundred, so the backends want large batches.
+A step's numpy calls cost about the same for one gait as for a hundred, so the backends
+want large batches; docs/performance.md gives the cost per gait in a batch and alone.
 """
 
 from __future__ import annotations
@@ -60,8 +57,7 @@ COARSE_FACTOR = 10.0  # the first solve's v_reg, as a multiple of the model's
 COARSE_STEPS = 64  # RK4 steps per half cycle at least in the first solve
 COARSE_TOL = 1.0e-4  # the first solve's tolerance, relative to the body speed
 # orbit_guess's solve: the MuJoCo ground's orbit lies a few per cent from this model's, so
-# a coarse law and step serve as well as the fine ones (on 24 grid gaits: 4.5 MuJoCo half
-# cycles per gait after it, against 4.5 after the COARSE solve, at 0.4 times its cost).
+# a coarser law and step than the COARSE solve's start MuJoCo's search as well, for less.
 GUESS_FACTOR = 30.0  # its v_reg, as a multiple of the model's
 GUESS_STEPS = 32  # RK4 steps per half cycle at least
 GUESS_TOL = 1.0e-2  # its tolerance, relative to the body speed

@@ -132,7 +132,8 @@ def _safeguarded(step: np.ndarray, F: np.ndarray) -> np.ndarray:
 
     A plain half cycle moves xi by |F|; a slowly relaxing gait needs a step many times
     that, but a step far beyond it is an inverse Jacobian learnt on a strongly nonlinear
-    map (measured: a 48 deg, omega = 5 rad/s gait jumped from 0.3 to 5 m/s without it).
+    map: unbounded, such a step can throw a wide, fast gait's xi to many times its orbit's
+    speed, far from the orbit it was near.
     """
     size = np.linalg.norm(step, axis=1)
     limit = MAX_STRIDE * np.linalg.norm(F, axis=1)

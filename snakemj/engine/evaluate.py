@@ -463,9 +463,9 @@ def _batches(order: np.ndarray, backend: Backend, batch_size: int, *,
              opening: bool = True) -> list[np.ndarray]:
     """``order`` cut into batches of ``batch_size``, after an opening batch where it pays."""
     # A call of many gaits opens with a small batch, so that the rest's first warm start
-    # overlaps a rollout instead of running alone (measured on 128 gaits, 2 threads: 8 % and
-    # 9 % less wall time, viscous and contact). A small call stays one batch: split, its
-    # longest gaits would run alone at the end of the first part (48 contact gaits: 12 % more).
+    # overlaps a rollout instead of running alone. A small call stays one batch: split, its
+    # longest gaits would run alone at the end of the first part, the other threads idle
+    # (docs/performance.md, "The engine against its floor").
     first = (FIRST_BATCH if opening and not backend.vectorised and len(order) >= 6 * FIRST_BATCH
              and batch_size > FIRST_BATCH else batch_size)
     return [order[:first]] + [order[s:s + batch_size]

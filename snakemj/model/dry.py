@@ -23,15 +23,14 @@ four settings, each measured, make it do so:
   acceleration c_i = sum_j (N_ij - N_0j) theta_j'^2 e_j of link i's centre relative to the
   root (link 0), seen in the contact frame (e_j the link directions, N the chain matrix of
   eq. 11). So the friction opposes u - c / b, not u: the law's direction is biased by
-  l theta'^2 / b against slips of order l theta', which costs speed (27 % on a slow
-  rolling gait, 3.4 % at alpha 70 deg, beta 100 deg, omega 5 rad/s, at b = 1400 /s:
-  measured).
-  The perfect-tracking model given the same bias reproduces MuJoCo's speed to a median
-  0.02 % (sliding) and 0.07 % (rolling) over 64 gaits, so what the bias leaves out (the
-  contact frame's own turning, the rest of J' q', and the slip's rate u' / b, a time shift)
-  is within that (``scripts/probe_dry_gap.py``, measured). Hence ``friction_damping`` =
-  1e6 /s, which makes the bias 1/700 of that at 1400 /s: 70/100/5 is then within 0.04 % of
-  perfect tracking in speed in both cases, against 2.5 % and 3.4 % slow at 1400 /s.
+  l theta'^2 / b against slips of order l theta', which costs speed, most on the slow
+  gaits whose speed is a small residue of large slips, and shrinks as 1/b.
+  The perfect-tracking model given the same bias reproduces MuJoCo's speed, so what the
+  bias leaves out (the contact frame's own turning, the rest of J' q', and the slip's rate
+  u' / b, a time shift) moves the speed far less than the bias itself
+  (``scripts/probe_dry_gap.py``, ``renders/benchmarks/dry_gap.md``). Hence a large
+  ``friction_damping``, 1e6 /s, which makes the bias too small to move the speed measurably
+  (docs/dry-friction.md gives the speed gap at four dampings).
 * **The friction rows' regulariser sets the stick.** A stuck contact obeys
   f = -(b u + J q'') / R_f: a viscous core f = -(b / R_f) u, which reaches the cone at the
   slip ``core_speed``, and relaxes at the rate b A / (A + R_f) (A the contact's inverse
@@ -58,22 +57,22 @@ four settings, each measured, make it do so:
   as its weight. A chain rigid in height would have one vertical degree of freedom, and
   how its weight is shared among the n contacts would be decided by their regularisers
   alone; in motion the push above then shifts weight towards the faster-slipping links
-  (0.991-1.014 m g on four links, mu 0.1 / 1.0, at alpha 30 deg, beta 60 deg, omega
-  2 rad/s: measured). So every link has its own
+  (docs/dry-friction.md). So every link has its own
   vertical slide: the push lifts it a little, but its mean normal force over a period is
   m g exactly. The pairs share one regulariser R and one reference stiffness K d
   (R = (1 - d) / d times MuJoCo's inverse weight of the link, which differs along the
   chain, so each pair gets its own d): every contact is the same spring-damper.
 
-**The solver.** MuJoCo's conjugate-gradient solver at a tolerance of 1e-10: on 32 Sobol gaits
-per friction case it stays within 6.4e-7 in power of the Newton solver at 1e-12 and takes 9-17 %
-less CPU time; CG at MuJoCo's default 1e-8 is 8.9e-5 off (measured).
+**The solver.** MuJoCo's conjugate-gradient solver at a tolerance of 1e-10: there it stays
+close to the Newton solver at 1e-12 in power and speed at less CPU time than Newton, where
+MuJoCo's default tolerance of 1e-8 leaves it much further off (docs/dry-friction.md gives
+the differences).
 
 Why not MuJoCo's noslip solver (hard friction after the main solve, normal forces
 untouched): it removes the push, but its per-contact QCQP stops after 20 Newton
 iterations, too few for a slipping contact whose multiplier is 1e4 times the smallest
-scaled inverse inertia (mu_t = 0.1): the friction direction was off by 1-4 % of mu N and
-the speed 1.1 % low on the same gait (measured).
+scaled inverse inertia (mu_t = 0.1): it leaves the friction direction off by a few per cent
+of mu N, and the speed low (docs/dry-friction.md).
 """
 
 from __future__ import annotations
