@@ -3,7 +3,9 @@
 The names a user needs are here (:data:`__all__`): the parameters (``Robot``, ``Gait``,
 ``Controller``, ``Simulation``, ``SearchSpace``), the model chosen once (``Setup``), the
 one scoring entry point ``evaluate`` and its ``Evaluation``, the grid (``GridSpec``, ``compute_grid``), NSGA-II
-(``run_nsga2``), the optimal gait of any robot (``optimal_gait``) and the video of a gait (``render_gait``). Each is imported from its
+(``run_nsga2``), the optimal gait of any robot (``optimal_gait``), gait families beyond the
+serpenoid (``family``, ``GaitFamily``, ``family_objective``, ``family_reference``,
+``JointLimits``) and the video of a gait (``render_gait``). Each is imported from its
 module when first used (``__version__`` read from the installed metadata), so ``import
 snakemj`` loads neither numpy nor MuJoCo, and has no side effects: ``os.environ``
 (``MUJOCO_GL`` included) is left as it is. The command line
@@ -23,6 +25,8 @@ _EXPORTS: dict[str, str] = {
     "ParameterError": "snakemj.params",
     "OutputError": "snakemj.files",
     "Setup": "snakemj.engine.setup",
+    "family": "snakemj.physics.families",
+    "GaitFamily": "snakemj.physics.families",
     "evaluate": "snakemj.engine.evaluate",
     "Evaluation": "snakemj.engine.evaluate",
     "GridSpec": "snakemj.study.grid",
@@ -32,6 +36,9 @@ _EXPORTS: dict[str, str] = {
     "front_indices": "snakemj.study.pareto",
     "run_nsga2": "snakemj.study.optimize",
     "optimal_gait": "snakemj.study.optimal",
+    "family_objective": "snakemj.study.families",
+    "family_reference": "snakemj.study.families",
+    "JointLimits": "snakemj.study.families",
     "OptimalGaits": "snakemj.study.optimal",
     "OptimizationResult": "snakemj.study.optimize",
     "render_gait": "snakemj.output.render",
@@ -49,6 +56,8 @@ if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports the
     from snakemj.output.gl import RenderBackendError
     from snakemj.output.render import GaitDivergedError, RenderInfo, render_gait
     from snakemj.params import Controller, Gait, ParameterError, Robot, SearchSpace, Simulation
+    from snakemj.physics.families import GaitFamily, family
+    from snakemj.study.families import JointLimits, family_objective, family_reference
     from snakemj.study.grid import GridData, GridSpec, compute_grid, load_grid
     from snakemj.study.optimal import OptimalGaits, optimal_gait
     from snakemj.study.optimize import OptimizationResult, run_nsga2

@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from snakemj.cli import EXIT_INTERRUPTED, EXIT_OK, HelpFormatter
+from snakemj.cli import EXIT_INTERRUPTED, EXIT_OK, HelpFormatter, require_extra
 from snakemj.cli.cluster import add_scheduler_option, evaluator_from
 from snakemj.cli.options import add_robot_options, add_threads_option, robot_from
 from snakemj.files import OutputError, check_output_folder
@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
     from snakemj.output.report_families import write_families
     from snakemj.pipeline.families import run_families
 
+    require_extra("cma", "cma", "snakemj families (its CMA-ES check)")
     config = config_from(args)
     check_output_folder(args.out)
     bars = _Bars(enabled=not args.no_progress)

@@ -47,18 +47,13 @@ VALIDATE_FRACTIONS: tuple[float, ...] = (0.25, 0.5, 0.75)  # of the serpenoid's 
 # search steps the batch's longest period) and 20-50 ms a gait: fewer, larger rounds there.
 VISCOUS_SETTINGS = FamilySettings(
     pop_size=48, n_gen=30, refine=RefineSettings(n_targets=24, max_passes=2),
-    densify=DensifySettings(max_gap=0.03, max_rounds=4, max_new=48,
+    densify=DensifySettings(max_gap=0.03, max_rounds=8, max_new=48,
                             check=CheckSettings(samples=3000, centres=64)))
 DRY_SETTINGS = FamilySettings(
     pop_size=48, n_gen=10, refine=RefineSettings(n_targets=16, max_passes=1, maxiter=15),
     densify=DensifySettings(max_gap=0.05, max_rounds=2, max_new=24,
                             search=RefineSettings(maxiter=12),
                             check=CheckSettings(samples=800, centres=32)))
-# fourier3 (1 + 6 (n-1) parameters) is left to --families: its searches cost several times
-# fourier2's.
-STUDY_FAMILIES: tuple[str, ...] = tuple(f for f in FAMILIES if f != "fourier3")
-
-
 @dataclasses.dataclass(frozen=True)
 class FamiliesConfig:
     """What the families study computes (see the module docstring).
@@ -73,7 +68,7 @@ class FamiliesConfig:
     space: SearchSpace = SearchSpace()
     frictions: tuple[str, ...] = FRICTION_CASES
     grounds: tuple[str, ...] = GROUNDS
-    families: tuple[str, ...] = STUDY_FAMILIES
+    families: tuple[str, ...] = FAMILIES
     viscous: FamilySettings = VISCOUS_SETTINGS
     dry: FamilySettings = DRY_SETTINGS
     cmaes: CmaesSettings = CmaesSettings()

@@ -229,7 +229,8 @@ def savings(serpenoid: np.ndarray, family: np.ndarray, *,
     """The power a family saves over the serpenoid at matched speed, and its top speed.
 
     Args:
-        serpenoid, family: (M, 2) fronts [power W, speed m/s].
+        serpenoid: (M, 2) the serpenoid's front [power W, speed m/s].
+        family: (K, 2) the family's front, likewise.
         fractions: speeds, as fractions of the serpenoid's top speed, to report at.
         window: the speeds the median is taken over, fractions of that top speed.
         points: speeds in the window, spread evenly in log v.
