@@ -5,9 +5,10 @@
   measures them with the same :class:`~snakemj.engine.measure.CycleMeter` as MuJoCo.
 * :func:`simulate_ivp` is the tight-tolerance reference: scipy ``solve_ivp``
   (DOP853) one gait at a time, with power and dissipation integrated as extra states.
-* :func:`periodic_orbit` finds the perfect-tracking periodic orbit (by
-  :mod:`snakemj.physics.orbit`); it is the kinematic backend and the warm start of the
-  others. :func:`integrate_kinematic` integrates that model directly.
+* :func:`kinematic_cycle_results` measures the perfect-tracking periodic orbit
+  (:func:`snakemj.physics.orbit.periodic_orbit`); it is the kinematic backend, and the
+  orbit is the warm start of the others. :func:`integrate_kinematic` integrates that model
+  directly.
 """
 
 from __future__ import annotations
@@ -72,18 +73,6 @@ def integrate_kinematic(gaits, z, robot, dt, steps, meter=None):
         z = np.where(live[:, None], z_new, z)
         t = np.where(live, t + dt, t)
     return z
-
-
-def periodic_orbit(gaits: np.ndarray, robot: Robot, **options) -> tuple[np.ndarray, np.ndarray]:
-    """Perfect-tracking periodic orbit (batched; see :func:`snakemj.physics.orbit.periodic_orbit`).
-
-    Returns:
-        z0: (B, 6) reduced state (theta_0, w, theta_0', w') at t = 0 on the orbit,
-        with w = 0 and zero mean link angle.
-        residual: (B,) final max |xi(T) - xi(0)| in body-frame velocities (m/s, rad/s).
-    """
-    out = orbit.periodic_orbit(gaits, robot, **options)
-    return out["z0"], out["residual"]
 
 
 def kinematic_cycle_results(

@@ -111,7 +111,7 @@ def test_samples_must_be_a_multiple_of_four():
 def test_reference_phase_of_the_orbit_start():
     # z0 starts with zero mean link angle, as the closed-loop backends expect.
     robot = Robot()
-    z0, _ = analytic_backend.periodic_orbit(HARD, robot)
+    z0 = orbit.periodic_orbit(HARD, robot)["z0"]
     phi, _, _ = joint_reference(HARD, 0.0, robot.n_links)
     theta = z0[:, :1] + phi @ np.tril(np.ones((robot.n_links, robot.n_links - 1)), k=-1).T
     np.testing.assert_allclose(theta.mean(axis=1), 0.0, atol=1e-12)
