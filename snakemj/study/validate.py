@@ -9,7 +9,6 @@ from __future__ import annotations
 import concurrent.futures
 import copy
 import dataclasses
-import math
 from typing import Callable
 
 import numpy as np

@@ -10,7 +10,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import snakemj
@@ -19,7 +18,7 @@ from snakemj.cli import evaluate as cli_evaluate
 from snakemj.cli.options import robot_from
 from snakemj.cli.reproduce import config_from
 from snakemj.output import tables
-from snakemj.params import Controller, Gait, Robot
+from snakemj.params import Controller, Robot
 from snakemj.physics import native
 
 

@@ -18,7 +18,6 @@ from snakemj.engine.evaluate import (  # noqa: E402
     FIELDS,
     FIRST_BATCH,
     Evaluation,
-    batch_plan,
     evaluate,
     evaluate_batch,
     evaluate_batches,
