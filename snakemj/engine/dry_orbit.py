@@ -24,7 +24,7 @@ The search starts from the batch's start and, where given, an inverse Jacobian o
 the map from another model; without one the first step is a plain half cycle (H = -I).
 :func:`snakemj.engine.evaluate.evaluate` starts it on the perfect-tracking model's coarse
 orbit with the inverse of that model's differenced Jacobian
-(:func:`snakemj.engine.coulomb_backend.orbit_guess`): the joints on the reference, the body
+(:func:`snakemj.engine.coulomb_orbit.orbit_guess`): the joints on the reference, the body
 on that orbit, which lies within a few per cent of MuJoCo's.
 :func:`snakemj.engine.mujoco_backend.simulate` meters every half cycle of the search
 (:func:`measured_half_cycle`): the first that passes the steady test is the gait's
@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 
 from snakemj.engine import timings
-from snakemj.engine.coulomb_backend import broyden_update
+from snakemj.engine.coulomb_orbit import broyden_update
 from snakemj.engine.measure import MIRROR, SPEED_ATOL, body_velocity
 from snakemj.physics.gait import reference_slopes
 

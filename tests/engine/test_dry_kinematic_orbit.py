@@ -2,7 +2,7 @@
 
 Fast, wide gaits settle slowly on dry friction: a disturbance of their orbit shrinks
 only by a few per cent each half cycle, so the measurement cannot settle from a poor
-start and the orbit search (:func:`snakemj.engine.coulomb_backend.kinematic_orbit`)
+start and the orbit search (:func:`snakemj.engine.coulomb_orbit.kinematic_orbit`)
 must converge by itself. The gaits below are such gaits, on the default six-link robot
 and its default regularisation, as ``evaluate`` runs them.
 """
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import gait_array
 
-from snakemj.engine import coulomb_backend
+from snakemj.engine import coulomb_backend, coulomb_orbit
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.evaluate import evaluate
 from snakemj.params import Robot, Simulation
@@ -54,15 +54,15 @@ def test_the_symmetric_orbit_is_slow_yet_stable(friction):
     close to 1, it settles too slowly for six measured cycles to find it.
     """
     G, robot, sim = gait_array(*SLOW_GAITS), Robot(friction=friction), Simulation()
-    xi, residual, _ = coulomb_backend.kinematic_orbit(G, robot, sim)
+    xi, residual, _ = coulomb_orbit.kinematic_orbit(G, robot, sim)
     x = xi * np.array([1.0, 1.0, robot.half_length])
     speed = np.hypot(xi[:, 0], xi[:, 1])
     assert (residual <= 0.1 * sim.steady_rtol * speed + 1e-10).all()
-    max_dt = coulomb_backend.max_steps(G, robot, sim)
+    max_dt = coulomb_orbit.max_steps(G, robot, sim)
     dt, half, _ = step_plan(G, sim, max_dt)
-    end, _, _ = coulomb_backend._half_map(G, robot, xi, dt, half, coulomb.V_REG)
-    F = coulomb_backend.MIRROR * end * np.array([1.0, 1.0, robot.half_length]) - x
-    J = coulomb_backend.mirror_jacobian(G, robot, x, F, max_dt, coulomb.V_REG)
+    end, _, _ = coulomb_orbit._half_map(G, robot, xi, dt, half, coulomb.V_REG)
+    F = coulomb_orbit.MIRROR * end * np.array([1.0, 1.0, robot.half_length]) - x
+    J = coulomb_orbit.mirror_jacobian(G, robot, x, F, max_dt, coulomb.V_REG)
     radius = np.abs(np.linalg.eigvals(J + np.eye(3))).max(axis=1)
     assert ((radius > 0.85) & (radius < 1.0)).all(), radius
 
@@ -98,10 +98,10 @@ def test_damped_newton_recovers_from_a_wrong_jacobian():
     v_reg = 10.0 * coulomb.V_REG
     max_dt = np.minimum(coulomb.max_step(robot, v_reg), np.pi / G[:, 2] / 32)
     scale = np.array([1.0, 1.0, robot.half_length])
-    x0 = coulomb_backend.viscous_guess(G, robot) * scale
-    _, start, _, _ = coulomb_backend.damped_newton(G, robot, x0, -np.eye(3)[None], max_dt,
-                                                   v_reg, 1e-6, 0)
-    x, end, _, _ = coulomb_backend.damped_newton(G, robot, x0, np.eye(3)[None], max_dt,
-                                                 v_reg, 1e-6, 16)
+    x0 = coulomb_orbit.viscous_guess(G, robot) * scale
+    _, start, _, _ = coulomb_orbit.damped_newton(G, robot, x0, -np.eye(3)[None], max_dt,
+                                                 v_reg, 1e-6, 0)
+    x, end, _, _ = coulomb_orbit.damped_newton(G, robot, x0, np.eye(3)[None], max_dt,
+                                               v_reg, 1e-6, 16)
     assert start[0] > 0.05  # the viscous guess is far off
     assert end[0] <= 1e-6 * np.hypot(x[0, 0], x[0, 1]) + 1e-10

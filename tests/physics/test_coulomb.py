@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import gait_array
 
-from snakemj.engine import coulomb_backend
+from snakemj.engine import coulomb_backend, coulomb_orbit
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.evaluate import FIELDS, evaluate, timestep_for
 from snakemj.params import Controller, Robot, Simulation
@@ -282,16 +282,16 @@ def test_mirror_jacobian_predicts_the_map_s_change_in_a_new_direction():
     robot = Robot()
     G = gait_array((30, 60, 2.0), (60, 30, 4.0), (15, 90, 1.0))
     scale = np.array([1.0, 1.0, robot.half_length])
-    coarse = coulomb_backend.GUESS_FACTOR * coulomb.V_REG
-    dt = np.minimum(coulomb.max_step(robot, coarse), np.pi / G[:, 2] / coulomb_backend.GUESS_STEPS)
+    coarse = coulomb_orbit.GUESS_FACTOR * coulomb.V_REG
+    dt = np.minimum(coulomb.max_step(robot, coarse), np.pi / G[:, 2] / coulomb_orbit.GUESS_STEPS)
     steps, half, _ = step_plan(G, Simulation(), dt)
 
     def F(x):
-        end, _, _ = coulomb_backend._half_map(G, robot, x / scale, steps, half, coarse)
-        return coulomb_backend.MIRROR * end * scale - x
+        end, _, _ = coulomb_orbit._half_map(G, robot, x / scale, steps, half, coarse)
+        return coulomb_orbit.MIRROR * end * scale - x
 
-    x = coulomb_backend.viscous_guess(G, robot) * scale
-    J = coulomb_backend.mirror_jacobian(G, robot, x, F(x), dt, coarse)
+    x = coulomb_orbit.viscous_guess(G, robot) * scale
+    J = coulomb_orbit.mirror_jacobian(G, robot, x, F(x), dt, coarse)
     assert np.isfinite(J).all()
     errors = []
     for size in (4e-3, 2e-3):
