@@ -138,10 +138,6 @@ class CycleMeter:
         """(B,) True once a gait is steady, failed, or out of cycles."""
         return self.steady | self.failed | (self.halves_done >= self.max_halves)
 
-    def steps_needed(self) -> np.ndarray:
-        """(B,) number of samples k = 0..K-1 each gait needs to reach max_cycles."""
-        return self.settle + self.max_halves * self.half + 1
-
     def add(
         self,
         k0: int,
