@@ -143,22 +143,22 @@ class Robot:
         return self.mu_n * self.half_length / math.sqrt(3.0) if self.friction == "sliding" else 0.0
 
 
-def robot_settings(robot: Robot, ground: str) -> dict:
+def robot_settings(robot: Robot, *, dry: bool) -> dict:
     """The robot's fields as they enter a settings key (a JSON-ready dict).
 
-    The dry friction coefficients (``mu_t``, ``mu_n``) are kept for the ``coulomb``
-    ground only: the other grounds ignore them, so their keys are those computed
-    before the fields existed, and every stored result keeps its key.
+    The dry friction coefficients (``mu_t``, ``mu_n``) are kept for a dry ground only:
+    the other grounds ignore them, so their keys leave the fields out, and every stored
+    result keeps its key.
 
     Args:
-        robot: the robot. ground: the ground model the settings are for.
+        robot: the robot. dry: whether the settings are for a dry (Coulomb) ground
+            (:attr:`snakemj.engine.setup.Setup.dry`).
 
     Returns:
-        ``dataclasses.asdict(robot)`` without ``mu_t`` and ``mu_n`` unless ``ground``
-        is ``coulomb``.
+        ``dataclasses.asdict(robot)``, without ``mu_t`` and ``mu_n`` unless ``dry``.
     """
     fields = dataclasses.asdict(robot)
-    if ground != "coulomb":
+    if not dry:
         for name in DRY_FRICTION:
             fields.pop(name)
     return fields

@@ -105,8 +105,8 @@ class Setup:
 
         ``ground`` is the reported one (:attr:`model_ground`), and ``controller`` and
         ``simulation`` are ``None`` for the perfect-tracking backend, so equivalent settings
-        share one dataset. The robot's dry friction coefficients enter for the ``coulomb``
-        ground only (:func:`snakemj.params.robot_settings`).
+        share one dataset. The robot's dry friction coefficients enter for the dry ground
+        only (:func:`snakemj.params.robot_settings`).
 
         The kernels' form (:func:`snakemj.physics.native.kernel_form`) changes results in
         the last bits: results of the numpy form carry ``"kernel": "numpy"``, and those of
@@ -128,7 +128,7 @@ class Setup:
             "backend": self.backend,
             "ground": self.model_ground,
             "friction": self.robot.friction,
-            "robot": robot_settings(self.robot, self.ground),
+            "robot": robot_settings(self.robot, dry=self.dry),
             "controller": None if perfect else dataclasses.asdict(self.controller),
             "simulation": None if perfect else dataclasses.asdict(self.sim),
         })

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from snakemj.engine.evaluate import BACKENDS
+from snakemj.engine.setup import Setup
 from snakemj.files import jsonable
 from snakemj.model.mjcf import check_ground
 from snakemj.params import (
@@ -149,7 +150,8 @@ class ReproduceConfig:
     def as_dict(self) -> dict:
         """All settings as a JSON-ready dict (the robot's dry friction only on the coulomb ground)."""
         settings = dataclasses.asdict(self)
-        settings["robot"] = robot_settings(self.robot, self.ground)
+        dry = Setup(backend=self.backend, ground=self.ground).dry
+        settings["robot"] = robot_settings(self.robot, dry=dry)
         return jsonable(settings)
 
 

@@ -248,9 +248,9 @@ def test_dry_coefficients_enter_the_coulomb_keys_only(monkeypatch):
     assert _key(Robot(friction="rolling"), "contact") == "b46b5dd88c59"
     for ground in ("contact", "viscous"):
         assert _key(dry_robot, ground) == _key(Robot(), ground)
-        assert "mu_t" not in robot_settings(dry_robot, ground)
+        assert "mu_t" not in robot_settings(dry_robot, dry=False)
     assert _key(dry_robot, "coulomb") != _key(Robot(), "coulomb")
-    assert robot_settings(dry_robot, "coulomb")["mu_n"] == 0.9
+    assert robot_settings(dry_robot, dry=True)["mu_n"] == 0.9
 
 
 @pytest.mark.parametrize("option, value", [("--mu-t", "0"), ("--mu-n", "-1")])
