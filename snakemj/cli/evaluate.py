@@ -37,6 +37,7 @@ from snakemj.cli.options import (
 )
 from snakemj.engine.distributed import SCHEDULER_ENV, scheduler_address
 from snakemj.engine.evaluate import BACKENDS, FIELD_COLUMNS, Evaluation, evaluate, label_family
+from snakemj.engine.setup import Setup
 from snakemj.files import OutputError, check_output_path, dumps
 from snakemj.model.mjcf import GROUNDS
 from snakemj.output.tables import (
@@ -199,7 +200,8 @@ def _write_or_keep(rows: list[dict], out: Path | None, columns: tuple[str, ...])
 
 
 def _print_report(rec: dict, args: argparse.Namespace) -> None:
-    ground = f", {args.ground} ground" if args.backend == "mujoco" else ""
+    scene = Setup(backend=args.backend, ground=args.ground).backend_class.simulates_scene
+    ground = f", {args.ground} ground" if scene else ""
     if "family" in rec:
         values = ", ".join(f"{k} {v:g}" for k, v in rec.items()
                            if k not in ("family",) and k in _family_columns(args))
