@@ -57,11 +57,13 @@ from snakemj.physics.gait import as_gait_array
 SCHEDULER_ENV = "SNAKEMJ_SCHEDULER"
 PROTOCOLS: tuple[str, ...] = ("tcp", "tls")
 CONNECT_TIMEOUT = 10.0  # s, to reach the scheduler before giving up
-RETRIES = 2  # extra runs of a chunk whose task raised
+RETRIES = 2  # extra runs of a batch whose task raised
 
 # Options the caller may pass through to evaluate(); the others are fixed here.
-_FIXED = ("gaits", "robot", "nthread", "batch_size", "progress")
-_OPTIONS = tuple(p for p in inspect.signature(evaluate).parameters if p not in _FIXED)
+_FIXED = ("gaits", "robot", "nthread", "progress")
+# A family's gaits go to a cluster as their waveforms (GaitFamily.waveforms).
+_OPTIONS = tuple(p for p in inspect.signature(evaluate).parameters
+                 if p not in _FIXED + ("batch_size", "family"))
 
 _ADDRESS = re.compile(
     r"^(?:(?P<proto>[A-Za-z][A-Za-z0-9+.-]*)://)?"
@@ -119,20 +121,20 @@ def _parse_address(value: str | None, *, source: str) -> str | None:
     return f"{proto}://{match['host']}:{port}"
 
 
-def chunk_indices(gaits: np.ndarray, chunk: int, *, backend: str = "mujoco"
+def batch_indices(gaits: np.ndarray, batch_size: int, *, backend: str = "mujoco"
                   ) -> list[np.ndarray]:
     """Split gait indices into the batches the local :func:`evaluate` would use.
 
     Args:
         gaits: (B, 3) gait array.
-        chunk: gaits per chunk (the local ``batch_size``).
+        batch_size: gaits per batch, as the local ``batch_size``.
         backend: the backend's name (the perfect-tracking model has no opening batch).
 
     Returns:
-        Index arrays into ``gaits``, longest periods first, each at most ``chunk`` long:
+        Index arrays into ``gaits``, longest periods first, each at most ``batch_size`` long:
         :func:`~snakemj.engine.evaluate.batch_plan`.
     """
-    return batch_plan(as_gait_array(gaits), backend, chunk)
+    return batch_plan(as_gait_array(gaits), backend, batch_size)
 
 
 class DaskEvaluator:
@@ -308,13 +310,13 @@ def evaluate_distributed(
     robot: Robot = Robot(),
     *,
     scheduler: str,
-    chunk: int = 64,
+    batch_size: int = 64,
     progress: Progress | None = None,
     retries: int = RETRIES,
     connect_timeout: float = CONNECT_TIMEOUT,
     **evaluate_options: Any,
 ) -> Evaluation:
-    """Score gaits like :func:`snakemj.engine.evaluate.evaluate`, a batch of ``chunk`` per task.
+    """Score gaits like :func:`snakemj.engine.evaluate.evaluate`, a batch of ``batch_size`` per task.
 
     Connects a client to a running scheduler for this call (a :class:`DaskEvaluator`),
     submits one task per batch (one MuJoCo thread each: a worker's threads are the
@@ -325,7 +327,7 @@ def evaluate_distributed(
             (alpha rad, beta rad, omega rad/s).
         robot: robot parameters.
         scheduler: scheduler address, ``tcp://HOST:PORT`` (see :func:`scheduler_address`).
-        chunk: gaits per task: the ``batch_size`` of the local plan.
+        batch_size: gaits per task, as the local plan's ``batch_size``.
         progress: called in the calling thread with the number of gaits of each
             batch as it finishes (batches finish in any order).
         retries: extra runs of a batch whose task raised.
@@ -335,11 +337,11 @@ def evaluate_distributed(
 
     Returns:
         An :class:`Evaluation` of shape (B,) in the order of ``gaits``, bit-identical
-        to ``evaluate(gaits, robot, batch_size=chunk, **evaluate_options)``.
+        to ``evaluate(gaits, robot, batch_size=batch_size, **evaluate_options)``.
 
     Raises:
         ParameterError: for malformed gaits, an unknown or fixed option
-            (``nthread``, ``batch_size``), an unknown backend or ground, ``chunk`` or
+            (``nthread``), an unknown backend or ground, ``batch_size`` or
             ``retries`` out of range, a malformed address, or a scheduler that cannot
             be reached within ``connect_timeout``.
         distributed.KilledWorker: if a batch's workers died more often than the
@@ -348,9 +350,9 @@ def evaluate_distributed(
     G = as_gait_array(gaits)
     evaluator = DaskEvaluator(scheduler, retries=retries, connect_timeout=connect_timeout)
     _check_options(evaluate_options)
-    chunk = require_int("chunk", chunk, minimum=1)
+    batch_size = require_int("batch_size", batch_size, minimum=1)
     with evaluator:
-        return evaluator(G, robot, batch_size=chunk, progress=progress, **evaluate_options)
+        return evaluator(G, robot, batch_size=batch_size, progress=progress, **evaluate_options)
 
 
 def _connect(address: str, timeout: float) -> Any:
@@ -375,7 +377,7 @@ def _check_options(options: Mapping[str, Any]) -> None:
     for name in options:
         if name in _FIXED:
             raise ParameterError(
-                f"{name} is set by evaluate_distributed (one thread per task, batch_size = chunk); "
+                f"{name} is set by evaluate_distributed (one thread per task); "
                 f"pass only {', '.join(_OPTIONS)}"
             )
         if name not in _OPTIONS:

@@ -17,7 +17,7 @@ distributed = pytest.importorskip("distributed")
 
 from snakemj.engine.distributed import (  # noqa: E402
     SCHEDULER_ENV,
-    chunk_indices,
+    batch_indices,
     evaluate_distributed,
     scheduler_address,
 )
@@ -101,10 +101,10 @@ def test_scheduler_address_environment(monkeypatch) -> None:
 @pytest.mark.parametrize("kwargs, match", [
     ({"scheduler": "nowhere"}, "malformed"),
     ({"scheduler": ""}, "scheduler must be"),
-    ({"scheduler": "tcp://127.0.0.1:1", "chunk": 0}, "chunk"),
+    ({"scheduler": "tcp://127.0.0.1:1", "batch_size": 0}, "batch_size"),
     ({"scheduler": "tcp://127.0.0.1:1", "retries": -1}, "retries"),
     ({"scheduler": "tcp://127.0.0.1:1", "nthread": 4}, "nthread"),
-    ({"scheduler": "tcp://127.0.0.1:1", "batch_size": 4}, "batch_size"),
+    ({"scheduler": "tcp://127.0.0.1:1", "family": "taper"}, "unknown evaluate option"),
     ({"scheduler": "tcp://127.0.0.1:1", "speed": 4}, "unknown evaluate option"),
     ({"scheduler": "tcp://127.0.0.1:1", "backend": "bullet"}, "backend"),
     ({"scheduler": "tcp://127.0.0.1:1", "ground": "ice"}, "ground"),
@@ -121,9 +121,9 @@ def test_unreachable_scheduler() -> None:
     assert time.perf_counter() - start < 15.0
 
 
-def test_chunks_follow_local_batches() -> None:
+def test_batches_follow_local_batches() -> None:
     G = random_gaits(11, seed=3)
-    chunks = chunk_indices(G, 4)
+    chunks = batch_indices(G, 4)
     assert [len(c) for c in chunks] == [4, 4, 3]
     np.testing.assert_array_equal(np.sort(np.concatenate(chunks)), np.arange(11))
     period = 2 * np.pi / G[np.concatenate(chunks), 2]
@@ -132,14 +132,14 @@ def test_chunks_follow_local_batches() -> None:
 
 # --- against the local evaluate ------------------------------------------------------
 
-@pytest.mark.parametrize("chunk", [1, 3, 64])
-def test_kinematic_equals_local(cluster, chunk) -> None:
-    G = random_gaits(7, seed=chunk)
+@pytest.mark.parametrize("batch_size", [1, 3, 64])
+def test_kinematic_equals_local(cluster, batch_size) -> None:
+    G = random_gaits(7, seed=batch_size)
     calls: list[int] = []
-    got = evaluate_distributed(G, scheduler=cluster.scheduler_address, chunk=chunk,
+    got = evaluate_distributed(G, scheduler=cluster.scheduler_address, batch_size=batch_size,
                                backend="kinematic", progress=calls.append)
-    assert_same(got, evaluate(G, backend="kinematic", batch_size=chunk, nthread=1))
-    assert sum(calls) == len(G) and len(calls) == -(-len(G) // chunk)
+    assert_same(got, evaluate(G, backend="kinematic", batch_size=batch_size, nthread=1))
+    assert sum(calls) == len(G) and len(calls) == -(-len(G) // batch_size)
     # Another batch composition agrees to rounding only (BLAS, batch-wide Newton stop).
     other = evaluate(G, backend="kinematic")
     for name in ("power", "speed", "dissipated"):
@@ -147,7 +147,7 @@ def test_kinematic_equals_local(cluster, chunk) -> None:
 
 
 def test_mujoco_viscous_equals_local(cluster) -> None:
-    got = evaluate_distributed(MUJOCO_GAITS, scheduler=cluster.scheduler_address, chunk=1,
+    got = evaluate_distributed(MUJOCO_GAITS, scheduler=cluster.scheduler_address, batch_size=1,
                                backend="mujoco", ground="viscous", sim=CHEAP)
     local = evaluate(MUJOCO_GAITS, backend="mujoco", ground="viscous", sim=CHEAP,
                      batch_size=1, nthread=1)
@@ -155,10 +155,10 @@ def test_mujoco_viscous_equals_local(cluster) -> None:
     assert np.all(got.ok) and np.all(got.power > 0)
 
 
-def test_duplicate_chunks_and_single_gait(cluster) -> None:
+def test_duplicate_batches_and_single_gait(cluster) -> None:
     G = np.repeat(random_gaits(1, seed=9), 3, axis=0)
     calls: list[int] = []
-    got = evaluate_distributed(G, scheduler=cluster.scheduler_address, chunk=1,
+    got = evaluate_distributed(G, scheduler=cluster.scheduler_address, batch_size=1,
                                backend="kinematic", progress=calls.append)
     assert_same(got, evaluate(G, backend="kinematic", batch_size=1))
     assert calls == [1, 1, 1]
@@ -184,7 +184,7 @@ def test_worker_killed_mid_batch(cluster, client) -> None:
         os.kill(pid, signal.SIGKILL)
         killed.update(address=address, pid=pid, keys=list(keys))
 
-    got = evaluate_distributed(G, scheduler=cluster.scheduler_address, chunk=1,
+    got = evaluate_distributed(G, scheduler=cluster.scheduler_address, batch_size=1,
                                backend="mujoco", ground="viscous", sim=CHEAP,
                                progress=kill_busiest)
     assert killed, "the worker was never killed"

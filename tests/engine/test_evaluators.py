@@ -13,7 +13,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from snakemj.engine.distributed import SCHEDULER_ENV, DaskEvaluator, chunk_indices  # noqa: E402
+from snakemj.engine.distributed import SCHEDULER_ENV, DaskEvaluator, batch_indices  # noqa: E402
 from snakemj.engine.evaluate import (  # noqa: E402
     FIELDS,
     FIRST_BATCH,
@@ -74,9 +74,9 @@ def test_local_evaluator_is_the_engine() -> None:
 
 def test_the_plan_keeps_the_opening_batch() -> None:
     G = random_gaits(6 * FIRST_BATCH + 4, seed=2)  # long enough for an opening batch
-    sizes = [len(c) for c in chunk_indices(G, 64)]
+    sizes = [len(c) for c in batch_indices(G, 64)]
     assert sizes == [FIRST_BATCH, 64, len(G) - FIRST_BATCH - 64]
-    assert [len(c) for c in chunk_indices(G, 64, backend="kinematic")] == [64, len(G) - 64]
+    assert [len(c) for c in batch_indices(G, 64, backend="kinematic")] == [64, len(G) - 64]
 
 
 def test_one_batch_is_simulated_whole() -> None:
