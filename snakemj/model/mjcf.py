@@ -15,8 +15,8 @@ Joint actuators (two per joint, both ``dyntype="integrator"``):
 
 Both references are continuous, piecewise linear and exact at every step, so
 the stiff PD torque has no sample-and-hold jumps: with a held ctrl the kd term
-jumps by kd phi_r'' dt each step and the power read at the steps was biased
-by 2e-3 at omega = 5 rad/s (measured).
+jumps by kd phi_r'' dt each step, which biases the power read at the steps at
+high omega.
 
 Together u = kp (phi_r - phi) + kd (phi_r' - phi') on each hinge, MuJoCo's sign
 convention (positive work on phi).
