@@ -49,6 +49,7 @@ nav:
       - The dry ground: dry-friction.md
       - Reproducing the report: reproduction.md
       - Learning environments: envs.md
+      - Gait families beyond the serpenoid: families.md
   - Reference:
       - Command line: cli.md
       - Python API: api.md
