@@ -66,7 +66,7 @@ class SearchFromRest(MujocoCoulomb):
 
     def start(self, gaits):
         s = self.setup
-        return Start(cold_start(gaits, s.robot), np.full(len(gaits), s.sim.timestep))
+        return Start(cold_start(gaits, s.robot), np.full(len(gaits), s.sim.max_timestep))
 
 
 class MeasuredAfterSearch(MujocoCoulomb):
@@ -155,7 +155,7 @@ def accuracy(sample: np.ndarray, log) -> dict:
     sample's fastest (a relative error of a speed near zero says nothing).
     """
     out = {}
-    fine = Simulation(timestep=Simulation().timestep / 4)
+    fine = Simulation(max_timestep=Simulation().max_timestep / 4)
     for friction in ("sliding", "rolling"):
         robot = Robot(friction=friction)
         _, ref = timed(sample, robot, "coulomb", fine)
@@ -169,7 +169,7 @@ def accuracy(sample: np.ndarray, log) -> dict:
         log(f"accuracy {friction}: {ok.sum()} of {len(ok)} gaits steady at both steps, power "
             f"{dp.max():.1e} max, speed {dv.max():.1e} max")
         out[friction] = {
-            "reference_timestep_s": fine.timestep, "gaits_compared": int(ok.sum()),
+            "reference_timestep_s": fine.max_timestep, "gaits_compared": int(ok.sum()),
             "power_rel_err_max": float(dp.max()), "power_rel_err_median": float(np.median(dp)),
             "power_share_above_target": float((dp > Simulation().power_rtol).mean()),
             "step_control_power_rel_err_max": float(dc.max()),
@@ -187,7 +187,7 @@ def convergence(log, steps_ms=STEPS_MS) -> list[dict]:
     for mu_t, mu_n in FRICTIONS:
         robot = Robot(mu_t=mu_t, mu_n=mu_n)
         for dt_ms in steps_ms:
-            sim = dataclasses.replace(Simulation(), timestep=dt_ms * 1e-3)
+            sim = dataclasses.replace(Simulation(), max_timestep=dt_ms * 1e-3)
             wall, ev = timed(G, robot, "coulomb", sim)
             log(f"mu ({mu_t}, {mu_n}) dt {dt_ms} ms: {wall:.1f} s")
             for i, g in enumerate(PROBES_DEG):

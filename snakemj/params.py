@@ -324,13 +324,16 @@ class Simulation:
     ends of one half mirrors within ``steady_rtol`` of the half's speed, or
     ``cycle``s until two consecutive half-cycle averages of power and |CoM
     displacement| agree within ``steady_rtol``; at most ``max_cycles`` (then
-    reported as not steady). Each gait's step is the largest ``dt <= timestep``
-    that divides its half period exactly; with ``power_rtol`` > 0, ``timestep``
-    is first lowered per gait to meet that accuracy (see
+    reported as not steady). Each gait's step is the largest ``dt <= max_timestep``
+    that divides its half period exactly; with ``power_rtol`` > 0, ``max_timestep``
+    is first lowered per gait to meet that accuracy, down to ``min_timestep`` (see
     :func:`snakemj.engine.timestep.timestep_for`).
+
+    Settings keys write ``max_timestep`` under its former name ``timestep``
+    (:func:`simulation_settings`), so that every stored result keeps its key.
     """
 
-    timestep: float = 1.75e-3  # s, largest step (RK4 is stable to ~2.7 ms; above 1.75 ms the error outgrows dt^4)
+    max_timestep: float = 1.75e-3  # s, largest step (RK4 is stable to ~2.7 ms; above 1.75 ms the error outgrows dt^4)
     integrator: str = "RK4"  # MuJoCo integrator
     settle_time: float = 0.1  # s, simulated before the first measured half cycle
     min_cycles: float = 0.5  # measured cycles before the steady-state test may pass (multiple of 1/2)
@@ -342,7 +345,8 @@ class Simulation:
     window: str = "half"  # measurement window: half (mirror test) or cycle
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "timestep", _require_positive("timestep", self.timestep))
+        object.__setattr__(self, "max_timestep",
+                           _require_positive("max_timestep", self.max_timestep))
         object.__setattr__(
             self, "settle_time", _require_non_negative("settle_time", self.settle_time)
         )
@@ -364,6 +368,19 @@ class Simulation:
             )
 
 
-TIGHT = Simulation(timestep=1.25e-4, settle_time=4.0, min_cycles=2, max_cycles=40,
+TIGHT = Simulation(max_timestep=1.25e-4, settle_time=4.0, min_cycles=2, max_cycles=40,
                    steady_rtol=1e-8, power_rtol=0.0, window="cycle")
 """Settings of the tight reference: 0.125 ms everywhere, long settling, whole cycles, 1e-8 steady test."""
+
+
+_KEY_NAMES = {"max_timestep": "timestep"}  # Simulation field -> its former name, kept in keys
+
+
+def simulation_settings(sim: Simulation) -> dict:
+    """The simulation's fields as they enter a settings key (a JSON-ready dict).
+
+    ``dataclasses.asdict(sim)`` with each renamed field written under its former name
+    (``max_timestep`` as ``timestep``), in the field's place, so that every stored
+    result keeps its key.
+    """
+    return {_KEY_NAMES.get(name, name): value for name, value in dataclasses.asdict(sim).items()}

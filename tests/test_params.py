@@ -7,6 +7,7 @@ import numpy as np
 
 from snakemj.params import (
     Controller, Gait, ParameterError, Robot, SearchSpace, Simulation, require_int,
+    simulation_settings,
 )
 
 
@@ -89,3 +90,14 @@ def test_controller_and_simulation_validation():
         Simulation(max_cycles=2.3)
     with pytest.raises(ParameterError, match="cycle window"):
         Simulation(window="cycle", min_cycles=0.5)
+    with pytest.raises(ParameterError, match="max_timestep"):
+        Simulation(max_timestep=0.0)
+
+
+def test_simulation_keys_keep_the_former_name_of_max_timestep():
+    """Settings keys write max_timestep as timestep, in its place, so stored results keep their keys."""
+    sim = Simulation(max_timestep=1e-3)
+    fields = dataclasses.asdict(sim)
+    key = simulation_settings(sim)
+    assert list(key) == ["timestep", *list(fields)[1:]]
+    assert key == {"timestep": 1e-3, **{k: v for k, v in fields.items() if k != "max_timestep"}}

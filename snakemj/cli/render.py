@@ -121,7 +121,7 @@ def diverged_message(setup, gait) -> str:
     """
     from snakemj.params import Controller
 
-    robot, c, dt = setup.robot, setup.controller, setup.sim.timestep
+    robot, c, dt = setup.robot, setup.controller, setup.sim.max_timestep
     fitted = Controller().fitted(robot)
     omega_n = (c.kp / robot.inertia) ** 0.5
     if (c.kp, c.kd) != (fitted.kp, fitted.kd):

@@ -132,7 +132,7 @@ def step_plan(
     """Per-gait time step (the largest <= max_dt dividing T/2 exactly), half-cycle and settle steps.
 
     Args:
-        max_dt: (B,) largest step per gait, s (default ``sim.timestep`` for all).
+        max_dt: (B,) largest step per gait, s (default ``sim.max_timestep`` for all).
         unit: cycles per measured unit (:func:`~snakemj.engine.measure.measure_unit`):
             with 1 the step divides T, and ``half`` counts the steps of a whole cycle.
 
@@ -141,7 +141,7 @@ def step_plan(
         measuring.
     """
     period = 2 * np.pi / gaits[:, 2]
-    limit = np.full(len(gaits), sim.timestep) if max_dt is None else np.asarray(max_dt)
+    limit = np.full(len(gaits), sim.max_timestep) if max_dt is None else np.asarray(max_dt)
     if unit == 0.5:
         half = np.ceil(period / (2 * limit)).astype(np.int64)
         dt = period / (2 * half)
@@ -174,7 +174,7 @@ def measure_rk4(gaits: np.ndarray, y0: np.ndarray, rhs, observe, robot: Robot, s
         gaits: (B, 3). y0: (B, k) state at t = 0. rhs(t, y, gaits) -> (y', samples), the
             samples holding ``power`` and ``dissipated`` (W). observe(y, samples, t, gaits) ->
             (com, heading, error, body) at each step. max_dt: (B,) largest steps, s
-            (default ``sim.timestep``).
+            (default ``sim.max_timestep``).
 
     Returns:
         :meth:`CycleMeter.results`.
@@ -212,7 +212,7 @@ def simulate_closed_loop(
     """Analytic model under the PD controller, batched fixed-step RK4, measured like MuJoCo.
 
     Args:
-        max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
+        max_dt: (B,) largest step per gait, s (default ``sim.max_timestep``).
     """
     return measure_rk4(gaits, y0, lambda t, y, g: closed_loop_rhs(t, y, g, robot, controller),
                        lambda y, s, t, g: observe_closed_loop(y, s, t, g, robot), robot, sim,

@@ -142,7 +142,7 @@ class _Model:
             return Start(y0, timestep_for(s.sim, ratio, gaits[:, 2], s.robot.friction))
         # No orbit to learn the reactive ratio from: the plain step bound.
         return Start(analytic_backend.cold_start(gaits, s.robot),
-                     np.full(len(gaits), s.sim.timestep))
+                     np.full(len(gaits), s.sim.max_timestep))
 
 
 # --- MuJoCo ----------------------------------------------------------------------------
@@ -200,7 +200,7 @@ class MujocoCoulomb(MujocoViscous):
     def start(self, gaits):
         s = self.setup
         require_half_wave(gaits, s)
-        plain = np.full(len(gaits), s.sim.timestep)
+        plain = np.full(len(gaits), s.sim.max_timestep)
         if not s.sim.warm_start:
             return Start(analytic_backend.cold_start(gaits, s.robot), plain)
         # No viscous orbit fits dry friction: the coarse perfect-tracking orbit of the dry
@@ -272,7 +272,7 @@ class AnalyticCoulomb(AnalyticViscous):
         require_half_wave(gaits, s)
         y0, ratio = coulomb_backend.warm_start(gaits, s.robot, s.sim)  # on the dry orbit
         pd_dt = timestep_for(s.sim, ratio, gaits[:, 2], s.robot.friction)
-        return Start(y0, pd_dt if s.sim.warm_start else np.full(len(gaits), s.sim.timestep))
+        return Start(y0, pd_dt if s.sim.warm_start else np.full(len(gaits), s.sim.max_timestep))
 
     def run(self, gaits, start, *, nthread):
         return self._closed_loop(coulomb_backend.simulate_closed_loop, gaits, start)

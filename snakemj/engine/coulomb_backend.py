@@ -4,7 +4,7 @@ Dry friction (:mod:`snakemj.physics.coulomb`) is not linear in the body velocity
 so the perfect-tracking model has no affine periodic-orbit solve; both backends
 are integrated in time by batched fixed-step RK4, each gait's step the largest
 that divides its half period and is at most :func:`snakemj.physics.coulomb.max_step`
-(and ``sim.timestep``), and measured by the same
+(and ``sim.max_timestep``), and measured by the same
 :class:`~snakemj.engine.measure.CycleMeter` as the other backends.
 
 A body velocity disturbance relaxes at about g mu / |slip| (1/s): dry friction
@@ -147,7 +147,7 @@ def simulate_closed_loop(
 
     Args:
         y0: (B, 2n+4) state at t = 0 (:func:`warm_start`).
-        max_dt: (B,) largest steps, s, capped at the friction's (default ``sim.timestep``).
+        max_dt: (B,) largest steps, s, capped at the friction's (default ``sim.max_timestep``).
 
     Returns:
         :meth:`CycleMeter.results`.

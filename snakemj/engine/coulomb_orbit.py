@@ -48,10 +48,10 @@ GUESS_DIFF = 1.0e-3  # the Jacobian's difference step, relative to max |xi|
 
 def max_steps(gaits: np.ndarray, robot: Robot, sim: Simulation, v_reg: float = coulomb.V_REG,
               closed_loop: bool = False) -> np.ndarray:
-    """(B,) largest step per gait, s: the smaller of ``sim.timestep`` and the friction's
+    """(B,) largest step per gait, s: the smaller of ``sim.max_timestep`` and the friction's
     (:func:`snakemj.physics.coulomb.max_step`, for the PD loop with ``closed_loop``)."""
     step = coulomb.max_step(robot, v_reg, closed_loop=closed_loop)
-    return np.full(len(gaits), min(sim.timestep, step))
+    return np.full(len(gaits), min(sim.max_timestep, step))
 
 
 def _start_rotation(gaits: np.ndarray, robot: Robot) -> np.ndarray:

@@ -170,7 +170,7 @@ def simulate(
         nthread: rollout threads; with 1 the whole call runs in the calling thread, the
             rollouts and the reduction one after the other (:mod:`snakemj.engine.executors`).
         chunk_steps: steps per rollout call.
-        max_dt: (B,) largest step per gait, s (default ``sim.timestep``).
+        max_dt: (B,) largest step per gait, s (default ``sim.max_timestep``).
         orbit_jacobian: (B, 3, 3) the ``coulomb`` ground's first inverse Jacobian of its
             orbit search (:func:`snakemj.engine.dry_orbit.orbit_search`), or None for -I.
         metered_search: on the ``coulomb`` ground with the half window, the search's last

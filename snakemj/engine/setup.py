@@ -12,7 +12,14 @@ from collections.abc import Mapping
 
 from snakemj.engine.backends import BACKENDS, REGISTRY, Backend
 from snakemj.model.mjcf import check_ground
-from snakemj.params import Controller, ParameterError, Robot, Simulation, robot_settings
+from snakemj.params import (
+    Controller,
+    ParameterError,
+    Robot,
+    Simulation,
+    robot_settings,
+    simulation_settings,
+)
 from snakemj.physics import native
 
 MODEL = "snakemj serpenoid snake (report eqs. 4-23)"  # the cache key's name of the model
@@ -106,7 +113,9 @@ class Setup:
         ``ground`` is the reported one (:attr:`model_ground`), and ``controller`` and
         ``simulation`` are ``None`` for the perfect-tracking backend, so equivalent settings
         share one dataset. The robot's dry friction coefficients enter for the dry ground
-        only (:func:`snakemj.params.robot_settings`).
+        only (:func:`snakemj.params.robot_settings`), and ``simulation`` writes
+        ``max_timestep`` under its former name ``timestep``
+        (:func:`snakemj.params.simulation_settings`).
 
         The kernels' form (:func:`snakemj.physics.native.kernel_form`) changes results in
         the last bits: results of the numpy form carry ``"kernel": "numpy"``, and those of
@@ -130,7 +139,7 @@ class Setup:
             "friction": self.robot.friction,
             "robot": robot_settings(self.robot, dry=self.dry),
             "controller": None if perfect else dataclasses.asdict(self.controller),
-            "simulation": None if perfect else dataclasses.asdict(self.sim),
+            "simulation": None if perfect else simulation_settings(self.sim),
         })
         settings.update(revisions)
         if native.kernel_form() == "numpy":

@@ -19,7 +19,7 @@ from snakemj.params import Simulation
 # of 1-1.75 ms; measured per-omega worst C, from omega = 0.5 to 5 rad/s:
 # sliding 1.8e-7 .. 5.6e-5, rolling 2.4e-5 (a 9 deg, 174 deg gait) .. 2.9e-4.
 # At 2 ms the dt^4 law fails (up to 7 % on rolling gaits), so
-# ``Simulation.timestep`` stops at 1.75 ms.
+# ``Simulation.max_timestep`` stops at 1.75 ms.
 POWER_ERROR_MODEL = {"sliding": (1.0e-4, 2.5), "rolling": (3.5e-4, 1.5)}  # (C_max, omega_c rad/s)
 
 
@@ -40,11 +40,11 @@ def timestep_for(
         friction: ``sliding`` or ``rolling`` (each has its own coefficient).
 
     Returns:
-        (B,) steps clipped to [sim.min_timestep, sim.timestep].
+        (B,) steps clipped to [sim.min_timestep, sim.max_timestep].
     """
     ratio = np.where(np.isfinite(reactive_ratio), np.maximum(reactive_ratio, 1.0), 1e12)
     if sim.power_rtol <= 0:
-        return np.full(ratio.shape, sim.timestep)
+        return np.full(ratio.shape, sim.max_timestep)
     coeff = power_error_coeff(omega, friction)
     dt = 1e-3 * (sim.power_rtol / (coeff * ratio)) ** 0.25
-    return np.clip(dt, sim.min_timestep, sim.timestep)
+    return np.clip(dt, sim.min_timestep, sim.max_timestep)

@@ -38,7 +38,7 @@ four settings, each measured, make it do so:
   scales the rows as 1 / mu_k^2) the core is the analytic model's regularised law at small
   slip, f_k = -m g mu_k^2 u_k / (mu_max v_c), and its fastest rate is g mu_max / v_c,
   whatever b: ``core_speed`` = 1.5e-3 m/s gives 1300 /s, which RK4 resolves up to 2.1 ms
-  (``Simulation.timestep`` is 1.75 ms at most), where the analytic model has
+  (``Simulation.max_timestep`` is 1.75 ms at most), where the analytic model has
   v_reg = 1e-3 m/s and the same rate law.
 * **The normal rows are soft.** MuJoCo's convex contact model couples the normal force to
   the slip through the cone: a slipping contact pushes the bodies apart by the share

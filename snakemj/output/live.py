@@ -97,9 +97,10 @@ def _integral_of_s(u: np.ndarray, tau: np.ndarray, d: float) -> np.ndarray:
     return np.where(u < 1.0, d * (u**3 - u**4 / 2.0), tau - d / 2.0)
 
 
-def step_for(gait: np.ndarray, timestep: float = Simulation().timestep) -> tuple[float, int]:
-    """The largest step <= ``timestep`` dividing the half period, s, and the steps per cycle."""
-    half = math.ceil(math.pi / gait[2] / timestep)
+def step_for(gait: np.ndarray, max_timestep: float = Simulation().max_timestep
+             ) -> tuple[float, int]:
+    """The largest step <= ``max_timestep`` dividing the half period, s, and the steps per cycle."""
+    half = math.ceil(math.pi / gait[2] / max_timestep)
     return math.pi / gait[2] / half, 2 * half
 
 
@@ -167,10 +168,10 @@ class LiveSnake:
         robot, controller: as for :func:`~snakemj.engine.evaluate.evaluate` (gains left out
             are fitted to the robot, as the Setup fits them).
         ground: ``contact``, ``viscous`` or ``coulomb``.
-        timestep: s, the largest step (``Simulation.timestep``).
+        max_timestep: s, the largest step (``Simulation.max_timestep``).
         handover_time: s, how long a change of gait takes (rounded to whole steps).
         setup: the whole model as one :class:`~snakemj.engine.setup.Setup` (backend
-            ``mujoco``), in place of ``robot``, ``ground``, ``controller`` and ``timestep``.
+            ``mujoco``), in place of ``robot``, ``ground``, ``controller`` and ``max_timestep``.
 
     Raises:
         ParameterError: for an unknown ground, or a Setup off the MuJoCo backend or beside
@@ -179,10 +180,10 @@ class LiveSnake:
 
     def __init__(self, gait: Gait, robot: Robot = Robot(), *, ground: str = "contact",
                  controller: Controller = Controller(),
-                 timestep: float = Simulation().timestep,
+                 max_timestep: float = Simulation().max_timestep,
                  handover_time: float = HANDOVER_TIME, setup: Setup | None = None) -> None:
         setup = setup_for(setup, robot, ground=ground, controller=controller,
-                          sim=Simulation(timestep=timestep))
+                          sim=Simulation(max_timestep=max_timestep))
         if not setup.backend_class.simulates_scene:
             raise ParameterError("the live view steps the MuJoCo model: a Setup with backend "
                                  f"'mujoco', got {setup.backend!r}")

@@ -20,6 +20,7 @@ from snakemj.params import (
     SearchSpace,
     Simulation,
     robot_settings,
+    simulation_settings,
 )
 from snakemj.pipeline.cache import StageTiming
 from snakemj.pipeline.dry import DryCase
@@ -148,10 +149,15 @@ class ReproduceConfig:
         return dataclasses.replace(self.robot, friction=friction)
 
     def as_dict(self) -> dict:
-        """All settings as a JSON-ready dict (the robot's dry friction only on the coulomb ground)."""
+        """All settings as a JSON-ready dict (the robot's dry friction only on the coulomb ground).
+
+        ``sim`` writes ``max_timestep`` under its former name ``timestep``
+        (:func:`snakemj.params.simulation_settings`).
+        """
         settings = dataclasses.asdict(self)
         dry = Setup(backend=self.backend, ground=self.ground).dry
         settings["robot"] = robot_settings(self.robot, dry=dry)
+        settings["sim"] = simulation_settings(self.sim)
         return jsonable(settings)
 
 

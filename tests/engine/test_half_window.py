@@ -114,7 +114,7 @@ def test_lag_corrected_orbit_is_the_closed_loop_orbit(friction):
     assert (gap_rigid > 3 * gap_lagged).all() and gap_rigid.max() > 100 * gap_lagged.max()
     # The orbit's own prediction of power and speed against the closed loop run on it.
     predicted = orbit.periodic_orbit(G, robot, controller=controller, measure=measure_cycle)
-    sim = Simulation(timestep=period.min() / steps, settle_time=0.0, min_cycles=1, max_cycles=1,
+    sim = Simulation(max_timestep=period.min() / steps, settle_time=0.0, min_cycles=1, max_cycles=1,
                      steady_rtol=1.0, power_rtol=0.0, window="cycle")
     run = analytic_backend.simulate_closed_loop(G, lagged, robot, controller=controller, sim=sim)
     np.testing.assert_allclose(predicted["power"], run["power"], rtol=3e-5)

@@ -160,7 +160,7 @@ def test_a_large_call_opens_with_a_small_batch():
 def test_an_unstable_gait_fails_alone_inside_a_batch():
     """At 4 ms the stiff PD (kp = 1e5) diverges under RK4: that gait is a failure, not a number."""
     G = gait_array((30, 60, 3.0), (90, 180, 5.0))
-    sim = dataclasses.replace(FAST, timestep=4e-3, power_rtol=0.0)  # a fixed 4 ms step
+    sim = dataclasses.replace(FAST, max_timestep=4e-3, power_rtol=0.0)  # a fixed 4 ms step
     out = evaluate(G, ground="viscous", sim=sim)
     assert set(out.status) <= {"ok", "not_steady", "unstable"}
     assert "unstable" in out.status

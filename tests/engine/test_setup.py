@@ -30,7 +30,7 @@ def test_every_backend_has_a_class_on_every_ground():
     ({"backend": "bullet"}, "backend must be one of mujoco, analytic, kinematic"),
     ({"ground": "ice"}, "ground must be one of contact, viscous, coulomb"),
     ({"robot": "six links"}, "robot must be a Robot"),
-    ({"sim": {"timestep": 1e-3}}, "sim must be a Simulation"),
+    ({"sim": {"max_timestep": 1e-3}}, "sim must be a Simulation"),
 ])
 def test_a_bad_setup_says_what_is_allowed(options, match):
     with pytest.raises(ParameterError, match=match):

@@ -15,12 +15,12 @@ def test_step_shrinks_with_reactive_power_and_frequency_and_stays_in_bounds():
     dt = timestep_for(sim, ratio, np.full(5, 3.0), "rolling")
     assert (np.diff(dt[:4]) <= 0).all()
     assert dt[3] == sim.min_timestep and dt[4] == sim.min_timestep  # unknown ratio: the floor
-    assert dt.max() <= sim.timestep
+    assert dt.max() <= sim.max_timestep
     omega = np.array([0.5, 1.0, 2.0, 5.0])
     assert (np.diff(timestep_for(sim, np.full(4, 2.0), omega, "sliding")) <= 0).all()
     off = dataclasses.replace(sim, power_rtol=0.0)
     np.testing.assert_array_equal(timestep_for(off, ratio, np.full(5, 3.0), "rolling"),
-                                  sim.timestep)
+                                  sim.max_timestep)
     # The coefficient saturates above omega_c and falls as omega^2 below it.
     c = power_error_coeff(np.array([0.5, 1.0, 5.0, 10.0]), "sliding")
     assert c[2] == c[3] and c[1] == pytest.approx(4 * c[0])
@@ -36,7 +36,7 @@ def test_default_steps_meet_the_accuracy_target_against_fine_steps(friction):
                   [(9, 174, 5.0), (30, 60, 5.0), (60, 30, 3.5), (15, 150, 2.5), (25, 70, 2.0),
                    (6, 162, 4.0)]])
     robot = Robot(friction=friction)
-    fine = Simulation(timestep=2.5e-4, power_rtol=0.0)
+    fine = Simulation(max_timestep=2.5e-4, power_rtol=0.0)
     ref = evaluate(G, robot, ground="viscous", sim=fine)
     out = evaluate(G, robot, ground="viscous")
     np.testing.assert_allclose(out.power, ref.power, rtol=1e-3)

@@ -77,7 +77,7 @@ def test_stuck_contacts_relax_within_rk4s_limit_at_the_largest_step(friction):
     rates = np.linalg.eigvals(settings.friction_damping
                               * np.linalg.solve(A + np.diag(data.efc_R[rows]), A)).real
     assert rates.max() == pytest.approx(settings.stick_rate(robot), rel=0.02)
-    assert rates.max() * Simulation().timestep < 0.85 * RK4_LIMIT
+    assert rates.max() * Simulation().max_timestep < 0.85 * RK4_LIMIT
 
 
 def _sobol(count: int, seed: int) -> np.ndarray:

@@ -355,7 +355,7 @@ def test_the_energy_balance_measures_the_power_s_step_error(friction):
     robot = Robot(friction=friction)
     coarse = evaluate(G, robot, ground="coulomb", nthread=1, step_control=False)
     fine = evaluate(G, robot, ground="coulomb", nthread=1, step_control=False,
-                    sim=Simulation(timestep=Simulation().timestep / 4))
+                    sim=Simulation(max_timestep=Simulation().max_timestep / 4))
     assert (coarse.status == "ok").all() and (fine.status == "ok").all()
     step_error = coarse.power / fine.power - 1.0
     assert (np.abs(step_error[:2]) > 1e-3).all(), step_error  # errors worth estimating
@@ -377,7 +377,7 @@ def test_step_control_brings_a_gait_within_the_target_and_leaves_the_others():
     plain = evaluate(G, Robot(), ground="coulomb", nthread=1, step_control=False)
     controlled = evaluate(G, Robot(), ground="coulomb", nthread=1)
     fine = evaluate(G, Robot(), ground="coulomb", nthread=1, step_control=False,
-                    sim=Simulation(timestep=sim.timestep / 4))
+                    sim=Simulation(max_timestep=sim.max_timestep / 4))
     error = np.abs(plain.power / fine.power - 1.0)
     assert error[0] > 4 * sim.power_rtol and error[1] < sim.power_rtol, error
     assert abs(controlled.power[0] / fine.power[0] - 1.0) < 1.1 * sim.power_rtol

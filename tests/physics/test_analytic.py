@@ -108,8 +108,8 @@ def test_fixed_step_rk4_agrees_with_tight_solve_ivp():
     robot = Robot()
     G = gait_array((30, 60, 3.0))
     y0, _ = analytic_backend.warm_start(G, robot)
-    sim = Simulation(timestep=1e-3, settle_time=0.3, min_cycles=1, max_cycles=1, steady_rtol=1.0,
-                     window="cycle")
+    sim = Simulation(max_timestep=1e-3, settle_time=0.3, min_cycles=1, max_cycles=1,
+                     steady_rtol=1.0, window="cycle")
     fixed = analytic_backend.simulate_closed_loop(G, y0, robot, controller=Controller(), sim=sim)
     dt = (2 * np.pi / 3.0) / (2 * np.ceil(np.pi / 3.0 / 1e-3))
     t_measure = np.ceil(0.3 / dt) * dt  # the fixed-step run's first measured step
@@ -125,7 +125,7 @@ def test_closed_loop_approaches_perfect_tracking_as_gains_grow():
     errors = []
     for kp, kd in [(1e3, 20.0), (1e4, 63.0), (1e5, 200.0)]:
         out = evaluate(G, robot, backend="analytic", controller=Controller(kp=kp, kd=kd),
-                       sim=dataclasses.replace(FAST, timestep=1e-3))
+                       sim=dataclasses.replace(FAST, max_timestep=1e-3))
         errors.append(abs(out.power[0] / kin.power[0] - 1))
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < 4e-3  # within 0.4 % of perfect tracking at kp = 1e5

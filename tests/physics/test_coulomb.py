@@ -171,7 +171,7 @@ def test_kinematic_torques_produce_the_prescribed_motion():
     np.testing.assert_allclose(com_acc, z_dot[:, 4:6], rtol=1e-12)
 
 
-COARSE = Simulation(timestep=1e-2, settle_time=0.0, min_cycles=0.5, max_cycles=3)
+COARSE = Simulation(max_timestep=1e-2, settle_time=0.0, min_cycles=0.5, max_cycles=3)
 """Perfect tracking needs no PD step bound: 10 ms (the friction's own bound at V is 10.2 ms)."""
 
 
@@ -235,7 +235,7 @@ def test_at_low_frequency_speed_and_power_grow_as_omega():
     too and only inertia (m alpha omega^2 l against m g mu: 2 % and 7 %) breaks the scaling.
     Measured from omega = 0.25 to 0.5: speed / omega +0.02 %, power / omega +0.15 %,
     power / speed +0.13 %."""
-    sim = dataclasses.replace(COARSE, timestep=2e-2)
+    sim = dataclasses.replace(COARSE, max_timestep=2e-2)
     runs = [kinematic(gait_array((30, 60, w)), dry_robot(), v_reg=0.1 * w, sim=sim)
             for w in (0.25, 0.5)]
     assert all(r["steady"].all() for r in runs)
