@@ -43,17 +43,21 @@ GROUNDS: tuple[str, ...] = ("viscous", "coulomb")  # the perfect-tracking model'
 MUJOCO_GROUND = {"viscous": "contact", "coulomb": "coulomb"}  # where each is validated
 VALIDATE_FRACTIONS: tuple[float, ...] = (0.25, 0.5, 0.75)  # of the serpenoid's top speed
 
-# The dry law's perfect-tracking model costs about 5 s a batch however small (its orbit
-# search steps the batch's longest period) and 20-50 ms a gait: fewer, larger rounds there.
+# The dry law's perfect-tracking model costs about as much for a batch of 8 gaits as for 128
+# (its orbit search steps the batch's longest period at the stiff law's step): there the
+# searches take few, large rounds.
 VISCOUS_SETTINGS = FamilySettings(
     pop_size=48, n_gen=30, refine=RefineSettings(n_targets=24, max_passes=2),
     densify=DensifySettings(max_gap=0.03, max_rounds=8, max_new=48,
                             check=CheckSettings(samples=3000, centres=64)))
 DRY_SETTINGS = FamilySettings(
-    pop_size=48, n_gen=10, refine=RefineSettings(n_targets=16, max_passes=1, maxiter=15),
-    densify=DensifySettings(max_gap=0.05, max_rounds=2, max_new=24,
-                            search=RefineSettings(maxiter=12),
-                            check=CheckSettings(samples=800, centres=32)))
+    pop_size=64, n_gen=5, refine=RefineSettings(n_targets=24, max_passes=1, maxiter=6),
+    densify=DensifySettings(max_gap=0.05, max_rounds=2, max_new=32,
+                            search=RefineSettings(maxiter=6),
+                            check=CheckSettings(samples=1200, centres=48)))
+DRY_CMAES = CmaesSettings(popsize=24, iterations=10)
+
+
 @dataclasses.dataclass(frozen=True)
 class FamiliesConfig:
     """What the families study computes (see the module docstring).
@@ -72,6 +76,7 @@ class FamiliesConfig:
     viscous: FamilySettings = VISCOUS_SETTINGS
     dry: FamilySettings = DRY_SETTINGS
     cmaes: CmaesSettings = CmaesSettings()
+    dry_cmaes: CmaesSettings = DRY_CMAES
     validate: bool = True  # the best gaits re-simulated on MuJoCo
 
     def __post_init__(self) -> None:
@@ -99,6 +104,7 @@ class FamiliesConfig:
                                       check=CheckSettings(samples=48, centres=8)))
         defaults = dict(robot=Robot(n_links=4), families=("serpenoid", "taper", "harmonic"),
                         viscous=small, dry=dry, cmaes=CmaesSettings(iterations=8, popsize=8),
+                        dry_cmaes=CmaesSettings(iterations=2, popsize=8),
                         frictions=("sliding",), grounds=("viscous",))
         defaults.update(options)
         return cls(**defaults)  # type: ignore[arg-type]
@@ -111,6 +117,9 @@ class FamiliesConfig:
 
     def settings_for(self, ground: str) -> FamilySettings:
         return self.dry if Setup(backend="kinematic", ground=ground).dry else self.viscous
+
+    def cmaes_for(self, ground: str) -> CmaesSettings:
+        return self.dry_cmaes if Setup(backend="kinematic", ground=ground).dry else self.cmaes
 
     @property
     def limits(self) -> JointLimits:
@@ -199,11 +208,12 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
                 done[name] = front = front_from_dict(stored)
                 fronts[ground, friction, name] = front
                 checks[ground, friction, name] = cached_stage(
-                    cache, "family-cmaes", {**key, "cmaes": dataclasses.asdict(config.cmaes),
-                                            "front": settings_key(jsonable(front.X))},
+                    cache, "family-cmaes",
+                    {**key, "cmaes": dataclasses.asdict(config.cmaes_for(ground)),
+                     "front": settings_key(jsonable(front.X))},
                     lambda: {"rows": cmaes_check(objective, fam,
                                                  (front.X, front.power, front.speed),
-                                                 settings=config.cmaes)},
+                                                 settings=config.cmaes_for(ground))},
                     timings, f"CMA-ES {label}", report, 0)["rows"]
                 if name != "serpenoid":
                     saved[ground, friction, name] = savings(done["serpenoid"].front, front.front)
