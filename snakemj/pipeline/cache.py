@@ -195,6 +195,19 @@ def stage_is_cached(cache: Path, name: str, settings: dict) -> bool:
     return _read_stage(_stage_path(cache, name, settings), settings) is not None
 
 
+def read_stage(cache: Path, name: str, settings: dict) -> dict:
+    """The stored result of a cached stage (:func:`stage_is_cached` says whether there is one).
+
+    Raises:
+        KeyError: if no result is stored for these settings.
+    """
+    settings = jsonable(settings)
+    stored = _read_stage(_stage_path(cache, name, settings), settings)
+    if stored is None or "result" not in stored:
+        raise KeyError(f"no cached {name} stage for these settings")
+    return stored["result"]
+
+
 def cached_stage(cache: Path, name: str, settings: dict,
                  compute: Callable[[], dict | Computed], timings: dict, label: str,
                  report: Progress, total: int) -> dict:

@@ -24,7 +24,15 @@ from snakemj.engine.setup import Setup
 from snakemj.files import jsonable
 from snakemj.params import FRICTION_CASES, ParameterError, Robot, SearchSpace
 from snakemj.physics.families import CONTAINS, FAMILIES, GaitFamily, convert, family
-from snakemj.pipeline.cache import Progress, StageTiming, cached_stage
+from snakemj.pipeline.cache import (
+    Progress,
+    StageTiming,
+    cached_stage,
+    read_stage,
+    stage_is_cached,
+)
+from snakemj.pipeline.parallel import parallel_map
+from snakemj.pipeline.reference_study import cores
 from snakemj.study.families import (
     CmaesSettings,
     FamilyFront,
@@ -169,11 +177,18 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
                  evaluator: Evaluator | None = None) -> FamiliesResult:
     """Compute (or read from ``out``/cache) every stage of the families study.
 
+    The (ground, friction case) chains are independent: with two cores or more and no
+    ``evaluator``, those the cache lacks run in worker processes first (the dry ground's
+    searches take rounds too small to keep two threads busy), each storing its stages as
+    it goes; then every stage is read here. A stage computed in a worker is the stage
+    computed here (seeded searches, deterministic models, a gait's value independent of
+    its batch).
+
     Args:
         config: what to compute.
         out: the output folder; stages are cached in ``out``/cache.
         progress: ``progress(label, advance, total)`` as stages advance.
-        nthread: threads of the perfect-tracking model (default 2 where there are 2 cores).
+        nthread: cores to use (default: all this process may run on).
         evaluator: where gaits are simulated (a Dask cluster's,
             :mod:`snakemj.engine.evaluators`); None: this process. The numbers are the same.
 
@@ -185,45 +200,87 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
     report = progress or (lambda label, advance, total: None)
     timings: dict[str, StageTiming] = {}
     t0 = time.perf_counter()
+    chains = [(g, f) for g in config.grounds for f in config.frictions]
+    workers = min(cores(nthread), len(chains))
+    if evaluator is None and workers >= 2:
+        missing = [c for c in chains if not _chain_cached(config, cache, *c)]
+        report(f"{len(missing)} ground-case chains in {workers} processes", 0, len(missing))
+        parallel_map(_chain_job, [(config, str(cache), g, f) for g, f in
+                                  sorted(missing, key=lambda c: c[0] == "viscous")], workers)
     fronts, checks, saved, validation = {}, {}, {}, {}
-    n = config.robot.n_links
-    for ground in config.grounds:
-        for friction in config.frictions:
+    for ground, friction in chains:
+        done, cma = _chain(config, cache, ground, friction, timings=timings, report=report,
+                           nthread=nthread, evaluator=evaluator)
+        for name, front in done.items():
+            fronts[ground, friction, name] = front
+            checks[ground, friction, name] = cma[name]
+            if name != "serpenoid":
+                saved[ground, friction, name] = savings(done["serpenoid"].front, front.front)
+        if config.validate:
             robot = dataclasses.replace(config.robot, friction=friction)
-            setup = Setup(robot=robot, backend="kinematic", ground=ground)
-            done: dict[str, FamilyFront] = {}
-            for name in config.families_on(ground):
-                fam = family(name, n_links=n, space=config.space)
-                objective = family_objective(fam, setup, limits=config.limits, nthread=nthread,
-                                             evaluator=evaluator)
-                key = _key(config, setup, name, ground, done)
-                label = f"{name} {friction} {ground}"
-                stored = cached_stage(
-                    cache, "family-front", key,
-                    lambda: front_to_dict(family_reference(
-                        objective, fam, seeds=_seeds(fam, done, n),
-                        settings=config.settings_for(ground),
-                        on_round=lambda live, gaits, label=label: report(label, 1, 0))),
-                    timings, label, report, 0)
-                done[name] = front = front_from_dict(stored)
-                fronts[ground, friction, name] = front
-                checks[ground, friction, name] = cached_stage(
-                    cache, "family-cmaes",
-                    {**key, "cmaes": dataclasses.asdict(config.cmaes_for(ground)),
-                     "front": settings_key(jsonable(front.X))},
-                    lambda: {"rows": cmaes_check(objective, fam,
-                                                 (front.X, front.power, front.speed),
-                                                 settings=config.cmaes_for(ground))},
-                    timings, f"CMA-ES {label}", report, 0)["rows"]
-                if name != "serpenoid":
-                    saved[ground, friction, name] = savings(done["serpenoid"].front, front.front)
-            if config.validate:
-                validation[ground, friction] = _validate(config, cache, ground, robot, done,
-                                                         timings, report, evaluator)
+            validation[ground, friction] = _validate(config, cache, ground, robot, done,
+                                                     timings, report, evaluator)
     timings["total"] = StageTiming(time.perf_counter() - t0,
                                    sum(t.computed_seconds for t in timings.values()), False)
     return FamiliesResult(config=config, fronts=fronts, cmaes=checks, savings=saved,
                           validation=validation, timings=timings)
+
+
+def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
+           timings: dict, report: Progress, nthread: int | None,
+           evaluator: Evaluator | None) -> tuple[dict[str, FamilyFront], dict[str, list]]:
+    """One ground and case: each family's front and CMA-ES check, in order, cached."""
+    n = config.robot.n_links
+    robot = dataclasses.replace(config.robot, friction=friction)
+    setup = Setup(robot=robot, backend="kinematic", ground=ground)
+    done: dict[str, FamilyFront] = {}
+    cma: dict[str, list] = {}
+    for name in config.families_on(ground):
+        fam = family(name, n_links=n, space=config.space)
+        objective = family_objective(fam, setup, limits=config.limits, nthread=nthread,
+                                     evaluator=evaluator)
+        key = _key(config, setup, name, ground, done)
+        label = f"{name} {friction} {ground}"
+        stored = cached_stage(
+            cache, "family-front", key,
+            lambda: front_to_dict(family_reference(
+                objective, fam, seeds=_seeds(fam, done, n), settings=config.settings_for(ground),
+                on_round=lambda live, gaits, label=label: report(label, 1, 0))),
+            timings, label, report, 0)
+        done[name] = front = front_from_dict(stored)
+        cma[name] = cached_stage(
+            cache, "family-cmaes", _cmaes_key(config, key, ground, front),
+            lambda: {"rows": cmaes_check(objective, fam, (front.X, front.power, front.speed),
+                                         settings=config.cmaes_for(ground))},
+            timings, f"CMA-ES {label}", report, 0)["rows"]
+    return done, cma
+
+
+def _cmaes_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront) -> dict:
+    return {**key, "cmaes": dataclasses.asdict(config.cmaes_for(ground)),
+            "front": settings_key(jsonable(front.X))}
+
+
+def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: str) -> bool:
+    """Whether every stage of a chain is in the cache (its keys follow its fronts in order)."""
+    setup = Setup(robot=dataclasses.replace(config.robot, friction=friction),
+                  backend="kinematic", ground=ground)
+    done: dict[str, FamilyFront] = {}
+    for name in config.families_on(ground):
+        key = _key(config, setup, name, ground, done)
+        if not stage_is_cached(cache, "family-front", key):
+            return False
+        done[name] = front = front_from_dict(read_stage(cache, "family-front", key))
+        if not stage_is_cached(cache, "family-cmaes", _cmaes_key(config, key, ground, front)):
+            return False
+    return True
+
+
+def _chain_job(args: tuple) -> None:
+    """A chain computed in a worker process: its stages land in the cache."""
+    config, cache, ground, friction = args
+    _chain(config, Path(cache), ground, friction, timings={},
+           report=lambda label, advance, total: None, nthread=1, evaluator=None)
 
 
 def _key(config: FamiliesConfig, setup: Setup, name: str, ground: str,

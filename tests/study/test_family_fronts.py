@@ -130,3 +130,17 @@ def test_the_study_refuses_a_list_without_the_serpenoid_first():
     assert "harmonic2" not in FamiliesConfig().families_on("coulomb")
     assert "harmonic2" in FamiliesConfig().families_on("viscous")
     assert FamiliesConfig(robot=Robot(n_links=4)).limits == LIMITS
+
+
+def test_chains_in_worker_processes_give_the_fronts_of_one_process(tmp_path):
+    """Both friction cases: computed in two worker processes, then read; or here, in turn."""
+    config = FamiliesConfig.quick_config(frictions=("sliding", "rolling"),
+                                         families=("serpenoid", "taper"), validate=False)
+    parallel = run_families(config, tmp_path / "two", nthread=2)
+    serial = run_families(config, tmp_path / "one", nthread=1)
+    assert all(t.cached for k, t in parallel.timings.items() if k != "total")
+    assert not any(t.cached for k, t in serial.timings.items() if k != "total")
+    for key, front in serial.fronts.items():
+        np.testing.assert_array_equal(parallel.fronts[key].power, front.power)
+        np.testing.assert_array_equal(parallel.fronts[key].X, front.X)
+        assert parallel.cmaes[key] == serial.cmaes[key]
