@@ -269,9 +269,9 @@ class CmaesSettings:
     """CMA-ES on the epsilon-constrained problem (see :func:`cmaes_check`)."""
 
     fractions: tuple[float, ...] = (0.25, 0.5, 0.75)  # target speeds, of the top speed
-    sigma0: float = 0.05  # initial step in the unit box of the bounds
+    sigma0: float = 0.05  # initial step in the unit box, for 3 variables (scaled by sqrt(3 / P))
     popsize: int = 16
-    iterations: int = 60
+    iterations: int = 60  # generations for 3 variables (scaled by P / 3)
     penalty: float = 10.0  # weight of (1 - v / v*)^2 against P / P_front(v)
     window: float = 0.05  # a gait counts for its target within this relative speed
     seed: int = 1
@@ -284,8 +284,10 @@ def cmaes_check(objective: BatchObjective, fam: GaitFamily, front: Front, *,
     At each target v* (a fraction of the front's top speed) CMA-ES minimises
     P / P_front(v) + penalty (1 - v / v*)^2, the gait's power over the front's at the gait's
     own speed, kept near v*, in the unit box of the family's bounds from the front's gait
-    nearest v*; the searches run side by side, one batch per generation. A search that
-    finds P / P_front(v) < 1 has found a gait below the front.
+    nearest v*, with the initial step ``sigma0`` sqrt(3 / P) for P variables (the same
+    length of a step in the box as for the serpenoid's three) and ``iterations`` P / 3
+    generations; the searches run side by side, one batch per generation. A search that finds P / P_front(v) < 1 has found a gait
+    below the front.
 
     Returns:
         One record per target: ``fraction``, ``target`` m/s, ``excess_pct`` (100 (P /
@@ -308,11 +310,13 @@ def cmaes_check(objective: BatchObjective, fam: GaitFamily, front: Front, *,
     for k, t in enumerate(targets):
         x0 = np.clip((X[int(np.argmin(np.abs(v - t)))] - lo) / span, 0.0, 1.0)
         strategies.append(cma.CMAEvolutionStrategy(
-            x0, settings.sigma0, {"bounds": [0.0, 1.0], "popsize": settings.popsize,
+            x0, settings.sigma0 * math.sqrt(3.0 / fam.n_var),
+            {"bounds": [0.0, 1.0], "popsize": settings.popsize,
                                   "seed": settings.seed + k, "verbose": -9}))
         best.append((math.inf, math.nan, math.nan, None))
     simulated = 0
-    for _ in range(settings.iterations):
+    # CMA-ES learns its covariance in about P^2 / popsize generations: more for more variables.
+    for _ in range(math.ceil(settings.iterations * fam.n_var / 3)):
         asks = [np.array(es.ask()) for es in strategies]
         power, speed = objective(lo + np.vstack(asks) * span)
         simulated += len(power)
