@@ -34,6 +34,7 @@ from snakemj.pipeline.cache import (
 from snakemj.pipeline.parallel import parallel_map
 from snakemj.pipeline.reference_study import cores
 from snakemj.study.families import (
+    CMAES_FORM,
     CmaesSettings,
     FamilyFront,
     FamilySettings,
@@ -258,7 +259,7 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
 
 def _cmaes_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront) -> dict:
     return {**key, "cmaes": dataclasses.asdict(config.cmaes_for(ground)),
-            "front": settings_key(jsonable(front.X))}
+            "cmaes_form": CMAES_FORM, "front": settings_key(jsonable(front.X))}
 
 
 def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: str) -> bool:

@@ -264,6 +264,10 @@ def savings(serpenoid: np.ndarray, family: np.ndarray, *,
     }
 
 
+# How cmaes_check scales its step and generations with the variables (in its stages' keys).
+CMAES_FORM = "sigma0 sqrt(3/P), iterations P/3"
+
+
 @dataclasses.dataclass(frozen=True)
 class CmaesSettings:
     """CMA-ES on the epsilon-constrained problem (see :func:`cmaes_check`)."""
