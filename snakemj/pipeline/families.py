@@ -42,6 +42,7 @@ from snakemj.study.families import (
     cmaes_check,
     family_objective,
     family_reference,
+    polish,
     savings,
 )
 from snakemj.study.grid import settings_key
@@ -65,6 +66,13 @@ DRY_SETTINGS = FamilySettings(
                             search=RefineSettings(maxiter=6),
                             check=CheckSettings(samples=1200, centres=48)))
 DRY_CMAES = CmaesSettings(popsize=24, iterations=10)
+# A front whose own check failed is densified further before it is reported (seeds of the
+# check from 100 on: none of its earlier checks' samples).
+VISCOUS_POLISH = dataclasses.replace(VISCOUS_SETTINGS.densify, max_rounds=4,
+                                     check=dataclasses.replace(VISCOUS_SETTINGS.densify.check,
+                                                               seed=100))
+DRY_POLISH = dataclasses.replace(DRY_SETTINGS.densify, max_rounds=3, max_new=48,
+                                 check=dataclasses.replace(DRY_SETTINGS.densify.check, seed=100))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +94,8 @@ class FamiliesConfig:
     dry: FamilySettings = DRY_SETTINGS
     cmaes: CmaesSettings = CmaesSettings()
     dry_cmaes: CmaesSettings = DRY_CMAES
+    polish: DensifySettings = VISCOUS_POLISH
+    dry_polish: DensifySettings = DRY_POLISH
     validate: bool = True  # the best gaits re-simulated on MuJoCo
 
     def __post_init__(self) -> None:
@@ -111,7 +121,10 @@ class FamiliesConfig:
                                   densify=dataclasses.replace(
                                       small.densify, max_rounds=1, max_new=4,
                                       check=CheckSettings(samples=48, centres=8)))
+        polished = dataclasses.replace(small.densify, max_rounds=2,
+                                       check=dataclasses.replace(small.densify.check, seed=100))
         defaults = dict(robot=Robot(n_links=4), families=("serpenoid", "taper", "harmonic"),
+                        polish=polished, dry_polish=polished,
                         viscous=small, dry=dry, cmaes=CmaesSettings(iterations=8, popsize=8),
                         dry_cmaes=CmaesSettings(iterations=2, popsize=8),
                         frictions=("sliding",), grounds=("viscous",))
@@ -129,6 +142,9 @@ class FamiliesConfig:
 
     def cmaes_for(self, ground: str) -> CmaesSettings:
         return self.dry_cmaes if Setup(backend="kinematic", ground=ground).dry else self.cmaes
+
+    def polish_for(self, ground: str) -> DensifySettings:
+        return self.dry_polish if Setup(backend="kinematic", ground=ground).dry else self.polish
 
     @property
     def limits(self) -> JointLimits:
@@ -235,6 +251,7 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
     robot = dataclasses.replace(config.robot, friction=friction)
     setup = Setup(robot=robot, backend="kinematic", ground=ground)
     done: dict[str, FamilyFront] = {}
+    reported: dict[str, FamilyFront] = {}
     cma: dict[str, list] = {}
     for name in config.families_on(ground):
         fam = family(name, n_links=n, space=config.space)
@@ -249,12 +266,29 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
                 on_round=lambda live, gaits, label=label: report(label, 1, 0))),
             timings, label, report, 0)
         done[name] = front = front_from_dict(stored)
+        # The later families are seeded with the front as found; the one reported (and
+        # checked by CMA-ES) is densified further where its own check failed.
+        reported[name] = front = front_from_dict(cached_stage(
+            cache, "family-polish", _polish_key(config, key, ground, reported),
+            lambda: front_to_dict(polish(objective, fam, front,
+                                         settings=config.polish_for(ground),
+                                         extra=_seeds(fam, reported, n))),
+            timings, f"polish {label}", report, 0))
         cma[name] = cached_stage(
             cache, "family-cmaes", _cmaes_key(config, key, ground, front),
             lambda: {"rows": cmaes_check(objective, fam, (front.X, front.power, front.speed),
                                          settings=config.cmaes_for(ground))},
             timings, f"CMA-ES {label}", report, 0)["rows"]
-    return done, cma
+    return reported, cma
+
+
+def _polish_key(config: FamiliesConfig, key: dict, ground: str,
+                reported: dict[str, FamilyFront]) -> dict:
+    """A polish stage's settings: the front's, its own, and the contained reported fronts."""
+    return {**key, "stage": "family-polish",
+            "polish": dataclasses.asdict(config.polish_for(ground)),
+            "reported": {src: settings_key(jsonable(reported[src].X))
+                         for src in CONTAINS[key["family"]] if src in reported}}
 
 
 def _cmaes_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront) -> dict:
@@ -267,11 +301,16 @@ def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: st
     setup = Setup(robot=dataclasses.replace(config.robot, friction=friction),
                   backend="kinematic", ground=ground)
     done: dict[str, FamilyFront] = {}
+    reported: dict[str, FamilyFront] = {}
     for name in config.families_on(ground):
         key = _key(config, setup, name, ground, done)
         if not stage_is_cached(cache, "family-front", key):
             return False
-        done[name] = front = front_from_dict(read_stage(cache, "family-front", key))
+        done[name] = front_from_dict(read_stage(cache, "family-front", key))
+        polish_key = _polish_key(config, key, ground, reported)
+        if not stage_is_cached(cache, "family-polish", polish_key):
+            return False
+        reported[name] = front = front_from_dict(read_stage(cache, "family-polish", polish_key))
         if not stage_is_cached(cache, "family-cmaes", _cmaes_key(config, key, ground, front)):
             return False
     return True

@@ -219,6 +219,36 @@ def family_reference(objective: BatchObjective, fam: GaitFamily, *,
                        checks=dense.checks)
 
 
+def polish(objective: BatchObjective, fam: GaitFamily, front: FamilyFront, *,
+           settings: DensifySettings, extra: Front | None = None) -> FamilyFront:
+    """``front`` joined with ``extra`` and densified further where its own check failed.
+
+    ``extra``: gaits of the family already simulated, e.g. the reported fronts of the
+    families it contains, in its parameters; joined to the front they only lower it, so a
+    check it passed still holds. Where the check failed, the rounds start from the joined
+    points (their speeds count as optimal points) and check with seeds from
+    ``settings.check.seed`` on, which the front's own checks did not use; the last check is
+    the polished front's own.
+    """
+    points = (front.X, front.power, front.speed)
+    if extra is not None and len(extra[2]):
+        points = union_front(points, extra)
+    if not front.checks or front.optimality.get("passed"):
+        return dataclasses.replace(front, X=points[0], power=points[1], speed=points[2])
+    ref = ReferenceFront(X=points[0], power=points[1], speed=points[2], targets=np.zeros(0),
+                         passes=((),), moves=(), converged=False, n_simulated=0)
+    dense = densify(objective, ref, space=fam, settings=settings, extra=points)
+    # Densification prunes points above the chord of close neighbours, and the monotone
+    # interpolation between those neighbours can pass above a pruned point: ``extra`` is
+    # joined again, so that the front keeps every point of the fronts it contains.
+    X, P, v = (dense.X, dense.power, dense.speed) if extra is None or not len(extra[2]) else \
+        union_front((dense.X, dense.power, dense.speed), extra)
+    return FamilyFront(family=front.family, X=X, power=P, speed=v,
+                       nsga2_simulated=front.nsga2_simulated,
+                       n_simulated=front.n_simulated + dense.n_simulated - len(points[2]),
+                       checks=front.checks + dense.checks)
+
+
 def _front_power(front: np.ndarray, speed: np.ndarray) -> np.ndarray:
     return reference_power(np.asarray(front, dtype=float), np.asarray(speed, dtype=float))
 

@@ -144,3 +144,13 @@ def test_chains_in_worker_processes_give_the_fronts_of_one_process(tmp_path):
         np.testing.assert_array_equal(parallel.fronts[key].power, front.power)
         np.testing.assert_array_equal(parallel.fronts[key].X, front.X)
         assert parallel.cmaes[key] == serial.cmaes[key]
+
+
+def test_a_front_that_fails_its_check_is_densified_further_before_it_is_reported(quick_study):
+    """The quick searches leave fronts their own check beats; the polish rounds use new seeds."""
+    config, _, result = quick_study
+    polished = [f for f in result.fronts.values() if len(f.checks) > 2]
+    assert polished, "the quick study's fronts all passed: this test checks nothing"
+    for f in polished:
+        assert f.checks[-1]["seed"] >= 100
+        assert f.checks[-1]["worst_excess_pct"] > min(c["worst_excess_pct"] for c in f.checks[:2])
