@@ -127,8 +127,10 @@ def prune(front: Front, span: float) -> Front:
     Only where the neighbours are at most ``span`` apart in log speed: over so short a
     span the chord differs from a smooth front by far less than the check's tolerance,
     whereas a non-optimal gait between two optimal ones sits above it by its own excess.
-    Dropping such a point lowers the front's interpolation there; no simulated gait comes
-    to lie below it.
+    Dropping such a point lowers the front's chord there. The monotone (PCHIP) interpolation
+    the indicators read can still pass a little above the dropped point where the
+    neighbours' slopes differ (by up to 0.5 % on a sparse front); the dense check that
+    follows each pruning bounds what that leaves.
     """
     X, P, v = front
     keep = np.ones(len(v), dtype=bool)
