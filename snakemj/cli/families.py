@@ -41,6 +41,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help=f"families to study, the serpenoid first ({', '.join(FAMILIES)})")
     p.add_argument("--grounds", nargs="+", choices=GROUNDS, default=None, metavar="GROUND",
                    help="grounds of the perfect-tracking model (viscous, coulomb)")
+    p.add_argument("--dry-families", nargs="+", choices=FAMILIES, default=None, metavar="NAME",
+                   help="the families also studied on the coulomb ground, without even "
+                        "harmonics (default serpenoid taper harmonic; fourier1 costs about "
+                        "15 core-minutes per case there)")
     p.add_argument("--no-validate", action="store_true",
                    help="skip re-simulating the best gaits on MuJoCo")
     p.add_argument("--no-video", action="store_true",
@@ -65,6 +69,8 @@ def config_from(args: argparse.Namespace):
         options["families"] = tuple(args.families)
     if args.grounds is not None:
         options["grounds"] = tuple(args.grounds)
+    if args.dry_families is not None:
+        options["dry_families"] = tuple(args.dry_families)
     robot = robot_from(args)
     if args.quick:
         # The quick study's robot is its own small one unless a robot option is given.

@@ -71,8 +71,11 @@ DRY_CMAES = CmaesSettings(popsize=24, iterations=10)
 VISCOUS_POLISH = dataclasses.replace(VISCOUS_SETTINGS.densify, max_rounds=4,
                                      check=dataclasses.replace(VISCOUS_SETTINGS.densify.check,
                                                                seed=100))
-DRY_POLISH = dataclasses.replace(DRY_SETTINGS.densify, max_rounds=3, max_new=48,
+DRY_POLISH = dataclasses.replace(DRY_SETTINGS.densify, max_rounds=6, max_new=64,
                                  check=dataclasses.replace(DRY_SETTINGS.densify.check, seed=100))
+
+
+DRY_FAMILIES: tuple[str, ...] = ("serpenoid", "taper", "harmonic")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,9 +83,9 @@ class FamiliesConfig:
     """What the families study computes (see the module docstring).
 
     ``families`` lists the families in the order they are computed; each is seeded with
-    the fronts of those before it that it contains, so the serpenoid comes first. Families
-    with even harmonics are left out on the dry ground, whose orbit search needs the
-    half-wave symmetry.
+    the fronts of those before it that it contains, so the serpenoid comes first. On the
+    dry ground only those also in ``dry_families`` are studied: its orbit search needs the
+    half-wave symmetry, and each of its searches costs far more.
     """
 
     robot: Robot = Robot()
@@ -96,6 +99,10 @@ class FamiliesConfig:
     dry_cmaes: CmaesSettings = DRY_CMAES
     polish: DensifySettings = VISCOUS_POLISH
     dry_polish: DensifySettings = DRY_POLISH
+    # On the dry ground: the families with the half-wave symmetry its orbit search needs,
+    # and by default those of few parameters (each fourier1 front costs about 15 minutes
+    # of a core there); add "fourier1" to study it.
+    dry_families: tuple[str, ...] = DRY_FAMILIES
     validate: bool = True  # the best gaits re-simulated on MuJoCo
 
     def __post_init__(self) -> None:
@@ -104,6 +111,10 @@ class FamiliesConfig:
         if not self.families or self.families[0] != "serpenoid":
             raise ParameterError("the families study starts with the serpenoid, which every "
                                  f"family is compared with; got {self.families!r}")
+        for name in self.dry_families:
+            if not family(name).symmetric:
+                raise ParameterError(f"the dry ground needs half-wave symmetric families; "
+                                     f"{name} has even harmonics")
         for ground in self.grounds:
             if ground not in GROUNDS:
                 raise ParameterError(f"grounds must be among {', '.join(GROUNDS)}, "
@@ -132,10 +143,10 @@ class FamiliesConfig:
         return cls(**defaults)  # type: ignore[arg-type]
 
     def families_on(self, ground: str) -> tuple[str, ...]:
-        """The families studied on ``ground``."""
+        """The families studied on ``ground``: on the dry ground, those of ``dry_families``."""
         if not Setup(backend="kinematic", ground=ground).dry:
             return self.families
-        return tuple(f for f in self.families if family(f).symmetric)
+        return tuple(f for f in self.families if f in self.dry_families)
 
     def settings_for(self, ground: str) -> FamilySettings:
         return self.dry if Setup(backend="kinematic", ground=ground).dry else self.viscous
