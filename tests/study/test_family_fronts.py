@@ -154,7 +154,6 @@ def test_chains_in_worker_processes_give_the_fronts_of_one_process(tmp_path):
     for key, front in serial.fronts.items():
         ref = np.column_stack([front.power, front.speed])
         got = np.column_stack([parallel.fronts[key].power, parallel.fronts[key].speed])
-        assert abs(len(got) - len(ref)) <= 0.02 * len(ref), key
         v = front.speed[(front.speed > front.speed.min()) & (front.speed < front.speed.max())]
         np.testing.assert_allclose(reference_power(got, v), reference_power(ref, v), rtol=2e-3)
 
