@@ -143,7 +143,7 @@ def test_chains_in_worker_processes_give_the_fronts_of_one_process(tmp_path):
     process's numbers differ from fresh workers' by about 2e-10 relative (the numpy kernels
     an earlier test can leave behind are one such cause; another state is not identified),
     which can tip a pruning or a search the other way: the fronts are compared within the
-    dense check's own tolerance, 0.2 %.
+    dense check's own tolerance, 0.2 %, over its window.
     """
     config = FamiliesConfig.quick_config(frictions=("sliding", "rolling"),
                                          families=("serpenoid", "taper"), validate=False)
@@ -154,7 +154,8 @@ def test_chains_in_worker_processes_give_the_fronts_of_one_process(tmp_path):
     for key, front in serial.fronts.items():
         ref = np.column_stack([front.power, front.speed])
         got = np.column_stack([parallel.fronts[key].power, parallel.fronts[key].speed])
-        v = front.speed[(front.speed > front.speed.min()) & (front.speed < front.speed.max())]
+        top = front.speed.max()  # the dense check's window: 10-99 % of the top speed
+        v = front.speed[(front.speed >= 0.1 * top) & (front.speed <= 0.99 * top)]
         np.testing.assert_allclose(reference_power(got, v), reference_power(ref, v), rtol=2e-3)
 
 
