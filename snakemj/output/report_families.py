@@ -86,9 +86,10 @@ def _pct(x: float) -> str:
 def fronts_table(result: FamiliesResult) -> str:
     """One row per ground, case and family: its front, checks and savings."""
     lines = ["| ground | case | family | parameters | points | gaits simulated | dense check: "
-             "worst % below | CMA-ES: best % vs front (25/50/75 %) | saved median % | "
-             "saved at 25/50/75 % of top speed | top speed gain % |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "worst % below | CMA-ES: best % vs front (25/50/75 %) | CMA-ES again, on the "
+             "folded front | saved median % | saved at 25/50/75 % of top speed | "
+             "top speed gain % |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     n = result.config.robot.n_links
     for ground, friction in _panels(result):
         for name in result.config.families_on(ground):
@@ -97,13 +98,15 @@ def fronts_table(result: FamiliesResult) -> str:
             worst = -check.get("worst_excess_pct", math.nan) if check else math.nan
             passed = "" if check.get("passed") else " (failed)"
             cma = "/".join(_pct(r["excess_pct"]) for r in result.cmaes[ground, friction, name])
+            again = "/".join(_pct(r["excess_pct"])
+                             for r in result.recheck[ground, friction, name])
             s = result.savings.get((ground, friction, name))
             saved = ("—", "—", "—") if s is None else (
                 _pct(s["saved_median_pct"]), "/".join(_pct(v) for v in s["saved_at"].values()),
                 _pct(s["top_speed_gain_pct"]))
             lines.append(f"| {ground} | {friction} | {name} | {family(name, n_links=n).n_var} | "
                          f"{len(f.speed)} | {f.n_simulated} | {_pct(max(worst, 0.0))}{passed} | "
-                         f"{cma} | {saved[0]} | {saved[1]} | {saved[2]} |")
+                         f"{cma} | {again} | {saved[0]} | {saved[1]} | {saved[2]} |")
     return "\n".join(lines)
 
 
@@ -153,6 +156,8 @@ def summary(result: FamiliesResult) -> dict:
                    for k, f in result.fronts.items()},
         "cmaes": {"/".join(k): [{key: r[key] for key in ("fraction", "target", "excess_pct")}
                                 for r in v] for k, v in result.cmaes.items()},
+        "recheck": {"/".join(k): [{key: r[key] for key in ("fraction", "target", "excess_pct")}
+                                  for r in v] for k, v in result.recheck.items()},
         "savings": {"/".join(k): v for k, v in result.savings.items()},
         "validation": {"/".join(k): v for k, v in result.validation.items()},
         "timings": {k: {"seconds": t.seconds, "computed_seconds": t.computed_seconds,
@@ -178,7 +183,11 @@ def markdown(result: FamiliesResult) -> str:
         "contains), refined at target speeds, densified until a dense perturbation check "
         "finds no gait more than 0.2 % below it ('worst % below' is that check's own). "
         "CMA-ES at 25/50/75 % of the top speed is an independent check: a negative figure "
-        "is a gait it found below the front.",
+        "is a gait it found below the front. Those gaits are folded into the front, which "
+        "is densified again from them (its dense check then the last, with new seeds), and "
+        "a second CMA-ES with new seeds checks the folded front: the front, savings and "
+        "MuJoCo rows are the folded front's, and a negative figure in 'CMA-ES again' is "
+        "a speed at which the reported front is still not optimal.",
         "",
         "Saved: 100 (1 - P_family(v) / P_serpenoid(v)) at matched speed v, median over "
         "10-99 % of the serpenoid's top speed.",

@@ -4,7 +4,9 @@ For every ground (the viscous law and the dry ``coulomb`` ground, on the perfect
 model), friction case and family, one stage finds the family's reference front
 (:func:`snakemj.study.families.family_reference`), seeded with the fronts of the families
 it contains (:data:`snakemj.physics.families.CONTAINS`); a second stage checks it with
-CMA-ES. The best gaits are re-simulated on MuJoCo. Every stage is cached under the output
+CMA-ES; where CMA-ES finds gaits below the front they are folded in and the front densified
+again, and a second CMA-ES with new seeds checks the folded front, which is the one reported.
+The best gaits are re-simulated on MuJoCo. Every stage is cached under the output
 folder's ``cache`` by its settings and written atomically, so a second run reads files and
 an interrupted one resumes at the stage it was in.
 """
@@ -41,6 +43,7 @@ from snakemj.study.families import (
     JointLimits,
     cmaes_check,
     family_objective,
+    fold_in,
     family_reference,
     polish,
     savings,
@@ -73,6 +76,10 @@ VISCOUS_POLISH = dataclasses.replace(VISCOUS_SETTINGS.densify, max_rounds=4,
                                                                seed=100))
 DRY_POLISH = dataclasses.replace(DRY_SETTINGS.densify, max_rounds=6, max_new=64,
                                  check=dataclasses.replace(DRY_SETTINGS.densify.check, seed=100))
+# The densification after CMA-ES's gaits are folded in: the polish's, with check seeds from
+# 200 on (none of the earlier checks' samples), and on the dry ground at most three rounds.
+FOLD_SEED = 200
+RECHECK_SEED_OFFSET = 100  # the second CMA-ES's seeds: the first's plus this
 
 
 DRY_FAMILIES: tuple[str, ...] = ("serpenoid", "taper", "harmonic")
@@ -157,6 +164,19 @@ class FamiliesConfig:
     def polish_for(self, ground: str) -> DensifySettings:
         return self.dry_polish if Setup(backend="kinematic", ground=ground).dry else self.polish
 
+    def fold_for(self, ground: str) -> DensifySettings:
+        """The densification after CMA-ES's gaits are folded in (:func:`fold_in`)."""
+        polish = self.polish_for(ground)
+        rounds = min(polish.max_rounds, 3) if Setup(backend="kinematic", ground=ground).dry \
+            else polish.max_rounds
+        return dataclasses.replace(polish, max_rounds=rounds,
+                                   check=dataclasses.replace(polish.check, seed=FOLD_SEED))
+
+    def recheck_for(self, ground: str) -> CmaesSettings:
+        """The second CMA-ES, on the folded front: the first's settings, new seeds."""
+        first = self.cmaes_for(ground)
+        return dataclasses.replace(first, seed=first.seed + RECHECK_SEED_OFFSET)
+
     @property
     def limits(self) -> JointLimits:
         return JointLimits.of(self.space)
@@ -168,7 +188,8 @@ class FamiliesResult:
 
     config: FamiliesConfig
     fronts: dict[tuple[str, str, str], FamilyFront]  # (ground, friction, family) -> front
-    cmaes: dict[tuple[str, str, str], list[dict]]  # the CMA-ES check of each front
+    cmaes: dict[tuple[str, str, str], list[dict]]  # the first CMA-ES check of each front
+    recheck: dict[tuple[str, str, str], list[dict]]  # the second, on the folded front
     savings: dict[tuple[str, str, str], dict]  # against the serpenoid (not for itself)
     validation: dict[tuple[str, str], list[dict]]  # (ground, friction) -> MuJoCo rows
     timings: dict[str, StageTiming]
@@ -235,13 +256,14 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
         report(f"{len(missing)} ground-case chains in {workers} processes", 0, len(missing))
         parallel_map(_chain_job, [(config, str(cache), g, f) for g, f in
                                   sorted(missing, key=lambda c: c[0] == "viscous")], workers)
-    fronts, checks, saved, validation = {}, {}, {}, {}
+    fronts, checks, rechecks, saved, validation = {}, {}, {}, {}, {}
     for ground, friction in chains:
-        done, cma = _chain(config, cache, ground, friction, timings=timings, report=report,
-                           nthread=nthread, evaluator=evaluator)
+        done, cma, again = _chain(config, cache, ground, friction, timings=timings,
+                                  report=report, nthread=nthread, evaluator=evaluator)
         for name, front in done.items():
             fronts[ground, friction, name] = front
             checks[ground, friction, name] = cma[name]
+            rechecks[ground, friction, name] = again[name]
             if name != "serpenoid":
                 saved[ground, friction, name] = savings(done["serpenoid"].front, front.front)
         if config.validate:
@@ -250,20 +272,29 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
                                                      timings, report, evaluator)
     timings["total"] = StageTiming(time.perf_counter() - t0,
                                    sum(t.computed_seconds for t in timings.values()), False)
-    return FamiliesResult(config=config, fronts=fronts, cmaes=checks, savings=saved,
-                          validation=validation, timings=timings)
+    return FamiliesResult(config=config, fronts=fronts, cmaes=checks, recheck=rechecks,
+                          savings=saved, validation=validation, timings=timings)
 
 
 def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
            timings: dict, report: Progress, nthread: int | None,
-           evaluator: Evaluator | None) -> tuple[dict[str, FamilyFront], dict[str, list]]:
-    """One ground and case: each family's front and CMA-ES check, in order, cached."""
+           evaluator: Evaluator | None
+           ) -> tuple[dict[str, FamilyFront], dict[str, list], dict[str, list]]:
+    """One ground and case: each family's final front and both CMA-ES checks, cached.
+
+    Three fronts per family: as found (it seeds the families after it), polished (the
+    first CMA-ES checks it) and folded (CMA-ES's gaits below it joined and densified, with
+    the contained families' folded fronts; the second CMA-ES checks it, and it is the one
+    reported).
+    """
     n = config.robot.n_links
     robot = dataclasses.replace(config.robot, friction=friction)
     setup = Setup(robot=robot, backend="kinematic", ground=ground)
     done: dict[str, FamilyFront] = {}
     reported: dict[str, FamilyFront] = {}
     cma: dict[str, list] = {}
+    final: dict[str, FamilyFront] = {}
+    again: dict[str, list] = {}
     for name in config.families_on(ground):
         fam = family(name, n_links=n, space=config.space)
         objective = family_objective(fam, setup, limits=config.limits, nthread=nthread,
@@ -290,7 +321,18 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
             lambda: {"rows": cmaes_check(objective, fam, (front.X, front.power, front.speed),
                                          settings=config.cmaes_for(ground))},
             timings, f"CMA-ES {label}", report, 0)["rows"]
-    return reported, cma
+        final[name] = front = front_from_dict(cached_stage(
+            cache, "family-fold", _fold_key(config, key, ground, front, cma[name], final),
+            lambda: front_to_dict(fold_in(objective, fam, front, cma[name],
+                                          settings=config.fold_for(ground),
+                                          extra=_seeds(fam, final, n))),
+            timings, f"fold {label}", report, 0))
+        again[name] = cached_stage(
+            cache, "family-recheck", _recheck_key(config, key, ground, front),
+            lambda: {"rows": cmaes_check(objective, fam, (front.X, front.power, front.speed),
+                                         settings=config.recheck_for(ground))},
+            timings, f"CMA-ES again {label}", report, 0)["rows"]
+    return final, cma, again
 
 
 def _polish_key(config: FamiliesConfig, key: dict, ground: str,
@@ -307,12 +349,28 @@ def _cmaes_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFron
             "cmaes_form": CMAES_FORM, "front": settings_key(jsonable(front.X))}
 
 
+def _fold_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront,
+              rows: list[dict], final: dict[str, FamilyFront]) -> dict:
+    """A fold stage's settings: the polished front, CMA-ES's gaits, the contained finals."""
+    return {**key, "stage": "family-fold", "fold": dataclasses.asdict(config.fold_for(ground)),
+            "front": settings_key(jsonable(front.X)), "found": settings_key(jsonable(rows)),
+            "final": {src: settings_key(jsonable(final[src].X))
+                      for src in CONTAINS[key["family"]] if src in final}}
+
+
+def _recheck_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront) -> dict:
+    return {**key, "stage": "family-recheck",
+            "cmaes": dataclasses.asdict(config.recheck_for(ground)),
+            "cmaes_form": CMAES_FORM, "front": settings_key(jsonable(front.X))}
+
+
 def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: str) -> bool:
     """Whether every stage of a chain is in the cache (its keys follow its fronts in order)."""
     setup = Setup(robot=dataclasses.replace(config.robot, friction=friction),
                   backend="kinematic", ground=ground)
     done: dict[str, FamilyFront] = {}
     reported: dict[str, FamilyFront] = {}
+    final: dict[str, FamilyFront] = {}
     for name in config.families_on(ground):
         key = _key(config, setup, name, ground, done)
         if not stage_is_cached(cache, "family-front", key):
@@ -322,7 +380,15 @@ def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: st
         if not stage_is_cached(cache, "family-polish", polish_key):
             return False
         reported[name] = front = front_from_dict(read_stage(cache, "family-polish", polish_key))
-        if not stage_is_cached(cache, "family-cmaes", _cmaes_key(config, key, ground, front)):
+        cmaes_key = _cmaes_key(config, key, ground, front)
+        if not stage_is_cached(cache, "family-cmaes", cmaes_key):
+            return False
+        rows = read_stage(cache, "family-cmaes", cmaes_key)["rows"]
+        fold_key = _fold_key(config, key, ground, front, rows, final)
+        if not stage_is_cached(cache, "family-fold", fold_key):
+            return False
+        final[name] = front = front_from_dict(read_stage(cache, "family-fold", fold_key))
+        if not stage_is_cached(cache, "family-recheck", _recheck_key(config, key, ground, front)):
             return False
     return True
 

@@ -18,8 +18,11 @@ the table. The fronts are compared as references, not as the output of a budget:
   dense perturbation check of :func:`snakemj.study.optimality.densify`, which ends when no
   perturbed gait lies more than 0.2 % below the front.
 * **An independent check** (:func:`cmaes_check`): CMA-ES (the ``cma`` package) on the
-  epsilon-constrained problem at a few target speeds, from the serpenoid optimum, must not
-  beat the family's reference by more than 0.2 %.
+  epsilon-constrained problem at a few target speeds, from the front's own gait nearest
+  each, must not beat the family's reference by more than 0.2 %. Where it finds gaits
+  below the front, :func:`fold_in` joins them and densifies again, and a second CMA-ES
+  with new seeds checks the result: the front reported is the folded one, its checks
+  both dense checks and both CMA-ES runs.
 
 :func:`savings` reads the result: the power saved at matched speed, 1 - P_family(v) /
 P_serpenoid(v), with each front interpolated as the indicators interpolate fronts.
@@ -246,6 +249,42 @@ def polish(objective: BatchObjective, fam: GaitFamily, front: FamilyFront, *,
     return FamilyFront(family=front.family, X=X, power=P, speed=v,
                        nsga2_simulated=front.nsga2_simulated,
                        n_simulated=front.n_simulated + dense.n_simulated - len(points[2]),
+                       checks=front.checks + dense.checks)
+
+
+def fold_in(objective: BatchObjective, fam: GaitFamily, front: FamilyFront,
+            found: list[dict], *, settings: DensifySettings,
+            extra: Front | None = None) -> FamilyFront:
+    """``front`` joined with the gaits another search found below it, and densified from them.
+
+    ``found``: records of :func:`cmaes_check` (``x``, ``power``, ``speed``,
+    ``excess_pct``); those below the front (``excess_pct`` < 0) are joined, and where there
+    are any the densification and dense check of
+    :func:`snakemj.study.optimality.densify` run again from the joined points, with the
+    check's seeds from ``settings.check.seed`` on. A gait found below the front shows that
+    the front's basin at that speed is not the best one; densifying from it carries the
+    better basin to the neighbouring speeds. ``extra`` (the final fronts of the families
+    ``fam`` contains, in its parameters) is joined before and after, as in :func:`polish`.
+    The last check is the folded front's own; without gaits below, ``front`` joined with
+    ``extra`` is returned with its checks unchanged.
+    """
+    below = [r for r in found if r.get("x") is not None and r["excess_pct"] < 0.0]
+    points = (front.X, front.power, front.speed)
+    parts = [points] + ([extra] if extra is not None and len(extra[2]) else [])
+    if not below:
+        X, P, v = union_front(*parts)
+        return dataclasses.replace(front, X=X, power=P, speed=v)
+    gaits = (np.array([r["x"] for r in below], dtype=float),
+             np.array([r["power"] for r in below], dtype=float),
+             np.array([r["speed"] for r in below], dtype=float))
+    joined = union_front(*parts, gaits)
+    ref = ReferenceFront(X=joined[0], power=joined[1], speed=joined[2], targets=np.zeros(0),
+                         passes=((),), moves=(), converged=False, n_simulated=0)
+    dense = densify(objective, ref, space=fam, settings=settings, extra=joined)
+    X, P, v = union_front((dense.X, dense.power, dense.speed), *parts[1:])
+    return FamilyFront(family=front.family, X=X, power=P, speed=v,
+                       nsga2_simulated=front.nsga2_simulated,
+                       n_simulated=front.n_simulated + dense.n_simulated - len(joined[2]),
                        checks=front.checks + dense.checks)
 
 

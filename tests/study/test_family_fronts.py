@@ -13,6 +13,7 @@ from snakemj.study.families import (
     CmaesSettings,
     JointLimits,
     cmaes_check,
+    fold_in,
     family_objective,
     joint_peaks,
     savings,
@@ -123,6 +124,43 @@ def test_cmaes_finds_gaits_below_a_front_that_is_too_high(quick_study):
     assert max(r["excess_pct"] for r in raised) < -3.0
     own = result.cmaes["viscous", "sliding", "serpenoid"]
     assert len(own) == 3
+
+
+def test_gaits_found_below_a_front_are_folded_in_and_densified_from(quick_study):
+    """Against the serpenoid front raised by 5 %, CMA-ES's gaits are joined and the front
+    densified again: it then lies at or below each of them, its last check has the fold's
+    new seeds, and a front nothing beat comes back as it was."""
+    config, _, result = quick_study
+    front = result.fronts["viscous", "sliding", "serpenoid"]
+    robot = dataclasses.replace(config.robot, friction="sliding")
+    fam = family("serpenoid", n_links=robot.n_links)
+    objective = family_objective(fam, Setup(robot=robot, backend="kinematic"), limits=LIMITS)
+    raised = dataclasses.replace(front, power=1.05 * front.power)
+    rows = cmaes_check(objective, fam, (raised.X, raised.power, raised.speed),
+                       settings=CmaesSettings(iterations=6, popsize=8))
+    settings = dataclasses.replace(config.polish, max_rounds=1,
+                                   check=dataclasses.replace(config.polish.check, seed=200))
+    folded = fold_in(objective, fam, raised, rows, settings=settings)
+    below = [r for r in rows if r["excess_pct"] < 0]
+    assert below, "CMA-ES found nothing below the raised front: this test checks nothing"
+    at = np.array([r["speed"] for r in below])
+    np.testing.assert_array_less(reference_power(folded.front, at),
+                                 np.array([r["power"] for r in below]) * (1 + 1e-9))
+    assert (reference_power(folded.front, at) < reference_power(raised.front, at)).all()
+    assert folded.checks[-1]["seed"] == 200 and len(folded.checks) == len(raised.checks) + 1
+    unbeaten = [dict(r, excess_pct=0.5) for r in rows]
+    same = fold_in(objective, fam, front, unbeaten, settings=settings)
+    np.testing.assert_array_equal(same.power, front.power)
+    assert same.checks == front.checks
+
+
+def test_the_reported_front_is_checked_by_a_second_cmaes_with_new_seeds(quick_study):
+    config, _, result = quick_study
+    for key, rows in result.recheck.items():
+        assert [r["fraction"] for r in rows] == list(config.cmaes.fractions), key
+        assert len(result.cmaes[key]) == len(rows)
+    assert config.recheck_for("viscous").seed == config.cmaes.seed + 100
+    assert config.fold_for("viscous").check.seed == 200
 
 
 def test_the_study_refuses_a_list_without_the_serpenoid_first():
