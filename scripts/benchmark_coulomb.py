@@ -3,7 +3,7 @@
 1. **Cost against ``contact``**: one seeded sample of the report's 9000-point grid,
    evaluated on one thread on the ``contact`` ground (its warm start from the viscous
    orbit, its per-gait step from the power error model at ``power_rtol`` 5e-4) and on the
-   ``coulomb`` ground (the default: the orbit search of :mod:`snakemj.engine.dry_orbit`
+   ``coulomb`` ground (the default: the orbit search of :mod:`snakemj.engine.mujoco_coulomb_orbit`
    from the perfect-tracking model's coarse orbit, its last half cycle the measurement,
    and the step control; and, for comparison and each at the planned step, the same
    search, the search measured by a plain run after it, the search from rest and a plain

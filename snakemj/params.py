@@ -318,7 +318,7 @@ class Simulation:
 
     A run starts on (or near) the periodic orbit (with ``warm_start``, the orbit of
     the PD loop's lagging shape, see :func:`snakemj.engine.analytic_backend.warm_start`;
-    on MuJoCo's ``coulomb`` ground its own orbit, :mod:`snakemj.engine.dry_orbit`),
+    on MuJoCo's ``coulomb`` ground its own orbit, :mod:`snakemj.engine.mujoco_coulomb_orbit`),
     settles for ``settle_time`` and then measures ``window``s (see
     :mod:`snakemj.engine.measure`): ``half`` cycles until the body velocity at the two
     ends of one half mirrors within ``steady_rtol`` of the half's speed, or

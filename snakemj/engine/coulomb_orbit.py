@@ -5,7 +5,7 @@ velocity xi at t = 0, the run's xi at T/2, mirrored, is xi again. :func:`kinemat
 solves it by a damped Newton method (:func:`damped_newton`), a coarse solve first and then
 one on the model's own law; :func:`refine_orbit` solves again a gait whose first solve fell
 short; :func:`orbit_guess` is a cheaper, coarser solve (Broyden's method, :func:`_broyden`)
-that starts MuJoCo's own search (:mod:`snakemj.engine.dry_orbit`), which also takes
+that starts MuJoCo's own search (:mod:`snakemj.engine.mujoco_coulomb_orbit`), which also takes
 :func:`broyden_update` from here. Each half cycle is the perfect-tracking model integrated by
 batched fixed-step RK4 (:func:`_half_map`). The backends that start on the orbit and measure
 from it are in :mod:`snakemj.engine.coulomb_backend`.
@@ -127,7 +127,7 @@ def orbit_guess(gaits: np.ndarray, robot: Robot) -> tuple[np.ndarray, np.ndarray
     coarsely, at least GUESS_STEPS per half cycle, from :func:`viscous_guess`, to
     GUESS_TOL in at most GUESS_HALVES maps; then the mirror map's Jacobian at that orbit
     by forward differences (:func:`mirror_jacobian`). MuJoCo's ``coulomb`` ground
-    (:mod:`snakemj.engine.dry_orbit`) starts its own search here, with the inverse of
+    (:mod:`snakemj.engine.mujoco_coulomb_orbit`) starts its own search here, with the inverse of
     that Jacobian instead of -I.
 
     Returns:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from snakemj.model import dry as dry_ground
+from snakemj.model import coulomb as dry_ground
 
 
 class Layout:

@@ -12,7 +12,7 @@ measured once it is done.
 
 On the ``coulomb`` ground (dry friction) the chain starts on the floor, carrying its weight,
 and, with ``Simulation.warm_start``, the measurement is on MuJoCo's own symmetric orbit,
-found half cycle by half cycle (:mod:`snakemj.engine.dry_orbit`); the dissipation is the
+found half cycle by half cycle (:mod:`snakemj.engine.mujoco_coulomb_orbit`); the dissipation is the
 contact sensors' friction times the links' slip, and a gait whose link leaves the floor
 is reported unstable.
 """
@@ -29,12 +29,12 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from snakemj.engine import dry_orbit, timings
+from snakemj.engine import mujoco_coulomb_orbit, timings
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.executors import INLINE
 from snakemj.engine.layout import Layout
 from snakemj.engine.measure import CycleMeter, body_velocity, measure_unit
-from snakemj.model import dry as dry_ground
+from snakemj.model import coulomb as dry_ground
 from snakemj.model.mjcf import compile_model, ground_spec, scene
 from snakemj.params import Controller, ParameterError, Robot, Simulation
 from snakemj.physics.analytic import chain_matrices, split_state
@@ -51,7 +51,7 @@ def compiled_model(
 
     On a dry ground (``coulomb``, :attr:`snakemj.model.mjcf.GroundSpec.dry`) the compiled
     model's normal regulariser is raised past MuJoCo's impedance floor
-    (:func:`snakemj.model.dry.regularise`).
+    (:func:`snakemj.model.coulomb.regularise`).
     """
     model = compile_model(scene(robot, ground=ground, controller=controller,
                                 integrator=integrator))
@@ -172,7 +172,7 @@ def simulate(
         chunk_steps: steps per rollout call.
         max_dt: (B,) largest step per gait, s (default ``sim.max_timestep``).
         orbit_jacobian: (B, 3, 3) the ``coulomb`` ground's first inverse Jacobian of its
-            orbit search (:func:`snakemj.engine.dry_orbit.orbit_search`), or None for -I.
+            orbit search (:func:`snakemj.engine.mujoco_coulomb_orbit.orbit_search`), or None for -I.
         metered_search: on the ``coulomb`` ground with the half window, the search's last
             half cycle is the measurement; False measures by a plain run (settle, then
             the window) from the search's result instead.
@@ -201,13 +201,13 @@ def simulate(
                                window="half", lever=robot.half_length)
             reducer = ChunkReducer(gaits[rows], dt[rows], lay, meter, controller,
                                    steps=chunk_steps)
-            end = dry_orbit.measured_half_cycle([models[b] for b in rows], datas, pool,
+            end = mujoco_coulomb_orbit.measured_half_cycle([models[b] for b in rows], datas, pool,
                                                 reducer, start, chunk_steps)
             return end, {**meter.results(), "unstable": reducer.unstable}
 
         # With the half window, the search's last half cycle is the measurement.
         metered = metered_search and sim.window == "half" and sim.min_cycles <= 0.5
-        found = dry_orbit.orbit_search(models, datas, pool, lay, gaits, dt, half, state,
+        found = mujoco_coulomb_orbit.orbit_search(models, datas, pool, lay, gaits, dt, half, state,
                                        rtol=sim.steady_rtol, lever=robot.half_length,
                                        inverse_jacobian=orbit_jacobian,
                                        measure=measure if metered else None)

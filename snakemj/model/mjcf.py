@@ -30,7 +30,7 @@ Ground models (``ground=``):
   contact friction acts as the viscous law (see :class:`ContactLaw`, :func:`contact_geom`).
 * ``coulomb``: gravity on, the chain resting on the plane through one contact per link,
   and real dry friction: the elliptic cone with (mu_t, mu_n, mu_r) of the robot
-  (:mod:`snakemj.model.dry`, :class:`~snakemj.model.dry.DryContact`).
+  (:mod:`snakemj.model.coulomb`, :class:`~snakemj.model.coulomb.DryContact`).
 """
 
 from __future__ import annotations
@@ -69,8 +69,8 @@ def _no_gl_probe() -> Iterator[None]:
 with _no_gl_probe():
     from dm_control import mjcf
 
-from snakemj.model import dry as dry_ground  # noqa: E402
-from snakemj.model.dry import DryContact  # noqa: E402
+from snakemj.model import coulomb as dry_ground  # noqa: E402
+from snakemj.model.coulomb import DryContact  # noqa: E402
 from snakemj.params import GRAVITY, Controller, ParameterError, Robot  # noqa: E402
 
 
@@ -83,7 +83,7 @@ class GroundSpec:
     one contact pair; one without has the viscous law as site actuators at the link
     centres instead (its solver's constraint stage off, their forces and velocities as
     sensors). Of the grounds with contacts, a ``dry`` one has gravity, vertical slides,
-    dry friction pairs (:mod:`snakemj.model.dry`) with their impedances calibrated and the
+    dry friction pairs (:mod:`snakemj.model.coulomb`) with their impedances calibrated and the
     regulariser raised after compiling; a ``soft`` one has the soft contact friction of
     :class:`ContactLaw`, its links set ``law.depth`` into the floor (the z offset) and the
     pairs' damping calibrated.
@@ -262,7 +262,7 @@ def _add_links(root, robot: Robot, spec: GroundSpec, law: ContactLaw, own_height
     """The chain of links: bodies, joints, inertia, visual capsules, centre sites, contact capsules.
 
     On a dry ground (the ``coulomb`` one) every link but the first gets its own vertical
-    slide when ``own_heights`` (:class:`~snakemj.model.dry.DryContact`).
+    slide when ``own_heights`` (:class:`~snakemj.model.coulomb.DryContact`).
     """
     n, l, r = robot.n_links, robot.half_length, robot.radius
     z0 = r - law.depth if spec.soft else r

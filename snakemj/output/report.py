@@ -32,9 +32,9 @@ from snakemj.engine.setup import Setup
 from snakemj.files import atomic_write_bytes, atomic_write_text
 from snakemj.output import (
     plots,
-    plots_dry,
+    plots_coulomb,
     plots_reference,
-    report_dry,
+    report_coulomb,
     report_reference,
 )
 from snakemj.output.report_reference import fmt as _fmt
@@ -75,7 +75,7 @@ def write_report(result: ReproduceResult, out_dir: str | os.PathLike, *, dpi: in
                                                      result.references).items():
             written[stem] = _save_figure(fig, out / "figures" / f"{stem}.png", dpi)
     if result.dry:
-        for stem, fig in plots_dry.all_figures(result.summary, result.references,
+        for stem, fig in plots_coulomb.all_figures(result.summary, result.references,
                                                result.dry).items():
             written[stem] = _save_figure(fig, out / "figures" / f"{stem}.png", dpi)
     t_fig = time.perf_counter() - t0
@@ -83,7 +83,7 @@ def write_report(result: ReproduceResult, out_dir: str | os.PathLike, *, dpi: in
     written.update(_write_grids(result, out / "grids"))
     if result.references:
         written.update(report_reference.write_tables(result, out, _write_csv, _front_rows))
-        written.update(report_dry.write_tables(result.summary, out, _write_csv))
+        written.update(report_coulomb.write_tables(result.summary, out, _write_csv))
     written["table1"] = _write_csv(out / "table1.csv", *_table1_rows(result))
     written["study"] = _write_csv(out / "study.csv", *_study_rows(result))
     summary = dict(result.summary)
@@ -248,7 +248,7 @@ def render_markdown(summary: Mapping[str, object]) -> str:
     lines += _drift_md(cases)
     lines += _compare_md(cases, cfg)
     lines += report_reference.markdown(summary)
-    lines += report_dry.markdown(summary)
+    lines += report_coulomb.markdown(summary)
     lines += _timing_md(summary.get("wall_time_s", {}), summary.get("machine"),
                         summary.get("machine_when_computed"))
     outputs = summary.get("outputs", {})

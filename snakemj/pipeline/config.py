@@ -23,7 +23,7 @@ from snakemj.params import (
     simulation_settings,
 )
 from snakemj.pipeline.cache import StageTiming
-from snakemj.pipeline.dry import DryCase
+from snakemj.pipeline.coulomb import DryCase
 from snakemj.pipeline.reference_study import ReferenceSettings
 from snakemj.pipeline.reference_summary import CaseReference
 from snakemj.study.grid import GridData, GridFront, GridSpec

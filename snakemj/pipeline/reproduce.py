@@ -63,7 +63,7 @@ from snakemj.pipeline.config import (  # the pipeline's settings and results, im
     ReproduceConfig,
     ReproduceResult,
 )
-from snakemj.pipeline.dry import dry_stages, summarise_dry
+from snakemj.pipeline.coulomb import dry_stages, summarise_dry
 from snakemj.pipeline.parallel import Job, pa_job, run_stages, surrogate_objective
 from snakemj.pipeline.reference_study import StageContext, cores
 from snakemj.pipeline.reference_summary import reference_stages, summarise_reference

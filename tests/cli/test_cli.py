@@ -244,7 +244,7 @@ def test_step_control_on_the_dry_ground_meets_the_power_target(capsys):
     (--no-step-control) ends within the 5e-4 target, as with --step-control."""
     import mujoco
 
-    from snakemj.model.dry import MIN_MUJOCO
+    from snakemj.model.coulomb import MIN_MUJOCO
 
     args = ["evaluate", "--alpha", "21", "--beta", "168", "--omega", "5", "--ground", "coulomb",
             "--json", "--threads", "1"]

@@ -1,7 +1,7 @@
 """MuJoCo's ``coulomb`` ground against the analytic dry model across the search space.
 
 The ground's friction acts on the slip biased by J' q' / b (the links' centripetal
-acceleration over the friction damping, :mod:`snakemj.model.dry`); these tests bound what is
+acceleration over the friction damping, :mod:`snakemj.model.coulomb`); these tests bound what is
 left of it: MuJoCo's speed and power against the perfect-tracking model on a few fast gaits,
 and on a seeded Sobol sample of the search space (slow) against the perfect-tracking model
 and the PD loop, both friction cases. They also check the settings that make a large
@@ -17,7 +17,7 @@ from scipy.stats import qmc
 from conftest import gait_array
 from snakemj.engine import mujoco_backend
 from snakemj.engine.evaluate import evaluate
-from snakemj.model import dry
+from snakemj.model import coulomb as dry
 from snakemj.params import FRICTION_CASES, Controller, Robot, SearchSpace, Simulation
 
 MIN_SPEED = 0.01  # m/s, a gait that moves (as the validation's dry block)

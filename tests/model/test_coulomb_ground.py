@@ -16,7 +16,7 @@ import pytest
 from conftest import gait_array
 from snakemj.engine import analytic_backend, mujoco_backend
 from snakemj.engine.evaluate import evaluate
-from snakemj.model import dry
+from snakemj.model import coulomb as dry
 from snakemj.model.mjcf import compile_model, default_model_path, model_xml, scene
 from snakemj.params import (
     GRAVITY,
@@ -265,7 +265,7 @@ def test_bad_dry_friction_on_the_command_line_is_one_line(option, value, capsys)
 
 
 def test_mirroring_a_state_twice_restores_it_and_sets_the_body_velocity():
-    from snakemj.engine import dry_orbit
+    from snakemj.engine import mujoco_coulomb_orbit
 
     robot = Robot(n_links=4)
     G = gait_array((40, 70, 2.0))
@@ -274,11 +274,11 @@ def test_mirroring_a_state_twice_restores_it_and_sets_the_body_velocity():
     data = mujoco.MjData(model)
     state = mujoco_backend.initial_mujoco_state(model, analytic_backend.cold_start(G, robot), G,
                                                 robot)[0]
-    twice = dry_orbit.mirrored(model, data, lay, dry_orbit.mirrored(model, data, lay, state))
+    twice = mujoco_coulomb_orbit.mirrored(model, data, lay, mujoco_coulomb_orbit.mirrored(model, data, lay, state))
     np.testing.assert_allclose(twice, state, atol=1e-15)
     xi = np.array([0.3, -0.05, 0.2])
-    moved = dry_orbit.mirrored(model, data, lay, state, xi)
-    np.testing.assert_allclose(dry_orbit._xi(model, data, lay, moved), xi, atol=1e-12)
+    moved = mujoco_coulomb_orbit.mirrored(model, data, lay, state, xi)
+    np.testing.assert_allclose(mujoco_coulomb_orbit._xi(model, data, lay, moved), xi, atol=1e-12)
 
 
 def test_the_orbit_search_starts_the_measurement_on_the_steady_state():
@@ -334,7 +334,7 @@ def test_the_search_s_last_half_cycle_is_the_measurement():
 
 def test_an_older_mujoco_is_a_one_line_error():
     """The ground reads MuJoCo's contact sensors, which MuJoCo 3.3.5 introduced."""
-    from snakemj.model.dry import check_mujoco
+    from snakemj.model.coulomb import check_mujoco
 
     check_mujoco("3.3.5")
     check_mujoco("4.0.1")

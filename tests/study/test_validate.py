@@ -71,7 +71,7 @@ def test_validate_command_over_the_whole_bounds(capsys):
     assert worst(lines[0], "power") < 1e-4 and worst(lines[1], "power") < 1e-2
     # MuJoCo's dry contacts against the analytic dry model, both within the 2 % target over the
     # steady gaits (measured 0.040 % and 1.6 %: the friction damping's lag, which
-    # scripts/probe_dry_gap.py measures). Of the rows left out, sliding 60/30/5 is compared with
+    # scripts/probe_coulomb_gap.py measures). Of the rows left out, sliding 60/30/5 is compared with
     # an analytic run still relaxing (3.9 % in speed), hence the looser bound there; against
     # the perfect-tracking model run to its steady state (56.5 cycles for that gait) the rows
     # left out are within the target too (measured 0.56 % and 1.4 %).

@@ -19,8 +19,8 @@ acceleration that the joints' rates make alone. The probe measures both halves:
    friction cases; and MuJoCo at b = 1400 /s, 1e4 /s, 1e5 /s and the ground's default
    against the plain model. "Moving": faster than 0.01 m/s.
 
-Usage: ``python scripts/probe_dry_gap.py [--gaits 64] [--seed 0] [--out DIR]``; writes
-``dry_gap.{md,json}`` to ``renders/benchmarks/`` (one thread, a few minutes of CPU).
+Usage: ``python scripts/probe_coulomb_gap.py [--gaits 64] [--seed 0] [--out DIR]``; writes
+``coulomb_gap.{md,json}`` to ``renders/benchmarks/`` (one thread, a few minutes of CPU).
 """
 
 from __future__ import annotations
@@ -38,11 +38,11 @@ import numpy as np
 from mujoco import rollout
 from scipy.stats import qmc
 
-from snakemj.engine import coulomb_backend, dry_orbit, mujoco_backend
+from snakemj.engine import coulomb_backend, mujoco_coulomb_orbit, mujoco_backend
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.evaluate import evaluate
-from snakemj.model import dry as dry_ground
-from snakemj.model.dry import DryContact
+from snakemj.model import coulomb as dry_ground
+from snakemj.model.coulomb import DryContact
 from snakemj.model.mjcf import compile_model, scene
 from snakemj.params import FRICTION_CASES, Controller, Gait, Robot, SearchSpace, Simulation
 from snakemj.physics import coulomb
@@ -128,7 +128,7 @@ def orbit_rows(gait: np.ndarray, robot: Robot, dry: DryContact) -> dict:
     lay = mujoco_backend.Layout(base, robot.n_links)
     y0, jac = coulomb_backend.orbit_guess(G, robot)
     state = mujoco_backend.initial_mujoco_state(base, y0, G, robot)
-    state = dry_orbit.orbit_states([model], [mujoco.MjData(base)], rollout.Rollout(nthread=0), lay, G, dt, half, state, rtol=sim.steady_rtol, lever=robot.half_length,
+    state = mujoco_coulomb_orbit.orbit_states([model], [mujoco.MjData(base)], rollout.Rollout(nthread=0), lay, G, dt, half, state, rtol=sim.steady_rtol, lever=robot.half_length,
         inverse_jacobian=jac)
     data = mujoco.MjData(model)
     mujoco.mj_setState(model, data, state[0], mujoco_backend.STATE_SPEC)
@@ -234,9 +234,9 @@ def main() -> None:
               "wall_s": time.time() - started, "cpu_s": time.process_time() - cpu}
     if str(args.out) != "-":  # "-": print only
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "dry_gap.json").write_text(json.dumps(result, indent=1) + "\n")
-        (args.out / "dry_gap.md").write_text(markdown(result))
-        print(f"wrote {args.out}/dry_gap.{{md,json}}")
+        (args.out / "coulomb_gap.json").write_text(json.dumps(result, indent=1) + "\n")
+        (args.out / "coulomb_gap.md").write_text(markdown(result))
+        print(f"wrote {args.out}/coulomb_gap.{{md,json}}")
     print(markdown(result))
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from snakemj.output.report import write_report
 from snakemj.params import SearchSpace
-from snakemj.pipeline.dry import optima
+from snakemj.pipeline.coulomb import optima
 from snakemj.pipeline.reference_study import ReferenceSettings
 from snakemj.pipeline.reproduce import ReproduceConfig, reproduce
 from snakemj.study.grid import GridSpec

@@ -1,7 +1,7 @@
 """The dry-friction section of ``report.md`` and its CSV file (a run on the ``coulomb`` ground).
 
 The numbers come from the summary's per-case ``dry`` entry
-(:func:`snakemj.pipeline.dry.summarise_dry`).
+(:func:`snakemj.pipeline.coulomb.summarise_dry`).
 """
 
 from __future__ import annotations

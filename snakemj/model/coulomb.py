@@ -28,9 +28,9 @@ four settings, each measured, make it do so:
   The perfect-tracking model given the same bias reproduces MuJoCo's speed, so what the
   bias leaves out (the contact frame's own turning, the rest of J' q', and the slip's rate
   u' / b, a time shift) moves the speed far less than the bias itself
-  (``scripts/probe_dry_gap.py``, ``renders/benchmarks/dry_gap.md``). Hence a large
+  (``scripts/probe_coulomb_gap.py``, ``renders/benchmarks/coulomb_gap.md``). Hence a large
   ``friction_damping``, 1e6 /s, which makes the bias too small to move the speed measurably
-  (docs/dry-friction.md gives the speed gap at four dampings).
+  (docs/coulomb-friction.md gives the speed gap at four dampings).
 * **The friction rows' regulariser sets the stick.** A stuck contact obeys
   f = -(b u + J q'') / R_f: a viscous core f = -(b / R_f) u, which reaches the cone at the
   slip ``core_speed``, and relaxes at the rate b A / (A + R_f) (A the contact's inverse
@@ -57,7 +57,7 @@ four settings, each measured, make it do so:
   as its weight. A chain rigid in height would have one vertical degree of freedom, and
   how its weight is shared among the n contacts would be decided by their regularisers
   alone; in motion the push above then shifts weight towards the faster-slipping links
-  (docs/dry-friction.md). So every link has its own
+  (docs/coulomb-friction.md). So every link has its own
   vertical slide: the push lifts it a little, but its mean normal force over a period is
   m g exactly. The pairs share one regulariser R and one reference stiffness K d
   (R = (1 - d) / d times MuJoCo's inverse weight of the link, which differs along the
@@ -65,14 +65,14 @@ four settings, each measured, make it do so:
 
 **The solver.** MuJoCo's conjugate-gradient solver at a tolerance of 1e-10: there it stays
 close to the Newton solver at 1e-12 in power and speed at less CPU time than Newton, where
-MuJoCo's default tolerance of 1e-8 leaves it much further off (docs/dry-friction.md gives
+MuJoCo's default tolerance of 1e-8 leaves it much further off (docs/coulomb-friction.md gives
 the differences).
 
 Why not MuJoCo's noslip solver (hard friction after the main solve, normal forces
 untouched): it removes the push, but its per-contact QCQP stops after 20 Newton
 iterations, too few for a slipping contact whose multiplier is 1e4 times the smallest
 scaled inverse inertia (mu_t = 0.1): it leaves the friction direction off by a few per cent
-of mu N, and the speed low (docs/dry-friction.md).
+of mu N, and the speed low (docs/coulomb-friction.md).
 """
 
 from __future__ import annotations
