@@ -46,7 +46,7 @@ nav:
   - How-to:
       - Your robot's optimal gait: your-robot.md
       - Running on a cluster: cluster.md
-      - The dry ground: coulomb-friction.md
+      - Coulomb friction: coulomb-friction.md
       - Reproducing the report: reproduction.md
       - Learning environments: envs.md
       - Gait families beyond the serpenoid: families.md

@@ -1,4 +1,4 @@
-"""Cost and step convergence of the MuJoCo ``coulomb`` ground (dry friction).
+"""Cost and step convergence of the MuJoCo ``coulomb`` ground (Coulomb friction).
 
 1. **Cost against ``contact``**: one seeded sample of the report's 9000-point grid,
    evaluated on one thread on the ``contact`` ground (its warm start from the viscous
@@ -143,8 +143,8 @@ def cost(sample: np.ndarray, repeats: int, log) -> dict:
         ratios = [a / b for a, b in zip(cpus[name], cpus["contact"])]
         out[name]["ratio_to_contact"] = float(np.median(ratios))
         out[name]["ratio_range"] = [float(min(ratios)), float(max(ratios))]
-    dry = last["coulomb_planned_step"]["ev"]
-    out["energy_balance_max_rel"] = float(np.nanmax(np.abs(dry.dissipated / dry.power - 1.0)))
+    coulomb = last["coulomb_planned_step"]["ev"]
+    out["energy_balance_max_rel"] = float(np.nanmax(np.abs(coulomb.dissipated / coulomb.power - 1.0)))
     return out
 
 

@@ -22,7 +22,7 @@ mean of the two serpenoid times around it, and the table gives the medians over 
 that the host's drift cancels. A batch faster than ``--cheap`` seconds is called several
 times in a row per timing (the same count on both sides). Each call fills a
 :class:`~snakemj.engine.timings.Timings` (both sides alike), whose counts explain a ratio:
-MuJoCo's gait-steps and the dry orbit search's half cycles per gait.
+MuJoCo's gait-steps and the Coulomb orbit search's half cycles per gait.
 
 Usage: ``python scripts/benchmark_families.py [--repeats 3] [--seed 0] [--quick] [--out DIR]``;
 the results go to ``renders/benchmarks/families.{md,json}`` by default. ``--quick``: 2 gaits,
@@ -53,7 +53,7 @@ from snakemj.physics.families import GaitFamily, family
 TARGET = 1.5  # the most a general gait may cost, as a multiple of a serpenoid gait
 ADDED_DEG = 10.0  # deg, the added harmonic of part (b)
 TAPER = 0.5  # the taper of part (b)
-# (backend, ground, gaits): fewer on the dry grounds, whose gaits cost more.
+# (backend, ground, gaits): fewer on the Coulomb grounds, whose gaits cost more.
 CASES: tuple[tuple[str, str, int], ...] = (
     ("kinematic", "viscous", 64),
     ("mujoco", "viscous", 16),
@@ -80,7 +80,7 @@ def with_param(fam: GaitFamily, gaits: np.ndarray, n_links: int, **values: float
     return params
 
 
-def variants(gaits: np.ndarray, n_links: int, dry: bool) -> list[dict]:
+def variants(gaits: np.ndarray, n_links: int, coulomb: bool) -> list[dict]:
     """The family batches timed against the serpenoid ``gaits``: part (a), then part (b)."""
     a3, a2 = math.radians(ADDED_DEG), math.radians(ADDED_DEG)
     out = []
@@ -93,7 +93,7 @@ def variants(gaits: np.ndarray, n_links: int, dry: bool) -> list[dict]:
                 "fam": harmonic, "params": with_param(harmonic, gaits, n_links, a3=a3)})
     out.append({"part": "b", "family": "taper", "label": f"taper {TAPER:g}",
                 "fam": taper, "params": with_param(taper, gaits, n_links, taper=TAPER)})
-    if not dry:  # the dry ground refuses gaits without the half-wave symmetry
+    if not coulomb:  # the coulomb ground refuses gaits without the half-wave symmetry
         h2 = family("harmonic2", n_links=n_links)
         out.append({"part": "b", "family": "harmonic2",
                     "label": f"harmonic2, a2 {ADDED_DEG:g} deg (whole cycle)",
@@ -130,7 +130,7 @@ def measure_case(backend: str, ground: str, n_gaits: int, *, repeats: int, seed:
     setup = Setup(backend=backend, ground=ground)
     n_links = setup.robot.n_links
     gaits = sobol_gaits(n_gaits, seed)
-    vs = variants(gaits, n_links, setup.dry)
+    vs = variants(gaits, n_links, setup.coulomb)
     # The first call (compiling the model) decides how many calls a timing makes.
     pilot, _, _ = timed_batch(setup, gaits, None, 1)
     calls = max(1, math.ceil(cheap_s / (pilot[1] * n_gaits)))
@@ -182,7 +182,7 @@ def markdown(result: dict) -> str:
         "serpenoid gaits as that family's parameters; part b: those gaits with "
         f"a 3rd harmonic of {ADDED_DEG:g} deg, a taper of {TAPER:g} or a 2nd harmonic of "
         f"{ADDED_DEG:g} deg (phases 0). Steps: MuJoCo's gait-steps per gait; half cycles: "
-        "the dry orbit search's, the measured one included.", "",
+        "the Coulomb orbit search's, the measured one included.", "",
         "| backend | ground | part | family | gaits | ok | CPU s/gait | ratio to serpenoid | "
         f"within {TARGET:g}x | cycles | steps/gait | orbit half cycles |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -1,4 +1,4 @@
-"""Why MuJoCo's ``coulomb`` ground moved slower than the analytic dry model, and what removes it.
+"""Why MuJoCo's ``coulomb`` ground moved slower than the analytic Coulomb model, and what removes it.
 
 On a slipping contact MuJoCo's friction force is the elliptic law taken at u + J q'' / b
 (b the friction damping), J q'' the solver's acceleration of the friction row. The slip's
@@ -41,8 +41,8 @@ from scipy.stats import qmc
 from snakemj.engine import coulomb_backend, mujoco_coulomb_orbit, mujoco_backend
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.evaluate import evaluate
-from snakemj.model import coulomb as dry_ground
-from snakemj.model.coulomb import DryContact
+from snakemj.model import coulomb as coulomb_ground
+from snakemj.model.coulomb import CoulombContact
 from snakemj.model.mjcf import compile_model, scene
 from snakemj.params import FRICTION_CASES, Controller, Gait, Robot, SearchSpace, Simulation
 from snakemj.physics import coulomb
@@ -52,7 +52,7 @@ from snakemj.physics.gait import reference_slopes
 ORBIT_GAIT_DEG = (70.0, 100.0, 5.0)
 MIN_SPEED = 0.01  # m/s, a gait that moves
 # The ground before: b 1400 /s and friction rows near-hard (R_f 1e-3 /kg, its core speed).
-FORMER = DryContact(friction_damping=1400.0, core_speed=4.24e-7, push=0.0285)
+FORMER = CoulombContact(friction_damping=1400.0, core_speed=4.24e-7, push=0.0285)
 DAMPINGS = (1400.0, 1.0e4, 1.0e5)  # 1/s, besides the default
 
 
@@ -63,23 +63,23 @@ def sobol_gaits(count: int, seed: int) -> np.ndarray:
     return lo + qmc.Sobol(3, scramble=True, seed=seed).random(count) * (hi - lo)
 
 
-def tuned_model(robot: Robot, dry: DryContact, integrator: str = "RK4") -> mujoco.MjModel:
-    """The coulomb model with ``dry``, regularised as the backend's."""
+def tuned_model(robot: Robot, contact: CoulombContact, integrator: str = "RK4") -> mujoco.MjModel:
+    """The coulomb model with ``contact``, regularised as the backend's."""
     model = compile_model(scene(robot, ground="coulomb", controller=Controller(),
-                                integrator=integrator, dry=dry))
-    dry_ground.regularise(model, robot, dry)
+                                integrator=integrator, coulomb=contact))
+    coulomb_ground.regularise(model, robot, contact)
     return model
 
 
 @contextlib.contextmanager
-def mujoco_settings(dry: DryContact):
-    """Make the MuJoCo backend use ``dry`` on the coulomb ground."""
+def mujoco_settings(contact: CoulombContact):
+    """Make the MuJoCo backend use ``contact`` on the coulomb ground."""
     original = mujoco_backend.compiled_model
 
     def compiled(robot, ground, controller, integrator):
         if ground != "coulomb":
             return original(robot, ground, controller, integrator)
-        return tuned_model(robot, dry, integrator)
+        return tuned_model(robot, contact, integrator)
 
     mujoco_backend.compiled_model = compiled
     try:
@@ -117,11 +117,11 @@ def biased_law(b: float, frame: bool):
         coulomb.link_friction = base
 
 
-def orbit_rows(gait: np.ndarray, robot: Robot, dry: DryContact) -> dict:
+def orbit_rows(gait: np.ndarray, robot: Robot, contact: CoulombContact) -> dict:
     """One half cycle on MuJoCo's orbit: per step and contact (contact frame, tangents only),
     the friction force, slip u, J q'', and c and the frame term in the contact frame."""
     G, sim = gait[None, :], Simulation()
-    base = tuned_model(robot, dry)
+    base = tuned_model(robot, contact)
     dt, half, _ = step_plan(G, sim)
     model = copy.copy(base)
     model.opt.timestep = dt[0]
@@ -158,7 +158,7 @@ def orbit_rows(gait: np.ndarray, robot: Robot, dry: DryContact) -> dict:
                      "turn": turn})
         mujoco.mj_step(model, data)
     out = {key: np.array([r[key] for r in rows]) for key in rows[0]}
-    out["dt"], out["b"] = float(dt[0]), dry.friction_damping
+    out["dt"], out["b"] = float(dt[0]), contact.friction_damping
     return out
 
 
@@ -199,18 +199,18 @@ def sample_rows(G: np.ndarray, log) -> list[dict]:
     """MuJoCo at each friction damping against the plain and the biased analytic model."""
     rows = []
     settings = [("former ground (b 1400 /s, near-hard stick)", FORMER)] + [
-        (f"b {b:g} /s", dataclasses.replace(DryContact(), friction_damping=b)) for b in DAMPINGS
-    ] + [("default (b 1e6 /s)", DryContact())]
+        (f"b {b:g} /s", dataclasses.replace(CoulombContact(), friction_damping=b)) for b in DAMPINGS
+    ] + [("default (b 1e6 /s)", CoulombContact())]
     for friction in FRICTION_CASES:
         robot = Robot(friction=friction)
         plain = evaluate(G, robot, backend="kinematic", ground="coulomb")
-        for label, dry in settings:
-            with mujoco_settings(dry):
+        for label, contact in settings:
+            with mujoco_settings(contact):
                 mj = evaluate(G, robot, ground="coulomb", nthread=1)
-            row = {"friction": friction, "case": label, "b": dry.friction_damping,
+            row = {"friction": friction, "case": label, "b": contact.friction_damping,
                    "plain": gap(mj.speed, mj.power, plain.speed, plain.power)}
             for tag, frame in (("centripetal", False), ("with frame", True)):
-                with biased_law(dry.friction_damping, frame):
+                with biased_law(contact.friction_damping, frame):
                     biased = evaluate(G, robot, backend="kinematic", ground="coulomb")
                 row[tag] = gap(mj.speed, mj.power, biased.speed, biased.power)
             rows.append(row)
@@ -244,7 +244,7 @@ def markdown(r: dict) -> str:
     o = r["orbit"]
     a, b, w = o["gait_deg"]
     lines = [
-        "# The dry ground's speed gap: MuJoCo against the analytic model", "",
+        "# The coulomb ground's speed gap: MuJoCo against the analytic model", "",
         (f"On MuJoCo's orbit ({o['friction']}, alpha {a:g} deg, beta {b:g} deg, omega {w:g} "
          f"rad/s, b {o['b']:g} /s, one half cycle): a slipping contact's friction force is the "
          f"elliptic law at u + J q'' / b within {o['law_ahead_max']:.1e} of mu_max N. J' q' "

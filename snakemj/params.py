@@ -17,7 +17,7 @@ FrictionCase = Literal["sliding", "rolling"]
 FRICTION_CASES: tuple[str, ...] = ("sliding", "rolling")
 INTEGRATORS: tuple[str, ...] = ("RK4", "implicitfast", "implicit", "Euler")
 GRAVITY = 9.81  # m/s^2, the weight on the ``coulomb`` ground (the only ground with gravity)
-DRY_FRICTION: tuple[str, ...] = ("mu_t", "mu_n")  # Robot fields of the coulomb ground only
+COULOMB_FRICTION: tuple[str, ...] = ("mu_t", "mu_n")  # Robot fields of the coulomb ground only
 RADIUS_PER_HALF_LENGTH = 0.05  # a link's default capsule radius over its half-length l
 
 
@@ -82,7 +82,7 @@ class Robot:
     Friction coefficients are per link: a link moving normal to itself at 1 m/s
     feels ``c_n`` newtons in total (eq. 18-19).
 
-    ``mu_t`` and ``mu_n`` are the dry (Coulomb) friction coefficients of the
+    ``mu_t`` and ``mu_n`` are the Coulomb friction coefficients of the
     ``coulomb`` ground, along and across the link; the other grounds ignore them,
     and they enter no settings key but the coulomb ground's (:func:`robot_settings`).
     The defaults are the sliding coefficients of snakes on cloth measured by Hu,
@@ -102,16 +102,16 @@ class Robot:
     c_t: float = 0.1  # N s/m, tangential viscous coefficient per link
     c_n: float = 10.0  # N s/m, normal viscous coefficient per link
     friction: FrictionCase = "sliding"  # 'sliding' (eq. 5 torque) or 'rolling' (none)
-    mu_t: float = 0.11  # dry friction coefficient along the link (coulomb ground), dimensionless
-    mu_n: float = 0.20  # dry friction coefficient across the link (coulomb ground), dimensionless
+    mu_t: float = 0.11  # Coulomb friction coefficient along the link (coulomb ground), dimensionless
+    mu_n: float = 0.20  # Coulomb friction coefficient across the link (coulomb ground), dimensionless
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "n_links", require_int("n_links", self.n_links, minimum=2))
         if self.radius is None:  # in proportion to the link: 0.05 m for the report's l = 1 m
             object.__setattr__(self, "radius", RADIUS_PER_HALF_LENGTH
                                * _require_positive("half_length", self.half_length))
-        # Zero dry friction is refused too: the Coulomb law then has no friction at all.
-        for name in ("mass", "half_length", "radius") + DRY_FRICTION:
+        # Zero Coulomb friction is refused too: the Coulomb law then has no friction at all.
+        for name in ("mass", "half_length", "radius") + COULOMB_FRICTION:
             object.__setattr__(self, name, _require_positive(name, getattr(self, name)))
         for name in ("c_t", "c_n"):
             object.__setattr__(self, name, _require_non_negative(name, getattr(self, name)))
@@ -134,32 +134,32 @@ class Robot:
 
     @property
     def mu_r(self) -> float:
-        """Torsional dry friction coefficient, m: mu_n l / sqrt(3) when sliding, else 0.
+        """Torsional Coulomb friction coefficient, m: mu_n l / sqrt(3) when sliding, else 0.
 
-        The dry analogue of eq. 5: a link turning at r about its centre while its centre
+        The Coulomb analogue of eq. 5: a link turning at r about its centre while its centre
         slides across at v_n slips across at v_n + s r at s in [-l, l], whose mean square
         is v_n^2 + (l^2 / 3) r^2, so the rotation counts with the lever l / sqrt(3).
         """
         return self.mu_n * self.half_length / math.sqrt(3.0) if self.friction == "sliding" else 0.0
 
 
-def robot_settings(robot: Robot, *, dry: bool) -> dict:
+def robot_settings(robot: Robot, *, coulomb: bool) -> dict:
     """The robot's fields as they enter a settings key (a JSON-ready dict).
 
-    The dry friction coefficients (``mu_t``, ``mu_n``) are kept for a dry ground only:
+    The Coulomb friction coefficients (``mu_t``, ``mu_n``) are kept for a coulomb ground only:
     the other grounds ignore them, so their keys leave the fields out, and every stored
     result keeps its key.
 
     Args:
-        robot: the robot. dry: whether the settings are for a dry (Coulomb) ground
-            (:attr:`snakemj.engine.setup.Setup.dry`).
+        robot: the robot. coulomb: whether the settings are for a Coulomb ground
+            (:attr:`snakemj.engine.setup.Setup.coulomb`).
 
     Returns:
-        ``dataclasses.asdict(robot)``, without ``mu_t`` and ``mu_n`` unless ``dry``.
+        ``dataclasses.asdict(robot)``, without ``mu_t`` and ``mu_n`` unless ``coulomb``.
     """
     fields = dataclasses.asdict(robot)
-    if not dry:
-        for name in DRY_FRICTION:
+    if not coulomb:
+        for name in COULOMB_FRICTION:
             fields.pop(name)
     return fields
 

@@ -72,7 +72,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "(eq. 4, joints prescribed)")
     p.add_argument("--ground", choices=GROUNDS, default="contact",
                    help="ground model: contact or viscous (the viscous law; they differ for "
-                        "the mujoco backend only) or coulomb (dry friction, every backend)")
+                        "the mujoco backend only) or coulomb (Coulomb friction, every backend)")
     p.add_argument("--json", action="store_true", help="one gait: print one JSON object")
     p.add_argument("--step-control", action=argparse.BooleanOptionalAction, default=None,
                    help="mujoco backend, coulomb ground: evaluate again, at smaller steps, the "

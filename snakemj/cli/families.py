@@ -1,7 +1,7 @@
 """``snakemj families``: how much power the serpenoid leaves, family by family.
 
 For each gait family (serpenoid, taper, harmonic, harmonic2, fourier1-3), friction case and
-ground (the viscous law and the dry coulomb ground, perfect tracking), the family's
+ground (the viscous law and the coulomb ground, perfect tracking), the family's
 reference front is found by one method (NSGA-II's archive, refinement, densification until
 a dense check finds nothing 0.2 % below it) and checked by CMA-ES; the power saved at
 matched speed is tabled, and the best gaits are re-simulated on MuJoCo. Every stage is
@@ -41,7 +41,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help=f"families to study, the serpenoid first ({', '.join(FAMILIES)})")
     p.add_argument("--grounds", nargs="+", choices=GROUNDS, default=None, metavar="GROUND",
                    help="grounds of the perfect-tracking model (viscous, coulomb)")
-    p.add_argument("--dry-families", nargs="+", choices=FAMILIES, default=None, metavar="NAME",
+    p.add_argument("--coulomb-families", nargs="+", choices=FAMILIES, default=None, metavar="NAME",
                    help="the families also studied on the coulomb ground, without even "
                         "harmonics (default serpenoid taper harmonic; fourier1 costs about "
                         "15 core-minutes per case there)")
@@ -69,8 +69,8 @@ def config_from(args: argparse.Namespace):
         options["families"] = tuple(args.families)
     if args.grounds is not None:
         options["grounds"] = tuple(args.grounds)
-    if args.dry_families is not None:
-        options["dry_families"] = tuple(args.dry_families)
+    if args.coulomb_families is not None:
+        options["coulomb_families"] = tuple(args.coulomb_families)
     robot = robot_from(args)
     if args.quick:
         # The quick study's robot is its own small one unless a robot option is given.

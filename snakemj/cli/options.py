@@ -142,10 +142,10 @@ def add_robot_options(p: argparse.ArgumentParser, *, friction: bool = True) -> N
                    help="link capsule radius, m, > 0, for drawing and contact geometry "
                         "(default: l / 20, 0.05 m for l = 1 m)")
     g.add_argument("--mu-t", type=finite_number, default=_ROBOT.mu_t,
-                   help="dry friction coefficient along the link (--ground coulomb only), > 0; "
+                   help="Coulomb friction coefficient along the link (--ground coulomb only), > 0; "
                         "as measured for snakes sliding forward on cloth (Hu et al., PNAS 2009)")
     g.add_argument("--mu-n", type=finite_number, default=_ROBOT.mu_n,
-                   help="dry friction coefficient across the link (--ground coulomb only), > 0; "
+                   help="Coulomb friction coefficient across the link (--ground coulomb only), > 0; "
                         "as measured for snakes sliding sideways on cloth (Hu et al., PNAS 2009)")
 
 
@@ -153,7 +153,7 @@ def robot_from(args: argparse.Namespace) -> Robot:
     """The :class:`Robot` of the parsed robot options.
 
     Raises:
-        ParameterError: for a value the robot refuses, or zero friction (viscous or dry).
+        ParameterError: for a value the robot refuses, or zero friction (viscous or Coulomb).
     """
     # The library accepts zero friction (invariant tests); a user asking for it is a mistake.
     for name, value in (("c_t", args.ct), ("c_n", args.cn)):
@@ -194,4 +194,4 @@ def add_ground_option(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--ground", choices=GROUNDS, default="contact",
                    help="ground model: contact or viscous (the viscous law; they differ on "
-                        "MuJoCo only) or coulomb (dry friction)")
+                        "MuJoCo only) or coulomb (Coulomb friction)")

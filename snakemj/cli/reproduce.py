@@ -46,7 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help=f"output folder; caches go to OUT/cache (default: {DEFAULT_OUT} for the "
                         "contact ground, renders/paper-GROUND for the others)")
     p.add_argument("--ground", choices=GROUNDS, default="contact",
-                   help="MuJoCo ground model (coulomb: dry friction; its run skips the "
+                   help="MuJoCo ground model (coulomb: Coulomb friction; its run skips the "
                         "perfect-tracking comparison and studies, and adds the comparison with "
                         "the viscous law)")
     p.add_argument("--grid", nargs=3, type=finite_number, default=None,
@@ -116,8 +116,8 @@ def config_from(args: argparse.Namespace):
 
     options: dict = {"ground": args.ground, "as_from_study": bool(args.as_from_study),
                      "robot": robot_from(args), "controller": controller_from(args)}
-    if Setup(ground=args.ground).dry:  # the run's MuJoCo model on that ground
-        options["reference"] = ReferenceSettings.dry(quick=args.quick)
+    if Setup(ground=args.ground).coulomb:  # the run's MuJoCo model on that ground
+        options["reference"] = ReferenceSettings.coulomb(quick=args.quick)
         options["compare_backend"] = None
     if args.as_size is not None:
         options["as_pop"], options["as_gen"] = args.as_size

@@ -1,14 +1,14 @@
 """``snakemj validate``: cross-validate the MuJoCo, analytic and kinematic backends.
 
 Eight gaits over the report's bounds, both friction cases, every backend: first on the
-report's viscous law (MuJoCo's contact and viscous grounds against eq. 4), then on the dry
-coulomb ground (MuJoCo's contacts against the analytic dry-friction model), with the normal
+report's viscous law (MuJoCo's contact and viscous grounds against eq. 4), then on the Coulomb
+coulomb ground (MuJoCo's contacts against the analytic Coulomb friction model), with the normal
 forces against m g per link and the analytic model's convergence as its regularisation
 velocity shrinks. Prints Markdown tables, the worst relative differences and one closing
 line per block, PASS or FAIL against its stated tolerances with the worst case; or, with
 --json, the rows and the verdicts as strict JSON (``null`` where a value is undefined).
 Exit status 1 when a block fails. Progress goes to stderr: a bar on a terminal, a line per
-block otherwise. The dry block takes several minutes.
+block otherwise. The Coulomb block takes several minutes.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from snakemj.cli.options import (
 
 EXIT_CHECK_FAILED = 1  # a block is over its tolerance
 BLOCK_TITLES = {"viscous": "the viscous law (MuJoCo's contact and viscous grounds vs eq. 4)",
-                "coulomb": "the dry coulomb ground (MuJoCo vs the analytic dry model)"}
+                "coulomb": "the coulomb ground (MuJoCo vs the analytic Coulomb model)"}
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -40,7 +40,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the rows and verdicts as JSON")
     p.add_argument("--only", choices=("viscous", "coulomb"), default=None,
-                   help="run one block: the viscous law or the dry coulomb ground")
+                   help="run one block: the viscous law or the coulomb ground")
     add_threads_option(p)
     add_scheduler_option(p, what="the closed-loop runs (MuJoCo and the analytic PD loop)")
     add_robot_options(p, friction=False)
@@ -177,7 +177,7 @@ def _coulomb(robot, controller, args: argparse.Namespace, progress: Progress, ev
 def _print_coulomb(robot, rows, forces, scales) -> None:
     from snakemj.study.validate import format_coulomb_table, worst_case
 
-    print(f"\nDry coulomb ground (mu_t = {robot.mu_t:g}, mu_n = {robot.mu_n:g}):\n")
+    print(f"\nCoulomb coulomb ground (mu_t = {robot.mu_t:g}, mu_n = {robot.mu_n:g}):\n")
     print(format_coulomb_table(rows))
     for label in ("mujoco-coulomb", "kinematic"):
         w = worst_case(rows, label, "analytic", min_speed=0.01)

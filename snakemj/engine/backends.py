@@ -29,7 +29,7 @@ from snakemj.physics.families import FAMILIES, family, half_wave_symmetric
 if TYPE_CHECKING:
     from snakemj.engine.setup import Setup
 
-STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a dry gait off the power target
+STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a Coulomb gait off the power target
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,7 +38,7 @@ class Start:
 
     state: np.ndarray | None  # (B, 2n+4) analytic full states at t = 0 (None: found by the run)
     max_dt: np.ndarray | None  # (B,) s, largest step per gait (None: no step plan)
-    # (B, 3, 3) the first inverse Jacobian of MuJoCo's dry orbit search (None: -I)
+    # (B, 3, 3) the first inverse Jacobian of MuJoCo's Coulomb orbit search (None: -I)
     orbit_jacobian: np.ndarray | None = None
 
     def take(self, rows: np.ndarray) -> "Start":
@@ -55,7 +55,7 @@ class Backend(Protocol):
     """
 
     ground: ClassVar[str]  # the ground its results report (and its cache key holds)
-    dry: ClassVar[bool]  # dry friction: keyed by COULOMB_REVISION too; contact forces drawn
+    coulomb: ClassVar[bool]  # Coulomb friction: keyed by COULOMB_REVISION too; contact forces drawn
     tracks_perfectly: ClassVar[bool]  # joints on the reference: no controller, no settings keyed
     vectorised: ClassVar[bool]  # cost per gait falls with the batch; batches side by side
     step_controlled: ClassVar[bool]  # refine() evaluates again gaits off the power target
@@ -94,7 +94,7 @@ B = TypeVar("B")
 def require_half_wave(gaits: np.ndarray, setup: Setup) -> None:
     """Refuse gaits without the half-wave symmetry on a model that relies on it.
 
-    The dry ground's orbit searches solve the mirror map of a half cycle, whose fixed
+    The coulomb ground's orbit searches solve the mirror map of a half cycle, whose fixed
     point exists only where phi(t + T/2) = -phi(t) (:mod:`snakemj.physics.families`).
 
     Raises:
@@ -121,7 +121,7 @@ class _Model:
     """What every class shares: its Setup, no refinement, no picture."""
 
     setup: Setup
-    dry: ClassVar[bool] = False
+    coulomb: ClassVar[bool] = False
     tracks_perfectly: ClassVar[bool] = False
     vectorised: ClassVar[bool] = False
     step_controlled: ClassVar[bool] = False
@@ -191,10 +191,10 @@ class MujocoContact(MujocoViscous):
 
 @register("mujoco", "coulomb")
 class MujocoCoulomb(MujocoViscous):
-    """Dry friction on the floor: started on the perfect-tracking dry orbit, step-controlled."""
+    """Coulomb friction on the floor: started on the perfect-tracking Coulomb orbit, step-controlled."""
 
     ground: ClassVar[str] = "coulomb"
-    dry: ClassVar[bool] = True
+    coulomb: ClassVar[bool] = True
     step_controlled: ClassVar[bool] = True
 
     def start(self, gaits):
@@ -203,7 +203,7 @@ class MujocoCoulomb(MujocoViscous):
         plain = np.full(len(gaits), s.sim.max_timestep)
         if not s.sim.warm_start:
             return Start(analytic_backend.cold_start(gaits, s.robot), plain)
-        # No viscous orbit fits dry friction: the coarse perfect-tracking orbit of the dry
+        # No viscous orbit fits Coulomb friction: the coarse perfect-tracking orbit of the Coulomb
         # law, within a few per cent of MuJoCo's, and its map's inverse Jacobian (the
         # backend sets the chain on the floor at its rest penetration); at the plain step bound.
         y0, jac = coulomb_backend.orbit_guess(gaits, s.robot)
@@ -212,7 +212,7 @@ class MujocoCoulomb(MujocoViscous):
     def refine(self, gaits, out, start, *, nthread):
         """The gaits above ``sim.power_rtol`` evaluated again at smaller steps.
 
-        On the dry ground the mean dissipation read off the contacts is nearly free of the
+        On the coulomb ground the mean dissipation read off the contacts is nearly free of the
         step's error, so the energy balance |power / dissipated - 1| estimates the power's
         step error (docs/measurement.md). A steady gait above ``sim.power_rtol`` runs again
         from its start with its step shrunk as dt^4 asks for half the target (at most 4
@@ -262,15 +262,15 @@ class AnalyticViscous(_Model):
 
 @register("analytic", "coulomb")
 class AnalyticCoulomb(AnalyticViscous):
-    """The PD loop on the regularised dry law (:mod:`snakemj.physics.coulomb`)."""
+    """The PD loop on the regularised Coulomb law (:mod:`snakemj.physics.coulomb`)."""
 
     ground: ClassVar[str] = "coulomb"
-    dry: ClassVar[bool] = True
+    coulomb: ClassVar[bool] = True
 
     def start(self, gaits):
         s = self.setup
         require_half_wave(gaits, s)
-        y0, ratio = coulomb_backend.warm_start(gaits, s.robot, s.sim)  # on the dry orbit
+        y0, ratio = coulomb_backend.warm_start(gaits, s.robot, s.sim)  # on the Coulomb orbit
         pd_dt = timestep_for(s.sim, ratio, gaits[:, 2], s.robot.friction)
         return Start(y0, pd_dt if s.sim.warm_start else np.full(len(gaits), s.sim.max_timestep))
 
@@ -300,10 +300,10 @@ class KinematicViscous(_Model):
 
 @register("kinematic", "coulomb")
 class KinematicCoulomb(KinematicViscous):
-    """Perfect tracking on the dry law, on its periodic orbit."""
+    """Perfect tracking on the Coulomb law, on its periodic orbit."""
 
     ground: ClassVar[str] = "coulomb"
-    dry: ClassVar[bool] = True
+    coulomb: ClassVar[bool] = True
 
     def start(self, gaits):
         require_half_wave(gaits, self.setup)

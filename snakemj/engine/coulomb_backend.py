@@ -1,13 +1,13 @@
-"""The ``analytic`` and ``kinematic`` backends on the ``coulomb`` ground (dry friction).
+"""The ``analytic`` and ``kinematic`` backends on the ``coulomb`` ground (Coulomb friction).
 
-Dry friction (:mod:`snakemj.physics.coulomb`) is not linear in the body velocity,
+Coulomb friction (:mod:`snakemj.physics.coulomb`) is not linear in the body velocity,
 so the perfect-tracking model has no affine periodic-orbit solve; both backends
 are integrated in time by batched fixed-step RK4, each gait's step the largest
 that divides its half period and is at most :func:`snakemj.physics.coulomb.max_step`
 (and ``sim.max_timestep``), and measured by the same
 :class:`~snakemj.engine.measure.CycleMeter` as the other backends.
 
-A body velocity disturbance relaxes at about g mu / |slip| (1/s): dry friction
+A body velocity disturbance relaxes at about g mu / |slip| (1/s): Coulomb friction
 resists a change of the slip's direction, not of its size. The slip grows with
 omega, so at omega = 4 rad/s a half cycle only halves a disturbance, and on the
 fastest wide gaits (alpha 60-90 deg, omega 5 rad/s) it keeps 90-95 % of it, so a
@@ -43,7 +43,7 @@ from snakemj.engine.coulomb_orbit import (
     reduced_state,
     refine_orbit,
 )
-# The orbit search's start for MuJoCo's dry ground, importable beside the backends.
+# The orbit search's start for MuJoCo's coulomb ground, importable beside the backends.
 from snakemj.engine.coulomb_orbit import orbit_guess  # noqa: F401
 from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics import coulomb

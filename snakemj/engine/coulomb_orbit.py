@@ -83,7 +83,7 @@ def viscous_guess(gaits: np.ndarray, robot: Robot) -> np.ndarray:
 
     Law C_reg is viscous with coefficients N mu_k^2 / s at the slip's size s: the
     viscous ground c_t = c_n (mu_t / mu_n)^2, c_n = N mu_n / v (and eq. 5's c_rot,
-    which matches mu_r) pulls every link in the direction dry friction does. v is the
+    which matches mu_r) pulls every link in the direction Coulomb friction does. v is the
     gait's joint speed scale |alpha| omega l, rounded to a power of 2 so that gaits
     share orbit solves (:func:`snakemj.physics.orbit.periodic_orbit`).
     """

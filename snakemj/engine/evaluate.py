@@ -236,7 +236,7 @@ def evaluate(
         backend: ``mujoco`` (MJCF model), ``analytic`` (eq. 4 under the same PD
             controller, fixed-step RK4) or ``kinematic`` (perfect tracking).
         ground: ``contact`` or ``viscous`` (``mujoco`` backend only), or ``coulomb``
-            (dry friction, :mod:`snakemj.physics.coulomb` for ``analytic`` and
+            (Coulomb friction, :mod:`snakemj.physics.coulomb` for ``analytic`` and
             ``kinematic``; the other grounds give these two the viscous law).
         controller: joint PD gains (ignored by ``kinematic``).
         sim: time step, settling, steady-state test.
@@ -416,7 +416,7 @@ def _step_control(model: Backend, step_control: bool | None) -> bool:
         return model.step_controlled
     if step_control and not model.step_controlled:
         raise ParameterError("step_control needs backend 'mujoco' and ground 'coulomb' (its "
-                             f"error estimate is the dry ground's energy balance), got "
+                             f"error estimate is the coulomb ground's energy balance), got "
                              f"{model.setup.backend!r} and {model.setup.ground!r}")
     return bool(step_control)
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from snakemj.model import coulomb as dry_ground
+from snakemj.model import coulomb as coulomb_ground
 
 
 class Layout:
@@ -56,7 +56,7 @@ class Layout:
         rate = np.array([int(model.sensor_adr[model.sensor(f"link{i}_rate").id])
                          for i in range(found.size)], dtype=int)
         self.link_vx, self.link_vy, self.link_rate = vel, vel + 1, rate + 2
-        self.tangent_sign = dry_ground.tangent_signs(model) if found.size else np.zeros(0)
+        self.tangent_sign = coulomb_ground.tangent_signs(model) if found.size else np.zeros(0)
 
     def controls(self, slope: np.ndarray, slope_dot: np.ndarray) -> np.ndarray:
         """The ctrl array that makes the kp and kd activations follow phi_r and phi_r'.

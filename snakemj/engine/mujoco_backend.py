@@ -10,7 +10,7 @@ Results do not depend on batch composition: chunk boundaries are global step
 indices, each trajectory is integrated independently, and a gait stops being
 measured once it is done.
 
-On the ``coulomb`` ground (dry friction) the chain starts on the floor, carrying its weight,
+On the ``coulomb`` ground (Coulomb friction) the chain starts on the floor, carrying its weight,
 and, with ``Simulation.warm_start``, the measurement is on MuJoCo's own symmetric orbit,
 found half cycle by half cycle (:mod:`snakemj.engine.mujoco_coulomb_orbit`); the dissipation is the
 contact sensors' friction times the links' slip, and a gait whose link leaves the floor
@@ -34,7 +34,7 @@ from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.executors import INLINE
 from snakemj.engine.layout import Layout
 from snakemj.engine.measure import CycleMeter, body_velocity, measure_unit
-from snakemj.model import coulomb as dry_ground
+from snakemj.model import coulomb as coulomb_ground
 from snakemj.model.mjcf import compile_model, ground_spec, scene
 from snakemj.params import Controller, ParameterError, Robot, Simulation
 from snakemj.physics.analytic import chain_matrices, split_state
@@ -49,14 +49,14 @@ def compiled_model(
 ) -> mujoco.MjModel:
     """The calibrated, compiled model (cached per robot, ground, controller and integrator).
 
-    On a dry ground (``coulomb``, :attr:`snakemj.model.mjcf.GroundSpec.dry`) the compiled
+    On a coulomb ground (``coulomb``, :attr:`snakemj.model.mjcf.GroundSpec.coulomb`) the compiled
     model's normal regulariser is raised past MuJoCo's impedance floor
     (:func:`snakemj.model.coulomb.regularise`).
     """
     model = compile_model(scene(robot, ground=ground, controller=controller,
                                 integrator=integrator))
-    if ground_spec(ground).dry:
-        dry_ground.regularise(model, robot, dry_ground.DryContact())
+    if ground_spec(ground).coulomb:
+        coulomb_ground.regularise(model, robot, coulomb_ground.CoulombContact())
     return model
 
 
@@ -138,7 +138,7 @@ def initial_mujoco_state(
     qvel[:, [j.dofadr[0] for j in at]] = np.column_stack(
         [xd0, yd0, theta_dot[:, 0], -(theta_dot @ ch.D.T)])
     if lay.contact_found.size:  # coulomb: the root at rest height, the links' own slides at 0
-        qpos[:, model.joint("root_z").qposadr[0]] = dry_ground.rest_height(model)
+        qpos[:, model.joint("root_z").qposadr[0]] = coulomb_ground.rest_height(model)
     for b in range(len(gaits)):
         mujoco.mj_resetData(model, data)
         data.qpos[:], data.qvel[:] = qpos[b], qvel[b]
@@ -357,7 +357,7 @@ class ChunkReducer:
         if self.lay.contact_found.size:
             # A link that left the floor breaks the model's premise: the gait is unstable.
             bad |= (sd[:, :, cols["contact_found"]] < 0.5).any(axis=(1, 2))
-            dissipated = self.dry_dissipation(sd)
+            dissipated = self.coulomb_dissipation(sd)
         self.unstable[rows[bad]] = True
         power = self.power(chunk, sd)
         if self.lay.friction_frc.size:
@@ -371,8 +371,8 @@ class ChunkReducer:
             self.test_boundaries(rolled)
         self.meter.failed[rows[bad]] = True
 
-    def dry_dissipation(self, sd: np.ndarray) -> np.ndarray:
-        """(b, K) W, power dissipated by dry friction: -sum over links of f . u.
+    def coulomb_dissipation(self, sd: np.ndarray) -> np.ndarray:
+        """(b, K) W, power dissipated by Coulomb friction: -sum over links of f . u.
 
         The first tangent is s x (s = +-1, x the link axis) and the second n x t1 = s y,
         so the slip along them is s v_x and s v_y; the torsion works on the link's rate.

@@ -1,6 +1,6 @@
 """A start on MuJoCo's own periodic orbit for the ``coulomb`` ground.
 
-On dry friction a disturbance of the body velocity relaxes at about g mu / |slip|: the
+On Coulomb friction a disturbance of the body velocity relaxes at about g mu / |slip|: the
 faster the gait and the smaller mu, the more half cycles a plain run needs before the
 ``half`` window's mirror test (:mod:`snakemj.engine.measure`) passes; from rest at
 omega = 5 rad/s and mu = 0.11 not even six cycles suffice. The symmetric orbit is the
@@ -10,7 +10,7 @@ that map, each evaluation one MuJoCo half cycle:
 
 * the run starts from the batch's start; after each half cycle the state is mirrored
   (the world reflected about its x axis: y, yaw, joint angles and the references change
-  sign), which is a state at t = 0 again, since phi(t + T/2) = -phi(t) and dry friction
+  sign), which is a state at t = 0 again, since phi(t + T/2) = -phi(t) and Coulomb friction
   is mirror-symmetric;
 * its body velocity is then replaced by Broyden's next estimate (the CoM velocity in the
   frame of link 0 and that link's rate, set through the root's slides and hinge) and the

@@ -2,7 +2,7 @@
 
 A Setup is built and validated here, and it is the only place outside the backend classes
 (:mod:`snakemj.engine.backends`) where backend and ground names are read: everything else
-asks the Setup (:meth:`Setup.make_backend`, :attr:`Setup.dry`, :meth:`Setup.settings`).
+asks the Setup (:meth:`Setup.make_backend`, :attr:`Setup.coulomb`, :meth:`Setup.settings`).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ class Setup:
     """One model of the snake: the robot, its controller, the settings and the model's names.
 
     Attributes:
-        robot: robot parameters (n, m, l, c_t, c_n, friction case, dry coefficients).
+        robot: robot parameters (n, m, l, c_t, c_n, friction case, Coulomb coefficients).
         controller: joint PD gains (the perfect-tracking backend has none); gains left out
             are fitted to the robot here (:meth:`~snakemj.params.Controller.fitted`).
         sim: time step, settling and steady-state test.
@@ -87,15 +87,15 @@ class Setup:
         return self.backend_class.ground
 
     @property
-    def dry(self) -> bool:
-        """Whether the ground is dry (Coulomb) friction."""
-        return self.backend_class.dry
+    def coulomb(self) -> bool:
+        """Whether the ground is Coulomb friction."""
+        return self.backend_class.coulomb
 
     @property
     def revisions(self) -> dict[str, int]:
         """The revisions of the code that key this Setup's stored results.
 
-        ``revision`` is :data:`snakemj.engine.evaluate.RESULTS_REVISION`; the dry ground
+        ``revision`` is :data:`snakemj.engine.evaluate.RESULTS_REVISION`; the coulomb ground
         adds ``coulomb_revision`` (:data:`~snakemj.engine.evaluate.COULOMB_REVISION`), so
         that every other stored result keeps its key.
         """
@@ -103,7 +103,7 @@ class Setup:
         from snakemj.engine.evaluate import COULOMB_REVISION, RESULTS_REVISION
 
         out = {"revision": RESULTS_REVISION}
-        if self.dry:
+        if self.coulomb:
             out["coulomb_revision"] = COULOMB_REVISION
         return out
 
@@ -112,7 +112,7 @@ class Setup:
 
         ``ground`` is the reported one (:attr:`model_ground`), and ``controller`` and
         ``simulation`` are ``None`` for the perfect-tracking backend, so equivalent settings
-        share one dataset. The robot's dry friction coefficients enter for the dry ground
+        share one dataset. The robot's Coulomb friction coefficients enter for the coulomb ground
         only (:func:`snakemj.params.robot_settings`), and ``simulation`` writes
         ``max_timestep`` under its former name ``timestep``
         (:func:`snakemj.params.simulation_settings`).
@@ -137,7 +137,7 @@ class Setup:
             "backend": self.backend,
             "ground": self.model_ground,
             "friction": self.robot.friction,
-            "robot": robot_settings(self.robot, dry=self.dry),
+            "robot": robot_settings(self.robot, coulomb=self.coulomb),
             "controller": None if perfect else dataclasses.asdict(self.controller),
             "simulation": None if perfect else simulation_settings(self.sim),
         })

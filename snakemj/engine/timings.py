@@ -2,7 +2,7 @@
 
 ``evaluate(gaits, timings=Timings())`` fills the collector with the time of each stage of
 the engine (the warm start, the rollout calls, the reduction's parts), the counts of the
-work done (gait-steps rolled out, the dry orbit search's half cycles) and each MuJoCo
+work done (gait-steps rolled out, the Coulomb orbit search's half cycles) and each MuJoCo
 batch's step plan, so that a benchmark times the engine through this interface instead of
 replacing its functions. The stages are marked in the engine's code by :func:`stage` and
 :func:`timed`; while no collector is active (the normal case) each mark is one context
@@ -12,7 +12,7 @@ the same bit for bit.
 Stages (seconds of the thread that ran them, and wall seconds):
 
 * ``start``: a batch's start (:meth:`snakemj.engine.backends.Backend.start`: the warm
-  start's periodic orbit, or the dry orbit's guess);
+  start's periodic orbit, or the Coulomb orbit's guess);
 * ``periodic orbit``: the perfect-tracking model's orbit and measured cycle (inside
   ``start`` for the PD loop's warm start, inside ``run`` for the ``kinematic`` backend);
 * ``run`` and ``refine``: the batch's simulation and measurement, and the step control's

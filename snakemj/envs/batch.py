@@ -221,7 +221,7 @@ class SnakeBatch:
         time_ok = np.isclose(end[:, 0], t0 + self.K * self.dt, rtol=1e-9, atol=1e-9)
         diverged = (~time_ok | ~np.isfinite(st).all(axis=(1, 2)) | ~np.isfinite(power)
                     | (np.hypot(vel[..., 0], vel[..., 1]).max(-1) > self.config.max_speed))
-        if lay.contact_found.size:  # a link off the floor breaks the dry model's premise
+        if lay.contact_found.size:  # a link off the floor breaks the Coulomb model's premise
             diverged |= (sd[:, :, lay.contact_found] < 0.5).any(axis=(1, 2))
         return StepResult(power, speed, lateral, dissipated, diverged)
 

@@ -1,4 +1,4 @@
-"""The ``coulomb`` ground: MuJoCo's elliptic-cone contacts as dry (Coulomb) friction.
+"""The ``coulomb`` ground: MuJoCo's elliptic-cone contacts as Coulomb friction.
 
 Each link rests on the floor under gravity through one contact below its centre
 (the tilted collision capsule of :func:`snakemj.model.mjcf.contact_geom`; MuJoCo takes
@@ -88,7 +88,7 @@ MIN_IMPEDANCE = 1.0e-4  # MuJoCo's mjMINIMP: solimp values are clamped to at lea
 
 
 @dataclasses.dataclass(frozen=True)
-class DryContact:
+class CoulombContact:
     """Soft-contact settings of the ``coulomb`` ground (see the module docstring)."""
 
     impedance: float = 1.2e-4  # solimp d of the link with the smallest inverse weight (>= 1e-4)
@@ -125,7 +125,7 @@ class DryContact:
         return GRAVITY * max(robot.mu_t, robot.mu_n) / self.core_speed
 
 
-def friction_regulariser(robot: Robot, dry: DryContact) -> float:
+def friction_regulariser(robot: Robot, coulomb: CoulombContact) -> float:
     """R_f, the regulariser of a contact's first friction row (along the link), 1/kg.
 
     b mu_max v_c / (m g mu_t^2): MuJoCo gives row k the regulariser R_f mu_t^2 / mu_k^2,
@@ -133,13 +133,13 @@ def friction_regulariser(robot: Robot, dry: DryContact) -> float:
     -m g mu_k^2 u_k / (mu_max v_c), on every row (the torsional one too).
     """
     mu_max = max(robot.mu_t, robot.mu_n)
-    return (dry.friction_damping * mu_max * dry.core_speed
+    return (coulomb.friction_damping * mu_max * coulomb.core_speed
             / (robot.mass * GRAVITY * robot.mu_t**2))
 
 
-def normal_regulariser(robot: Robot, dry: DryContact) -> float:
-    """R of the normal rows, 1/kg: b / (m g push), the cone's push kept at ``dry.push``."""
-    return dry.friction_damping / (robot.mass * GRAVITY * dry.push)
+def normal_regulariser(robot: Robot, coulomb: CoulombContact) -> float:
+    """R of the normal rows, 1/kg: b / (m g push), the cone's push kept at ``coulomb.push``."""
+    return coulomb.friction_damping / (robot.mass * GRAVITY * coulomb.push)
 
 
 def pair_friction(robot: Robot) -> list[float]:
@@ -147,24 +147,24 @@ def pair_friction(robot: Robot) -> list[float]:
     return [robot.mu_t, robot.mu_n, robot.mu_r, 0.0, 0.0]
 
 
-def impedances(robot: Robot, inverse_weight: np.ndarray, dry: DryContact) -> np.ndarray:
+def impedances(robot: Robot, inverse_weight: np.ndarray, coulomb: CoulombContact) -> np.ndarray:
     """solimp d per link that gives every contact the same normal regulariser R.
 
     MuJoCo sets R = (1 - d) / d * w, w the link body's inverse weight
-    (``body_invweight0``); the link with the smallest w gets ``dry.impedance``.
+    (``body_invweight0``); the link with the smallest w gets ``coulomb.impedance``.
 
     Args:
         inverse_weight: (n,) w of the link bodies, 1/kg.
 
     Returns:
-        (n,) impedances d, each >= ``dry.impedance``.
+        (n,) impedances d, each >= ``coulomb.impedance``.
     """
     w = np.asarray(inverse_weight, dtype=float)
-    regulariser = (1.0 - dry.impedance) / dry.impedance * w.min()
+    regulariser = (1.0 - coulomb.impedance) / coulomb.impedance * w.min()
     return w / (regulariser + w)
 
 
-def add_pairs(root, robot: Robot, dry: DryContact, impedance: np.ndarray, regulariser: float
+def add_pairs(root, robot: Robot, coulomb: CoulombContact, impedance: np.ndarray, regulariser: float
               ) -> None:
     """One ``<pair>`` per link between the floor and the link's collision capsule.
 
@@ -177,7 +177,7 @@ def add_pairs(root, robot: Robot, dry: DryContact, impedance: np.ndarray, regula
         impedance: (n,) solimp d per link (:func:`impedances`).
         regulariser: R, the same for every contact, 1/kg.
     """
-    w = dry.vertical_frequency
+    w = coulomb.vertical_frequency
     stiffness, damping = robot.mass * w * w * regulariser, 2.0 * robot.mass * w * regulariser
     for i, d in enumerate(np.asarray(impedance, dtype=float)):
         root.contact.add(
@@ -187,12 +187,12 @@ def add_pairs(root, robot: Robot, dry: DryContact, impedance: np.ndarray, regula
             solimp=[d, d, 0.001, 0.5, 2.0],
             solref=[-stiffness * d, -damping * d],
             # Friction rows have no stiffness; their damping is B = -solreffriction[1] / d.
-            solreffriction=[-1.0e-9, -dry.friction_damping * d],
+            solreffriction=[-1.0e-9, -coulomb.friction_damping * d],
             margin=0.0,
         )
 
 
-def regularise(model: mujoco.MjModel, robot: Robot, dry: DryContact) -> float:
+def regularise(model: mujoco.MjModel, robot: Robot, coulomb: CoulombContact) -> float:
     """Raise the compiled model's normal regulariser R to :func:`normal_regulariser`, in place.
 
     MuJoCo forms each contact's R from its bodies' ``body_invweight0``; scaling every
@@ -212,7 +212,7 @@ def regularise(model: mujoco.MjModel, robot: Robot, dry: DryContact) -> float:
     now = (1.0 - d) / d * weights
     if not np.allclose(now, now[0], rtol=1e-9):
         raise RuntimeError(f"the contacts' normal regularisers differ: {now}")
-    k = max(1.0, normal_regulariser(robot, dry) / float(now[0]))
+    k = max(1.0, normal_regulariser(robot, coulomb) / float(now[0]))
     model.body_invweight0[:] *= k
     model.pair_solref[:] *= k
     model.opt.impratio *= k

@@ -29,8 +29,8 @@ Ground models (``ground=``):
 * ``contact``: a ground plane and one explicit ``<pair>`` (one contact) per link whose soft
   contact friction acts as the viscous law (see :class:`ContactLaw`, :func:`contact_geom`).
 * ``coulomb``: gravity on, the chain resting on the plane through one contact per link,
-  and real dry friction: the elliptic cone with (mu_t, mu_n, mu_r) of the robot
-  (:mod:`snakemj.model.coulomb`, :class:`~snakemj.model.coulomb.DryContact`).
+  and real Coulomb friction: the elliptic cone with (mu_t, mu_n, mu_r) of the robot
+  (:mod:`snakemj.model.coulomb`, :class:`~snakemj.model.coulomb.CoulombContact`).
 """
 
 from __future__ import annotations
@@ -69,8 +69,8 @@ def _no_gl_probe() -> Iterator[None]:
 with _no_gl_probe():
     from dm_control import mjcf
 
-from snakemj.model import coulomb as dry_ground  # noqa: E402
-from snakemj.model.coulomb import DryContact  # noqa: E402
+from snakemj.model import coulomb as coulomb_ground  # noqa: E402
+from snakemj.model.coulomb import CoulombContact  # noqa: E402
 from snakemj.params import GRAVITY, Controller, ParameterError, Robot  # noqa: E402
 
 
@@ -82,27 +82,27 @@ class GroundSpec:
     A ground with ``contacts`` gives every link a collision capsule on the floor plane and
     one contact pair; one without has the viscous law as site actuators at the link
     centres instead (its solver's constraint stage off, their forces and velocities as
-    sensors). Of the grounds with contacts, a ``dry`` one has gravity, vertical slides,
-    dry friction pairs (:mod:`snakemj.model.coulomb`) with their impedances calibrated and the
+    sensors). Of the grounds with contacts, a ``coulomb`` one has gravity, vertical slides,
+    Coulomb friction pairs (:mod:`snakemj.model.coulomb`) with their impedances calibrated and the
     regulariser raised after compiling; a ``soft`` one has the soft contact friction of
     :class:`ContactLaw`, its links set ``law.depth`` into the floor (the z offset) and the
     pairs' damping calibrated.
     """
 
     contacts: bool  # collision capsules and one contact pair per link (else site actuators)
-    dry: bool  # Coulomb friction: gravity on, the chain resting on the floor
+    coulomb: bool  # Coulomb friction: gravity on, the chain resting on the floor
     soft: bool  # MuJoCo's soft contact friction tuned to the viscous law, links sunk law.depth
 
     def __post_init__(self) -> None:
-        if (self.dry or self.soft) != self.contacts or (self.dry and self.soft):
-            raise ValueError(f"a ground with contacts is either dry or soft: {self}")
+        if (self.coulomb or self.soft) != self.contacts or (self.coulomb and self.soft):
+            raise ValueError(f"a ground with contacts is either Coulomb or soft: {self}")
 
 
 # The one place where the builder reads a ground's name.
 GROUND_SPECS: dict[str, GroundSpec] = {
-    "contact": GroundSpec(contacts=True, dry=False, soft=True),
-    "viscous": GroundSpec(contacts=False, dry=False, soft=False),
-    "coulomb": GroundSpec(contacts=True, dry=True, soft=False),
+    "contact": GroundSpec(contacts=True, coulomb=False, soft=True),
+    "viscous": GroundSpec(contacts=False, coulomb=False, soft=False),
+    "coulomb": GroundSpec(contacts=True, coulomb=True, soft=False),
 }
 GROUNDS: tuple[str, ...] = tuple(GROUND_SPECS)
 # The MJCF files ship inside the package, so a wheel finds them from any directory.
@@ -194,7 +194,7 @@ def build_mjcf(
     integrator: str = "RK4",
     law: ContactLaw = ContactLaw(),
     friction_damping: np.ndarray | None = None,
-    dry: DryContact = DryContact(),
+    coulomb: CoulombContact = CoulombContact(),
     impedance: np.ndarray | None = None,
 ) -> mjcf.RootElement:
     """Build the scene as a PyMJCF tree.
@@ -207,9 +207,9 @@ def build_mjcf(
         law: soft-contact settings (``contact`` ground only).
         friction_damping: (n,) solreffriction damping b per link contact; ``None``
             puts 1 (:func:`scene` puts the calibrated values).
-        dry: dry-contact settings (``coulomb`` ground only).
+        coulomb: Coulomb-contact settings (``coulomb`` ground only).
         impedance: (n,) solimp d per link contact (``coulomb``); ``None`` puts
-            ``dry.impedance`` everywhere (:func:`scene` puts the calibrated values).
+            ``coulomb.impedance`` everywhere (:func:`scene` puts the calibrated values).
 
     Returns:
         The mjcf root element (call ``to_xml_string()`` or compile with
@@ -230,18 +230,18 @@ def build_mjcf(
         # iteration from the unconstrained acceleration is exact; starting it from the
         # last step's solution only adds a cost evaluation (results equal to 1e-13).
         root.option.flag.warmstart = "disable"
-    d = np.full(n, dry.impedance) if impedance is None else np.asarray(impedance, dtype=float)
+    d = np.full(n, coulomb.impedance) if impedance is None else np.asarray(impedance, dtype=float)
     regulariser = (1.0 - d[0]) / d[0]  # times link 0's inverse weight: set below
-    if spec.dry:
+    if spec.coulomb:
         root.option.gravity = [0.0, 0.0, -GRAVITY]
-        root.option.solver, root.option.tolerance = dry.solver, dry.tolerance
-    _add_links(root, robot, spec, law, dry.own_heights)
-    if spec.dry:
+        root.option.solver, root.option.tolerance = coulomb.solver, coulomb.tolerance
+    _add_links(root, robot, spec, law, coulomb.own_heights)
+    if spec.coulomb:
         weight0 = _inverse_weights(root, robot)
         regulariser *= weight0[0]
         # impratio = R / R_f: the friction rows' regulariser is R_f on every contact.
-        root.option.impratio = regulariser / dry_ground.friction_regulariser(robot, dry)
-        dry_ground.add_pairs(root, robot, dry, d, regulariser)
+        root.option.impratio = regulariser / coulomb_ground.friction_regulariser(robot, coulomb)
+        coulomb_ground.add_pairs(root, robot, coulomb, d, regulariser)
     elif spec.soft:
         _add_contact_pairs(root, robot, law, friction_damping)
     else:
@@ -261,8 +261,8 @@ def build_mjcf(
 def _add_links(root, robot: Robot, spec: GroundSpec, law: ContactLaw, own_heights: bool) -> None:
     """The chain of links: bodies, joints, inertia, visual capsules, centre sites, contact capsules.
 
-    On a dry ground (the ``coulomb`` one) every link but the first gets its own vertical
-    slide when ``own_heights`` (:class:`~snakemj.model.coulomb.DryContact`).
+    On a coulomb ground (the ``coulomb`` one) every link but the first gets its own vertical
+    slide when ``own_heights`` (:class:`~snakemj.model.coulomb.CoulombContact`).
     """
     n, l, r = robot.n_links, robot.half_length, robot.radius
     z0 = r - law.depth if spec.soft else r
@@ -274,13 +274,13 @@ def _add_links(root, robot: Robot, spec: GroundSpec, law: ContactLaw, own_height
         if i == 0:
             body.add("joint", name="root_x", type="slide", axis=[1, 0, 0])
             body.add("joint", name="root_y", type="slide", axis=[0, 1, 0])
-            if spec.dry:
+            if spec.coulomb:
                 # Vertical only: the chain settles on the floor but never tilts or rolls.
                 body.add("joint", name="root_z", type="slide", axis=[0, 0, 1])
             body.add("joint", name="root_yaw", type="hinge", axis=[0, 0, 1])
         else:
             body.add("joint", name=f"joint{i - 1}", pos=[-l, 0, 0])
-            if spec.dry and own_heights:
+            if spec.coulomb and own_heights:
                 # Each link its own height, so that each carries its own weight.
                 body.add("joint", name=f"link{i}_z", type="slide", axis=[0, 0, 1])
         # Explicit inertia: MuJoCo's own capsule inertia would be 0.357, not m l^2/3.
@@ -388,8 +388,8 @@ def _add_sensors(root, robot: Robot, spec: GroundSpec) -> None:
             if act.name.startswith("friction"):
                 s.add("actuatorfrc", name=f"{act.name}_frc", actuator=act.name)
                 s.add("actuatorvel", name=f"{act.name}_vel", actuator=act.name)
-    elif spec.dry:
-        dry_ground.add_sensors(root, robot)
+    elif spec.coulomb:
+        coulomb_ground.add_sensors(root, robot)
 
 
 def compile_model(root: mjcf.RootElement) -> mujoco.MjModel:
@@ -442,7 +442,7 @@ def scene(
     timestep: float = 2.0e-3,
     integrator: str = "RK4",
     law: ContactLaw = ContactLaw(),
-    dry: DryContact = DryContact(),
+    coulomb: CoulombContact = CoulombContact(),
 ) -> mjcf.RootElement:
     """The complete, calibrated scene for ``robot`` (the one entry point for consumers)."""
     spec = ground_spec(ground)
@@ -450,10 +450,10 @@ def scene(
     if spec.soft:
         damping = calibrate_friction_damping(robot, law, **build)
         return build_mjcf(robot, ground=ground, law=law, friction_damping=damping, **build)
-    if spec.dry:
-        root = build_mjcf(robot, ground=ground, dry=dry, **build)
-        d = dry_ground.impedances(robot, _inverse_weights(root, robot), dry)
-        return build_mjcf(robot, ground=ground, dry=dry, impedance=d, **build)
+    if spec.coulomb:
+        root = build_mjcf(robot, ground=ground, coulomb=coulomb, **build)
+        d = coulomb_ground.impedances(robot, _inverse_weights(root, robot), coulomb)
+        return build_mjcf(robot, ground=ground, coulomb=coulomb, impedance=d, **build)
     return build_mjcf(robot, ground=ground, **build)
 
 
@@ -487,7 +487,7 @@ def add_bent_keyframe(root: mjcf.RootElement, robot: Robot) -> None:
         qpos[model.jnt_qposadr[model.joint(f"joint{j}").id]] = angle
         act[model.actuator_actadr[model.actuator(f"kp{j}").id]] = angle
     if model.nq > robot.n_links + 2:  # coulomb: the chain resting at its rest penetration
-        qpos[model.jnt_qposadr[model.joint("root_z").id]] = -DryContact().rest_depth()
+        qpos[model.jnt_qposadr[model.joint("root_z").id]] = -CoulombContact().rest_depth()
     root.keyframe.add("key", name="bent", qpos=qpos.tolist(), act=act.tolist())
 
 

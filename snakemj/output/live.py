@@ -163,7 +163,7 @@ class LiveSnake:
 
     Args:
         gait: the first gait; the snake starts on its periodic orbit (on ``coulomb`` on the
-            dry law's perfect-tracking orbit, the chain resting on the floor; at rest without
+            Coulomb law's perfect-tracking orbit, the chain resting on the floor; at rest without
             ``Simulation.warm_start``).
         robot, controller: as for :func:`~snakemj.engine.evaluate.evaluate` (gains left out
             are fitted to the robot, as the Setup fits them).

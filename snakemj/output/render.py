@@ -180,7 +180,7 @@ def simulate_frames(
 
     The gait is started by the same backend object as in
     :func:`~snakemj.engine.evaluate.evaluate` (:meth:`snakemj.engine.setup.Setup.make_backend`):
-    on the periodic orbit of the PD loop, on the ``coulomb`` ground on the dry law's
+    on the periodic orbit of the PD loop, on the ``coulomb`` ground on the Coulomb law's
     perfect-tracking orbit, at rest without ``Simulation.warm_start``. The joint
     references are fed as in :func:`snakemj.engine.mujoco_backend.simulate`: the
     activations of the kp and kd actuators are phi_r and phi_r', and each step's ctrl is
@@ -221,7 +221,7 @@ class FrameRenderer:
     """Draws recorded states of one robot off-screen (use as a context manager).
 
     Args:
-        robot: robot parameters. ground: ``contact``, ``viscous`` or ``coulomb`` (a dry
+        robot: robot parameters. ground: ``contact``, ``viscous`` or ``coulomb`` (a Coulomb
             ground also draws the contact forces).
         size: (width, height), px.
         view: ``oblique`` (camera behind and above, to the side of the travel
@@ -270,7 +270,7 @@ class FrameRenderer:
         self._option = mujoco.MjvOption()
         self._perturb = mujoco.MjvPerturb()
         length = 2.0 * robot.half_length * robot.n_links
-        if setup.dry:
+        if setup.coulomb:
             self._show_contact_forces(model, robot)
         self._trail_width = 0.004 * length  # m, radius of the CoM marker / 2.5
         self._line_width = max(2.0, self.height / 90)  # px

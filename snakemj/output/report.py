@@ -74,9 +74,9 @@ def write_report(result: ReproduceResult, out_dir: str | os.PathLike, *, dpi: in
         for stem, fig in plots_reference.all_figures(result.summary, result.cases,
                                                      result.references).items():
             written[stem] = _save_figure(fig, out / "figures" / f"{stem}.png", dpi)
-    if result.dry:
+    if result.coulomb:
         for stem, fig in plots_coulomb.all_figures(result.summary, result.references,
-                                               result.dry).items():
+                                               result.coulomb).items():
             written[stem] = _save_figure(fig, out / "figures" / f"{stem}.png", dpi)
     t_fig = time.perf_counter() - t0
     written.update(_write_fronts(result, out / "fronts"))
@@ -212,17 +212,17 @@ def render_markdown(summary: Mapping[str, object]) -> str:
                   "its numbers are not a reproduction and are expected to differ from the "
                   "report's.", ""]
     g = cfg["grid"]
-    # The ground is named where it is a model of its own: on MuJoCo, or dry on any backend.
+    # The ground is named where it is a model of its own: on MuJoCo, or Coulomb on any backend.
     model = Setup(backend=cfg["backend"], ground=cfg["ground"])
     lines += [
         f"Actual simulation: backend `{cfg['backend']}`"
-        + (f", ground `{cfg['ground']}`" if model.backend_class.simulates_scene or model.dry
+        + (f", ground `{cfg['ground']}`" if model.backend_class.simulates_scene or model.coulomb
            else "")
         + f"; robot n = {cfg['robot']['n_links']} links, m = {cfg['robot']['mass']} kg, "
         f"l = {cfg['robot']['half_length']} m, c_t = {cfg['robot']['c_t']}, "
         f"c_n = {cfg['robot']['c_n']} N s/m"
         + (f", mu_t = {cfg['robot']['mu_t']}, mu_n = {cfg['robot']['mu_n']}"
-           if model.dry else "")
+           if model.coulomb else "")
         + f"; PD gains kp = {cfg['controller']['kp']:g} N m/rad, "
         f"kd = {cfg['controller']['kd']:g} N m s/rad.",
         f"Grid: alpha step {g['alpha_step_deg']:g} deg, beta step {g['beta_step_deg']:g} deg, "

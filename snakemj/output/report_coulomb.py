@@ -1,7 +1,7 @@
-"""The dry-friction section of ``report.md`` and its CSV file (a run on the ``coulomb`` ground).
+"""The Coulomb friction section of ``report.md`` and its CSV file (a run on the ``coulomb`` ground).
 
-The numbers come from the summary's per-case ``dry`` entry
-(:func:`snakemj.pipeline.coulomb.summarise_dry`).
+The numbers come from the summary's per-case ``coulomb`` entry
+(:func:`snakemj.pipeline.coulomb.summarise_coulomb`).
 """
 
 from __future__ import annotations
@@ -13,31 +13,31 @@ from snakemj.output.report_reference import fmt
 
 WASTE_HEADER = ("case", "direction", "alpha_deg", "beta_deg", "omega_rad_s", "power_W",
                 "speed_m_s", "excess_pct")
-DIRECTIONS = {"viscous_on_dry": "viscous-optimal gaits on the dry ground",
-              "dry_on_viscous": "dry-optimal gaits on the viscous law"}
+DIRECTIONS = {"viscous_on_coulomb": "viscous-optimal gaits on the coulomb ground",
+              "coulomb_on_viscous": "Coulomb-optimal gaits on the viscous law"}
 
 
 def _dry_cases(summary: Mapping) -> dict:
-    return {f: c["dry"] for f, c in summary["cases"].items() if c.get("dry")}
+    return {f: c["coulomb"] for f, c in summary["cases"].items() if c.get("coulomb")}
 
 
 def write_tables(summary: Mapping, out: Path, write_csv: Callable) -> dict[str, Path]:
-    """``dry.csv``: every cross-evaluated gait with its power excess (empty if no dry run)."""
+    """``coulomb.csv``: every cross-evaluated gait with its power excess (empty if no Coulomb run)."""
     cases = _dry_cases(summary)
     if not cases:
         return {}
     rows = [[f, direction, r["alpha_deg"], r["beta_deg"], r["omega"], r["power"], r["speed"],
              r["excess_pct"]]
             for f, d in cases.items() for direction in DIRECTIONS for r in d[direction]["rows"]]
-    return {"dry_csv": write_csv(out / "dry.csv", WASTE_HEADER, rows)}
+    return {"coulomb_csv": write_csv(out / "coulomb.csv", WASTE_HEADER, rows)}
 
 
 def _shape_rows(d: Mapping) -> list[str]:
-    out = ["| v / v_top | dry: v m/s | alpha deg | beta deg | omega rad/s | viscous: v m/s "
+    out = ["| v / v_top | Coulomb: v m/s | alpha deg | beta deg | omega rad/s | viscous: v m/s "
            "| alpha deg | beta deg | omega rad/s |", "|" + "---|" * 9]
-    for dry, visc in zip(d["shapes"]["dry"], d["shapes"]["viscous"], strict=True):
-        cells = [fmt(dry["fraction"], 2)]
-        for s in (dry, visc):
+    for coulomb, visc in zip(d["shapes"]["coulomb"], d["shapes"]["viscous"], strict=True):
+        cells = [fmt(coulomb["fraction"], 2)]
+        for s in (coulomb, visc):
             cells += [fmt(s["speed"], 3), fmt(s["alpha_deg"], 3), fmt(s["beta_deg"], 3),
                       fmt(s["omega"], 3)]
         out.append("| " + " | ".join(cells) + " |")
@@ -55,13 +55,13 @@ def _waste_sentence(label: str, w: Mapping) -> str:
 
 
 def markdown(summary: Mapping) -> list[str]:
-    """The section "Dry friction (beyond the report)" (empty if the run is not on the dry ground)."""
+    """The section "Coulomb friction (beyond the report)" (empty if the run is not on the coulomb ground)."""
     cases = _dry_cases(summary)
     if not cases:
         return []
     robot = summary["config"]["robot"]
-    out = ["## Dry friction (beyond the report)", "",
-           f"The run's ground is dry anisotropic Coulomb friction (mu_t = {robot.get('mu_t')}, "
+    out = ["## Coulomb friction (beyond the report)", "",
+           f"The run's ground is anisotropic Coulomb friction (mu_t = {robot.get('mu_t')}, "
            f"mu_n = {robot.get('mu_n')}, normal force m g per link); the viscous law of the "
            f"report (c_t = {robot['c_t']}, c_n = {robot['c_n']} N s/m) gives the same robot's "
            "viscous front, on the perfect-tracking model. Each ground's optimal gaits are then "
@@ -71,7 +71,7 @@ def markdown(summary: Mapping) -> list[str]:
         top = d["top_speed"]
         v = d["viscous_reference"]
         out += [f"### {f}", "",
-                f"Top speed: {fmt(top['dry'], 4)} m/s on the dry ground, {fmt(top['viscous'], 4)} "
+                f"Top speed: {fmt(top['coulomb'], 4)} m/s on the coulomb ground, {fmt(top['viscous'], 4)} "
                 f"m/s with the viscous law. Viscous reference: {v['points']} points, "
                 f"{'converged' if v['converged'] else 'not converged'} "
                 f"(last pass moved the front by at most "
@@ -81,8 +81,8 @@ def markdown(summary: Mapping) -> list[str]:
         out += _shape_rows(d) + [""]
         out += [f"- {_waste_sentence(DIRECTIONS[k].capitalize(), d[k])}" for k in DIRECTIONS]
         out.append("")
-    out += ["Figures: `dry_fronts` (both grounds' fronts and the cross-evaluated gaits), "
-            "`dry_gaits` (the optimal alpha, beta, omega along them), `dry_waste` (the power "
-            "excess against speed); every cross-evaluated gait is in `dry.csv`.", ""]
+    out += ["Figures: `coulomb_fronts` (both grounds' fronts and the cross-evaluated gaits), "
+            "`coulomb_gaits` (the optimal alpha, beta, omega along them), `coulomb_waste` (the power "
+            "excess against speed); every cross-evaluated gait is in `coulomb.csv`.", ""]
     return out
 

@@ -174,7 +174,7 @@ def markdown(result: FamiliesResult) -> str:
         "# Gait families against the serpenoid",
         "",
         f"Robot: n = {c.robot.n_links}, m = {c.robot.mass:g} kg, l = {c.robot.half_length:g} m, "
-        f"c_t = {c.robot.c_t:g}, c_n = {c.robot.c_n:g} N s/m; dry mu_t = {c.robot.mu_t:g}, "
+        f"c_t = {c.robot.c_t:g}, c_n = {c.robot.c_n:g} N s/m; Coulomb mu_t = {c.robot.mu_t:g}, "
         f"mu_n = {c.robot.mu_n:g}. Fronts of the perfect-tracking model. Every gait keeps "
         f"its joints within |phi| <= {math.degrees(limits.angle):g} deg and |phi'| <= "
         f"{limits.rate:.4g} rad/s, the serpenoid's bounds' largest angle and rate.",
@@ -241,7 +241,7 @@ def best_vs_serpenoid(result: FamiliesResult, out: Path, *, fraction: float = 0.
     """A GIF of the family that saves most at ``fraction`` of the top speed, beside the serpenoid.
 
     On the first ground and friction case of the study, each front's gait nearest to that
-    speed is simulated on MuJoCo (the viscous law's contact ground, or the dry ground) from
+    speed is simulated on MuJoCo (the viscous law's contact ground, or the coulomb ground) from
     the start :func:`~snakemj.engine.evaluate.evaluate` gives it, and drawn off-screen.
 
     Raises:

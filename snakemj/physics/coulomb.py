@@ -1,4 +1,4 @@
-"""Dry (Coulomb) anisotropic ground friction in the analytic model, batched over gaits.
+"""Coulomb (Coulomb) anisotropic ground friction in the analytic model, batched over gaits.
 
 The ``coulomb`` ground of the ``analytic`` and ``kinematic`` backends. Each link
 carries its weight, N = m g, and feels at its centre the friction of the
@@ -15,7 +15,7 @@ maximises the dissipation -f . u; its magnitude in the cone's metric is N. It is
 which is the maximum-dissipation force of no cone and agrees with law C only for
 equal coefficients.
 
-``sliding``: the torsional coefficient mu_r = mu_n l / sqrt(3) (m) is the dry
+``sliding``: the torsional coefficient mu_r = mu_n l / sqrt(3) (m) is the Coulomb
 analogue of the report's eq. 5. The normal slip along the link is v_n + s r, whose
 mean square over s in [-l, l] is v_n^2 + (l^2 / 3) r^2, so
 mu_n^2 <(v_n + s r)^2> = mu_n^2 v_n^2 + mu_r^2 r^2. ``rolling`` (wheels at the
@@ -40,7 +40,7 @@ of 3e-4 sliding, 8e-5 rolling). A four-link rolling gait (30 deg, 60 deg, 1 rad/
 to 3e-4: its point contacts stick, and the regularised law lets a stuck contact creep.
 
 The rest is the model of :mod:`snakemj.physics.analytic` (eq. 4-17) with this
-friction in place of eq. 18-19 and eq. 5; inertia is kept (dry friction makes the
+friction in place of eq. 18-19 and eq. 5; inertia is kept (Coulomb friction makes the
 perfect-tracking model nonlinear in the body velocity, so there is no affine
 periodic-orbit solve as in :mod:`snakemj.physics.orbit`).
 """

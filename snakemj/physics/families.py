@@ -23,7 +23,7 @@ The families (each contains the serpenoid: :meth:`GaitFamily.from_serpenoid`):
 * ``fourier1`` .. ``fourier3``: each joint its own K = 1..3 harmonics (s_kj, c_kj), one omega.
 
 A waveform without even harmonics is half-wave symmetric, phi(t + T/2) = -phi(t), as the
-serpenoid is; the engine's half-cycle measurement and dry orbit search rely on that
+serpenoid is; the engine's half-cycle measurement and Coulomb orbit search rely on that
 (:func:`half_wave_symmetric`). ``harmonic2``, ``fourier2`` and ``fourier3`` break it.
 """
 

@@ -23,7 +23,7 @@ from snakemj.params import (
     simulation_settings,
 )
 from snakemj.pipeline.cache import StageTiming
-from snakemj.pipeline.coulomb import DryCase
+from snakemj.pipeline.coulomb import CoulombCase
 from snakemj.pipeline.reference_study import ReferenceSettings
 from snakemj.pipeline.reference_summary import CaseReference
 from snakemj.study.grid import GridData, GridFront, GridSpec
@@ -149,14 +149,14 @@ class ReproduceConfig:
         return dataclasses.replace(self.robot, friction=friction)
 
     def as_dict(self) -> dict:
-        """All settings as a JSON-ready dict (the robot's dry friction only on the coulomb ground).
+        """All settings as a JSON-ready dict (the robot's Coulomb friction only on the coulomb ground).
 
         ``sim`` writes ``max_timestep`` under its former name ``timestep``
         (:func:`snakemj.params.simulation_settings`).
         """
         settings = dataclasses.asdict(self)
-        dry = Setup(backend=self.backend, ground=self.ground).dry
-        settings["robot"] = robot_settings(self.robot, dry=dry)
+        coulomb = Setup(backend=self.backend, ground=self.ground).coulomb
+        settings["robot"] = robot_settings(self.robot, coulomb=coulomb)
         settings["sim"] = simulation_settings(self.sim)
         return jsonable(settings)
 
@@ -212,4 +212,4 @@ class ReproduceResult:
     cache_dir: Path
     references: Mapping[str, CaseReference] | None = None  # by friction case, if computed
     robots: Mapping[str, Mapping[int, ReferenceFront]] | None = None  # friction -> n -> front
-    dry: Mapping[str, DryCase] | None = None  # by friction case, on the coulomb ground
+    coulomb: Mapping[str, CoulombCase] | None = None  # by friction case, on the coulomb ground

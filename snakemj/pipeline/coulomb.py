@@ -1,18 +1,18 @@
-"""Dry friction beside the viscous law: the stages and numbers of a run on the ``coulomb`` ground.
+"""Coulomb friction beside the viscous law: the stages and numbers of a run on the ``coulomb`` ground.
 
-For each friction case of a run on the dry ``coulomb`` ground:
+For each friction case of a run on the ``coulomb`` ground:
 
 * the viscous law's reference front of the same robot (perfect tracking, refined as the
   run's own kinematic reference), so that both grounds' optimal gaits are known;
 * the viscous-optimal gaits (the viscous reference's refined targets and its top-speed
-  gait) simulated on the run's dry model, and the dry model's optimal gaits on the viscous
+  gait) simulated on the run's Coulomb model, and the Coulomb model's optimal gaits on the viscous
   law (perfect tracking);
 * each scored by its **power excess at matched speed**: P / P_ref(v) - 1 against the other
   ground's reference front at the speed the gait reaches there
   (:func:`snakemj.study.indicators.power_excess`), i.e. how much more power a gait tuned
   for one ground needs on the other than that ground's own optimum at the same speed.
 
-:func:`dry_stages` runs the stages; :func:`summarise_dry` gives the JSON-ready numbers.
+:func:`coulomb_stages` runs the stages; :func:`summarise_coulomb` gives the JSON-ready numbers.
 """
 
 from __future__ import annotations
@@ -45,12 +45,12 @@ Points = tuple[np.ndarray, np.ndarray, np.ndarray]  # X (K, 3), power (K,) W, sp
 
 
 @dataclasses.dataclass(frozen=True)
-class DryCase:
-    """The dry-friction comparison of one friction case."""
+class CoulombCase:
+    """The Coulomb friction comparison of one friction case."""
 
     viscous: ReferenceFront  # the viscous law's reference front (perfect tracking)
-    viscous_on_dry: Points  # the viscous optima simulated on the run's dry model
-    dry_on_viscous: Points  # the dry model's optima on the viscous law (perfect tracking)
+    viscous_on_coulomb: Points  # the viscous optima simulated on the run's Coulomb model
+    coulomb_on_viscous: Points  # the Coulomb model's optima on the viscous law (perfect tracking)
 
 
 def optima(ref: ReferenceFront) -> np.ndarray:
@@ -70,8 +70,8 @@ def viscous_reference(ctx: StageContext, friction: str) -> ReferenceFront:
                          objective, lambda: grid_points(grid), ctx.settings.refine_kinematic)
 
 
-def dry_stages(ctx: StageContext, references: Mapping[str, CaseReference],
-               objective_for: Callable[[str], BatchObjective]) -> dict[str, DryCase]:
+def coulomb_stages(ctx: StageContext, references: Mapping[str, CaseReference],
+               objective_for: Callable[[str], BatchObjective]) -> dict[str, CoulombCase]:
     """The viscous references and the cross-evaluations of every case.
 
     Args:
@@ -85,9 +85,9 @@ def dry_stages(ctx: StageContext, references: Mapping[str, CaseReference],
         viscous = viscous_reference(ctx, f)
         robot = ctx.config.robot_for(f)  # type: ignore[attr-defined]
         on_viscous = kinematic_objective(robot, ground="viscous", nthread=ctx.nthread)
-        out[f] = DryCase(viscous=viscous,
-                         viscous_on_dry=simulate_points(objective_for(f), optima(viscous)),
-                         dry_on_viscous=simulate_points(on_viscous, optima(cref.model)))
+        out[f] = CoulombCase(viscous=viscous,
+                         viscous_on_coulomb=simulate_points(objective_for(f), optima(viscous)),
+                         coulomb_on_viscous=simulate_points(on_viscous, optima(cref.model)))
     return out
 
 
@@ -127,25 +127,25 @@ def _shapes(ref: ReferenceFront) -> list[dict]:
     return rows
 
 
-def summarise_dry(config: object, references: Mapping[str, CaseReference],
-                  dry: Mapping[str, DryCase]) -> dict[str, dict]:
-    """Per friction case, the ``dry`` entry of the summary (JSON-ready).
+def summarise_coulomb(config: object, references: Mapping[str, CaseReference],
+                  coulomb: Mapping[str, CoulombCase]) -> dict[str, dict]:
+    """Per friction case, the ``coulomb`` entry of the summary (JSON-ready).
 
     Returns:
-        ``{friction: {"viscous_reference", "shapes": {"dry", "viscous"},
-        "viscous_on_dry", "dry_on_viscous"}}``: the viscous reference's record (top speed,
+        ``{friction: {"viscous_reference", "shapes": {"coulomb", "viscous"},
+        "viscous_on_coulomb", "coulomb_on_viscous"}}``: the viscous reference's record (top speed,
         convergence, slope), the optimal gaits along both fronts at SPEED_FRACTIONS of
         their top speeds, and the power excess of each ground's optima on the other.
     """
     bounds = config.grid.extent.omega  # type: ignore[attr-defined]
     out = {}
-    for f, d in dry.items():
+    for f, d in coulomb.items():
         model = references[f].model
         out[f] = {
             "viscous_reference": reference_record(d.viscous, bounds),
-            "top_speed": {"dry": float(model.speed.max()), "viscous": float(d.viscous.speed.max())},
-            "shapes": {"dry": _shapes(model), "viscous": _shapes(d.viscous)},
-            "viscous_on_dry": _waste(d.viscous_on_dry, model),
-            "dry_on_viscous": _waste(d.dry_on_viscous, d.viscous),
+            "top_speed": {"coulomb": float(model.speed.max()), "viscous": float(d.viscous.speed.max())},
+            "shapes": {"coulomb": _shapes(model), "viscous": _shapes(d.viscous)},
+            "viscous_on_coulomb": _waste(d.viscous_on_coulomb, model),
+            "coulomb_on_viscous": _waste(d.coulomb_on_viscous, d.viscous),
         }
     return out

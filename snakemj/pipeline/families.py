@@ -1,6 +1,6 @@
 """The families study: each gait family's reference front beside the serpenoid's.
 
-For every ground (the viscous law and the dry ``coulomb`` ground, on the perfect-tracking
+For every ground (the viscous law and the ``coulomb`` ground, on the perfect-tracking
 model), friction case and family, one stage finds the family's reference front
 (:func:`snakemj.study.families.family_reference`), seeded with the fronts of the families
 it contains (:data:`snakemj.physics.families.CONTAINS`); a second stage checks it with
@@ -56,33 +56,33 @@ GROUNDS: tuple[str, ...] = ("viscous", "coulomb")  # the perfect-tracking model'
 MUJOCO_GROUND = {"viscous": "contact", "coulomb": "coulomb"}  # where each is validated
 VALIDATE_FRACTIONS: tuple[float, ...] = (0.25, 0.5, 0.75)  # of the serpenoid's top speed
 
-# The dry law's perfect-tracking model costs about as much for a batch of 8 gaits as for 128
+# The Coulomb law's perfect-tracking model costs about as much for a batch of 8 gaits as for 128
 # (its orbit search steps the batch's longest period at the stiff law's step): there the
 # searches take few, large rounds.
 VISCOUS_SETTINGS = FamilySettings(
     pop_size=48, n_gen=30, refine=RefineSettings(n_targets=24, max_passes=2),
     densify=DensifySettings(max_gap=0.03, max_rounds=8, max_new=48,
                             check=CheckSettings(samples=3000, centres=64)))
-DRY_SETTINGS = FamilySettings(
+COULOMB_SETTINGS = FamilySettings(
     pop_size=64, n_gen=5, refine=RefineSettings(n_targets=24, max_passes=1, maxiter=6),
     densify=DensifySettings(max_gap=0.05, max_rounds=2, max_new=32,
                             search=RefineSettings(maxiter=6),
                             check=CheckSettings(samples=1200, centres=48)))
-DRY_CMAES = CmaesSettings(popsize=24, iterations=10)
+COULOMB_CMAES = CmaesSettings(popsize=24, iterations=10)
 # A front whose own check failed is densified further before it is reported (seeds of the
 # check from 100 on: none of its earlier checks' samples).
 VISCOUS_POLISH = dataclasses.replace(VISCOUS_SETTINGS.densify, max_rounds=4,
                                      check=dataclasses.replace(VISCOUS_SETTINGS.densify.check,
                                                                seed=100))
-DRY_POLISH = dataclasses.replace(DRY_SETTINGS.densify, max_rounds=6, max_new=64,
-                                 check=dataclasses.replace(DRY_SETTINGS.densify.check, seed=100))
+COULOMB_POLISH = dataclasses.replace(COULOMB_SETTINGS.densify, max_rounds=6, max_new=64,
+                                 check=dataclasses.replace(COULOMB_SETTINGS.densify.check, seed=100))
 # The densification after CMA-ES's gaits are folded in: the polish's, with check seeds from
-# 200 on (none of the earlier checks' samples), and on the dry ground at most three rounds.
+# 200 on (none of the earlier checks' samples), and on the coulomb ground at most three rounds.
 FOLD_SEED = 200
 RECHECK_SEED_OFFSET = 100  # the second CMA-ES's seeds: the first's plus this
 
 
-DRY_FAMILIES: tuple[str, ...] = ("serpenoid", "taper", "harmonic")
+COULOMB_FAMILIES: tuple[str, ...] = ("serpenoid", "taper", "harmonic")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +91,7 @@ class FamiliesConfig:
 
     ``families`` lists the families in the order they are computed; each is seeded with
     the fronts of those before it that it contains, so the serpenoid comes first. On the
-    dry ground only those also in ``dry_families`` are studied: its orbit search needs the
+    coulomb ground only those also in ``coulomb_families`` are studied: its orbit search needs the
     half-wave symmetry, and each of its searches costs far more.
     """
 
@@ -101,15 +101,15 @@ class FamiliesConfig:
     grounds: tuple[str, ...] = GROUNDS
     families: tuple[str, ...] = FAMILIES
     viscous: FamilySettings = VISCOUS_SETTINGS
-    dry: FamilySettings = DRY_SETTINGS
+    coulomb: FamilySettings = COULOMB_SETTINGS
     cmaes: CmaesSettings = CmaesSettings()
-    dry_cmaes: CmaesSettings = DRY_CMAES
+    coulomb_cmaes: CmaesSettings = COULOMB_CMAES
     polish: DensifySettings = VISCOUS_POLISH
-    dry_polish: DensifySettings = DRY_POLISH
-    # On the dry ground: the families with the half-wave symmetry its orbit search needs,
+    coulomb_polish: DensifySettings = COULOMB_POLISH
+    # On the coulomb ground: the families with the half-wave symmetry its orbit search needs,
     # and by default those of few parameters (each fourier1 front costs about 15 minutes
     # of a core there); add "fourier1" to study it.
-    dry_families: tuple[str, ...] = DRY_FAMILIES
+    coulomb_families: tuple[str, ...] = COULOMB_FAMILIES
     validate: bool = True  # the best gaits re-simulated on MuJoCo
 
     def __post_init__(self) -> None:
@@ -118,9 +118,9 @@ class FamiliesConfig:
         if not self.families or self.families[0] != "serpenoid":
             raise ParameterError("the families study starts with the serpenoid, which every "
                                  f"family is compared with; got {self.families!r}")
-        for name in self.dry_families:
+        for name in self.coulomb_families:
             if not family(name).symmetric:
-                raise ParameterError(f"the dry ground needs half-wave symmetric families; "
+                raise ParameterError(f"the coulomb ground needs half-wave symmetric families; "
                                      f"{name} has even harmonics")
         for ground in self.grounds:
             if ground not in GROUNDS:
@@ -134,7 +134,7 @@ class FamiliesConfig:
             pop_size=16, n_gen=6, refine=RefineSettings(n_targets=8, max_passes=1, maxiter=10),
             densify=DensifySettings(max_gap=0.1, max_rounds=2, max_new=16,
                                     check=CheckSettings(samples=300, centres=16)))
-        dry = dataclasses.replace(small, pop_size=8, n_gen=3,
+        coulomb = dataclasses.replace(small, pop_size=8, n_gen=3,
                                   refine=RefineSettings(n_targets=4, max_passes=1, maxiter=5),
                                   densify=dataclasses.replace(
                                       small.densify, max_rounds=1, max_new=4,
@@ -142,32 +142,32 @@ class FamiliesConfig:
         polished = dataclasses.replace(small.densify, max_rounds=2,
                                        check=dataclasses.replace(small.densify.check, seed=100))
         defaults = dict(robot=Robot(n_links=4), families=("serpenoid", "taper", "harmonic"),
-                        polish=polished, dry_polish=polished,
-                        viscous=small, dry=dry, cmaes=CmaesSettings(iterations=8, popsize=8),
-                        dry_cmaes=CmaesSettings(iterations=2, popsize=8),
+                        polish=polished, coulomb_polish=polished,
+                        viscous=small, coulomb=coulomb, cmaes=CmaesSettings(iterations=8, popsize=8),
+                        coulomb_cmaes=CmaesSettings(iterations=2, popsize=8),
                         frictions=("sliding",), grounds=("viscous",))
         defaults.update(options)
         return cls(**defaults)  # type: ignore[arg-type]
 
     def families_on(self, ground: str) -> tuple[str, ...]:
-        """The families studied on ``ground``: on the dry ground, those of ``dry_families``."""
-        if not Setup(backend="kinematic", ground=ground).dry:
+        """The families studied on ``ground``: on the coulomb ground, those of ``coulomb_families``."""
+        if not Setup(backend="kinematic", ground=ground).coulomb:
             return self.families
-        return tuple(f for f in self.families if f in self.dry_families)
+        return tuple(f for f in self.families if f in self.coulomb_families)
 
     def settings_for(self, ground: str) -> FamilySettings:
-        return self.dry if Setup(backend="kinematic", ground=ground).dry else self.viscous
+        return self.coulomb if Setup(backend="kinematic", ground=ground).coulomb else self.viscous
 
     def cmaes_for(self, ground: str) -> CmaesSettings:
-        return self.dry_cmaes if Setup(backend="kinematic", ground=ground).dry else self.cmaes
+        return self.coulomb_cmaes if Setup(backend="kinematic", ground=ground).coulomb else self.cmaes
 
     def polish_for(self, ground: str) -> DensifySettings:
-        return self.dry_polish if Setup(backend="kinematic", ground=ground).dry else self.polish
+        return self.coulomb_polish if Setup(backend="kinematic", ground=ground).coulomb else self.polish
 
     def fold_for(self, ground: str) -> DensifySettings:
         """The densification after CMA-ES's gaits are folded in (:func:`fold_in`)."""
         polish = self.polish_for(ground)
-        rounds = min(polish.max_rounds, 3) if Setup(backend="kinematic", ground=ground).dry \
+        rounds = min(polish.max_rounds, 3) if Setup(backend="kinematic", ground=ground).coulomb \
             else polish.max_rounds
         return dataclasses.replace(polish, max_rounds=rounds,
                                    check=dataclasses.replace(polish.check, seed=FOLD_SEED))
@@ -227,7 +227,7 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
     """Compute (or read from ``out``/cache) every stage of the families study.
 
     The (ground, friction case) chains are independent: with two cores or more and no
-    ``evaluator``, those the cache lacks run in worker processes first (the dry ground's
+    ``evaluator``, those the cache lacks run in worker processes first (the coulomb ground's
     searches take rounds too small to keep two threads busy), each storing its stages as
     it goes; then every stage is read here. A stage computed in a worker is the stage
     computed here (seeded searches, deterministic models, a gait's value independent of

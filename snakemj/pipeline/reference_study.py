@@ -84,7 +84,7 @@ class ReferenceSettings:
     # robots of other n, all on the perfect-tracking model (off: the reference fronts only).
     studies: bool = True
     # The perfect-tracking model's own reference, whose optima start the model's searches.
-    # Off, the model's searches start from its simulated gaits: for the dry ground, whose
+    # Off, the model's searches start from its simulated gaits: for the coulomb ground, whose
     # perfect-tracking model integrates in time instead of solving its orbit directly.
     kinematic_reference: bool = True
     refine_kinematic: RefineSettings = RefineSettings()
@@ -146,13 +146,13 @@ class ReferenceSettings:
             raise ParameterError(f"omega_step must be > 0 rad/s, got {self.omega_step!r}")
 
     @classmethod
-    def dry(cls, *, quick: bool = False) -> "ReferenceSettings":
-        """The settings of a run on the dry ``coulomb`` ground: the model's reference only.
+    def coulomb(cls, *, quick: bool = False) -> "ReferenceSettings":
+        """The settings of a run on the ``coulomb`` ground: the model's reference only.
 
-        The perfect-tracking model of dry friction integrates each gait in time (seconds
+        The perfect-tracking model of Coulomb friction integrates each gait in time (seconds
         per gait, against milliseconds for the viscous law's orbit solve), so its reference
         and the studies on it are off; the model's refinement starts from the run's own
-        simulated gaits at 16 target speeds, 3 SLSQP iterations a pass (a dry gait costs
+        simulated gaits at 16 target speeds, 3 SLSQP iterations a pass (a Coulomb gait costs
         several times a contact one), up to 8 passes.
         """
         base = cls.quick() if quick else cls(refine_model=RefineSettings(
@@ -191,7 +191,7 @@ def kinematic_objective(robot: Robot, *, ground: str = "viscous",
                         nthread: int | None = None) -> BatchObjective:
     """The perfect-tracking model as a batch objective; large batches split over 2 threads.
 
-    ``ground`` is ``viscous`` (the report's law) or ``coulomb`` (dry friction). The split does
+    ``ground`` is ``viscous`` (the report's law) or ``coulomb`` (Coulomb friction). The split does
     not change the numbers: a gait's result does not depend on its batch.
     """
     threads = 2 if (nthread is None or nthread >= 2) else 1
@@ -263,7 +263,7 @@ class StageContext:
 
     @property
     def kinematic_ground(self) -> str:
-        """The perfect-tracking model's ground: the run's dry ground, else the viscous law."""
+        """The perfect-tracking model's ground: the run's coulomb ground, else the viscous law."""
         ground = self.config.ground  # type: ignore[attr-defined]
         return Setup(backend="kinematic", ground=ground).model_ground
 

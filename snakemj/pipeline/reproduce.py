@@ -63,7 +63,7 @@ from snakemj.pipeline.config import (  # the pipeline's settings and results, im
     ReproduceConfig,
     ReproduceResult,
 )
-from snakemj.pipeline.coulomb import dry_stages, summarise_dry
+from snakemj.pipeline.coulomb import coulomb_stages, summarise_coulomb
 from snakemj.pipeline.parallel import Job, pa_job, run_stages, surrogate_objective
 from snakemj.pipeline.reference_study import StageContext, cores
 from snakemj.pipeline.reference_summary import reference_stages, summarise_reference
@@ -144,7 +144,7 @@ def reproduce(
         progress: ``progress(label, advance, total)`` after each unit of work (grid gaits,
             generations, study cycles, simulated populations).
         evaluator: Where the run's model is simulated: the grids, NSGA-II on the
-            simulation, the model's reference fronts and the dry ground's cross-evaluation
+            simulation, the model's reference fronts and the coulomb ground's cross-evaluation
             (:func:`snakemj.engine.evaluators.evaluator_for`; None: this process). The
             perfect-tracking reference stages and everything on the surrogate run here.
             The numbers are the same bit for bit.
@@ -180,18 +180,18 @@ def reproduce(
                                   prefix="compare grid")
             cases[f] = dataclasses.replace(cases[f], compare_grid=compare,
                                            compare_known=known_front(compare))
-    references, robots, dry = None, None, None
+    references, robots, coulomb = None, None, None
     if config.reference.enabled:
         def objective_for(f: str) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
             return simulation_objective(config, f, stores[f], nthread=nthread,
                                         evaluator=evaluator)
 
         references, robots = reference_stages(ctx, cases, stores, objective_for)
-        if Setup(backend=config.backend, ground=config.ground).dry:
-            dry = dry_stages(ctx, references, objective_for)
-    summary = _summary(ctx, cases, references, robots, dry, t_start, machine)
+        if Setup(backend=config.backend, ground=config.ground).coulomb:
+            coulomb = coulomb_stages(ctx, references, objective_for)
+    summary = _summary(ctx, cases, references, robots, coulomb, t_start, machine)
     return ReproduceResult(config=config, cases=cases, timings=ctx.timings, summary=summary,
-                           cache_dir=cache, references=references, robots=robots, dry=dry)
+                           cache_dir=cache, references=references, robots=robots, coulomb=coulomb)
 
 
 def _surrogate_stages(ctx: StageContext, f: str, chunk_size: int | None
@@ -319,9 +319,9 @@ def _as_record(config: ReproduceConfig, f: str, store: EvaluationStore, pop: int
     return record
 
 
-def _summary(ctx: StageContext, cases: Mapping[str, CaseResult], references, robots, dry,
+def _summary(ctx: StageContext, cases: Mapping[str, CaseResult], references, robots, coulomb,
              t_start: float, machine: MachineMeter) -> dict:
-    """The summary with the reference (and dry-friction) entries, the timings and the machine."""
+    """The summary with the reference (and Coulomb friction) entries, the timings and the machine."""
     t0 = time.perf_counter()
     summary = dict(summarise(ctx.config, cases))
     if references is not None:
@@ -329,9 +329,9 @@ def _summary(ctx: StageContext, cases: Mapping[str, CaseResult], references, rob
         for f, entries in extra["cases"].items():
             summary["cases"][f].update(entries)
         summary["robots"] = extra["robots"]
-    if dry is not None:
-        for f, entry in summarise_dry(ctx.config, references, dry).items():
-            summary["cases"][f]["dry"] = entry
+    if coulomb is not None:
+        for f, entry in summarise_coulomb(ctx.config, references, coulomb).items():
+            summary["cases"][f]["coulomb"] = entry
     timings = ctx.timings
     timings["analysis"] = StageTiming(time.perf_counter() - t0, time.perf_counter() - t0, False)
     timings["total"] = StageTiming(time.perf_counter() - t_start,

@@ -189,10 +189,10 @@ def worst_case(rows: list[ValidationRow], a: str, b: str, *, min_speed: float = 
             "unsteady_power": largest(left, "power"), "unsteady_speed": largest(left, "speed")}
 
 
-# --- the dry coulomb ground -----------------------------------------------------------------
+# --- the coulomb ground -----------------------------------------------------------------
 
 COULOMB_LABELS = ("mujoco-coulomb", "analytic", "kinematic", "kinematic-steady")
-# The dry block's runs: the labels' in both cases, then the normal forces and the
+# The Coulomb block's runs: the labels' in both cases, then the normal forces and the
 # regularisation ladder of each case (the command line reports the last two itself).
 COULOMB_RUNS = (len(COULOMB_LABELS) + 2) * len(FRICTION_CASES)
 STEADY_CYCLES = 80.0  # cycles at most for the perfect-tracking runs that were not steady
@@ -208,7 +208,7 @@ def coulomb_validation(
     progress: Progress | None = None,
     evaluator: Evaluator | None = None,
 ) -> list[ValidationRow]:
-    """MuJoCo's ``coulomb`` ground against the analytic dry-friction model, both cases.
+    """MuJoCo's ``coulomb`` ground against the analytic Coulomb friction model, both cases.
 
     The analytic model (:mod:`snakemj.physics.coulomb`) shares no code with MuJoCo's
     contact solver: the same chain, the elliptic Coulomb law at each link centre with
@@ -217,7 +217,7 @@ def coulomb_validation(
     Returns:
         One :class:`ValidationRow` per (friction case, gait), labelled by
         :data:`COULOMB_LABELS`; ``balance`` is MuJoCo's |mean input power / mean power
-        dissipated by friction - 1|, ``status`` each run's. A dry gait can relax slowly
+        dissipated by friction - 1|, ``status`` each run's. A Coulomb gait can relax slowly
         (alpha 60 deg, beta 30 deg, omega 5 rad/s when sliding: a disturbance keeps 0.83-0.86
         of itself per cycle), so a run that starts off its orbit (the PD loop, whose lag
         shifts its orbit from the perfect-tracking one) may end ``not_steady`` within
@@ -345,14 +345,14 @@ def normal_forces(gait: Gait, robot: Robot = Robot(), *, seconds: float = 4.0,
                         total=float(s.sum(axis=1).mean() / robot.n_links))
 
 
-REGULARISATION_SCALES = (1.0e-2, 3.0e-3, 1.0e-3, 3.0e-4)  # m/s, v_reg of the analytic dry law
+REGULARISATION_SCALES = (1.0e-2, 3.0e-3, 1.0e-3, 3.0e-4)  # m/s, v_reg of the analytic Coulomb law
 
 
 def regularisation_study(
     robot: Robot = Robot(), *, gait: Gait = Gait.from_degrees(30.0, 60.0, 2.0),
     scales: tuple[float, ...] = REGULARISATION_SCALES, sim: Simulation = Simulation(),
 ) -> list[dict]:
-    """The analytic dry model's power and speed as its regularisation velocity shrinks.
+    """The analytic Coulomb model's power and speed as its regularisation velocity shrinks.
 
     The perfect-tracking model (:func:`snakemj.engine.coulomb_backend.simulate_kinematic`)
     with the law regularised at each v_reg in ``scales`` (largest first), both friction

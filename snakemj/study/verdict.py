@@ -19,13 +19,13 @@ from snakemj.study.validate import NormalForces, ValidationRow
 VISCOUS_TOL = 1.0e-4  # MuJoCo's viscous ground vs eq. 4 under the PD loop, power and speed
 CONTACT_TOL = 1.0e-2  # MuJoCo's contact ground vs eq. 4 under the PD loop, power and speed
 BALANCE_TOL = 5.0e-4  # MuJoCo's |mean input power / mean dissipation - 1| (the power target)
-DRY_TOL = 2.0e-2  # MuJoCo's dry contacts vs the analytic dry model, power and speed
-DRY_RELAXING_SPEED_TOL = 5.0e-2  # speed vs a PD-loop dry run still relaxing (left-out rows)
+COULOMB_TOL = 2.0e-2  # MuJoCo's Coulomb contacts vs the analytic Coulomb model, power and speed
+COULOMB_RELAXING_SPEED_TOL = 5.0e-2  # speed vs a PD-loop Coulomb run still relaxing (left-out rows)
 WEIGHT_TOL = 1.0e-5  # |chain's mean normal force / its weight - 1|
 LINK_LOAD_TOL = 1.0e-3  # |a link's mean normal force / m g - 1|
 PEAK_LOAD_TOL = 1.0e-2  # |a link's instantaneous normal force / m g - 1|
 MOVING_VISCOUS = 0.1  # m/s, rows that move on the viscous law (relative speeds are noise below)
-MOVING_DRY = 0.01  # m/s, rows that move on the dry ground
+MOVING_DRY = 0.01  # m/s, rows that move on the coulomb ground
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,7 +131,7 @@ def viscous_verdict(rows: Sequence[ValidationRow]) -> Verdict:
 
 def coulomb_verdict(rows: Sequence[ValidationRow],
                     forces: Sequence[NormalForces] = ()) -> Verdict:
-    """The dry block: MuJoCo's contacts against the analytic dry model over the moving gaits
+    """The Coulomb block: MuJoCo's contacts against the analytic Coulomb model over the moving gaits
     (|v| > 0.01 m/s) that are steady; those left out as not steady against the PD-loop run
     (speed looser: it is still relaxing) and against the perfect-tracking model run to its
     steady state (which must get there); the energy balance; the normal forces."""
@@ -139,15 +139,15 @@ def coulomb_verdict(rows: Sequence[ValidationRow],
     steady = [r for r in moving if r.steady("mujoco-coulomb", "analytic")]
     left = [r for r in moving if not r.steady("mujoco-coulomb", "analytic")]
     a = "mujoco-coulomb"
-    checks = _relative("mujoco-coulomb vs analytic (steady)", steady, a, "analytic", DRY_TOL)
+    checks = _relative("mujoco-coulomb vs analytic (steady)", steady, a, "analytic", COULOMB_TOL)
     checks += [
         largest("mujoco-coulomb vs analytic (not steady) power", left,
-                lambda r: abs(r.rel(a, "analytic", "power")), DRY_TOL),
+                lambda r: abs(r.rel(a, "analytic", "power")), COULOMB_TOL),
         largest("mujoco-coulomb vs analytic (not steady) speed", left,
-                lambda r: abs(r.rel(a, "analytic", "speed")), DRY_RELAXING_SPEED_TOL),
+                lambda r: abs(r.rel(a, "analytic", "speed")), COULOMB_RELAXING_SPEED_TOL),
     ]
     checks += _relative("mujoco-coulomb vs kinematic-steady (not steady)", left, a,
-                        "kinematic-steady", DRY_TOL)
+                        "kinematic-steady", COULOMB_TOL)
     checks.append(largest("kinematic-steady runs still not steady", left,
                           lambda r: 0.0 if r.steady("kinematic-steady") else 1.0, 0.0))
     checks.append(largest("mujoco-coulomb |P/dissipation - 1|", rows, lambda r: r.balance,

@@ -137,15 +137,15 @@ def test_reproduce_on_the_dry_ground_and_a_coarse_grid():
     """--ground coulomb runs the model's reference without the perfect-tracking stages."""
     from snakemj.pipeline.reference_study import ReferenceSettings
 
-    dry = config_from(build_parser().parse_args(
+    coulomb = config_from(build_parser().parse_args(
         ["reproduce", "--ground", "coulomb", "--mu-t", "0.1", "--mu-n", "1", "--grid", "29",
          "58", "1.5", "--as-size", "16", "30"]))
-    assert dry.ground == "coulomb" and dry.compare_backend is None
-    assert dry.reference == ReferenceSettings.dry()
-    assert not dry.reference.studies and not dry.reference.kinematic_reference
-    assert (dry.robot.mu_t, dry.robot.mu_n) == (0.1, 1.0)
-    assert dry.grid.shape == (4, 4, 4) and dry.grid.size == 64
-    assert (dry.as_pop, dry.as_gen) == (16, 30)
+    assert coulomb.ground == "coulomb" and coulomb.compare_backend is None
+    assert coulomb.reference == ReferenceSettings.coulomb()
+    assert not coulomb.reference.studies and not coulomb.reference.kinematic_reference
+    assert (coulomb.robot.mu_t, coulomb.robot.mu_n) == (0.1, 1.0)
+    assert coulomb.grid.shape == (4, 4, 4) and coulomb.grid.size == 64
+    assert (coulomb.as_pop, coulomb.as_gen) == (16, 30)
     with pytest.raises(SystemExit):  # argparse: three numbers or nothing
         build_parser().parse_args(["reproduce", "--grid", "3", "6"])
     assert main(["reproduce", "--grid", "0", "6", "0.5", "--out", "/nonexistent/x"]) == 2
@@ -240,7 +240,7 @@ def test_render_checks_every_output_path_before_simulating(tmp_path, capsys):
 
 
 def test_step_control_on_the_dry_ground_meets_the_power_target(capsys):
-    """The dry ground's step control is on by default: a gait 2.2e-3 off at its planned step
+    """The coulomb ground's step control is on by default: a gait 2.2e-3 off at its planned step
     (--no-step-control) ends within the 5e-4 target, as with --step-control."""
     import mujoco
 

@@ -1,6 +1,6 @@
-"""The perfect-tracking model's periodic orbit on the dry (``coulomb``) ground.
+"""The perfect-tracking model's periodic orbit on the Coulomb (``coulomb``) ground.
 
-Fast, wide gaits settle slowly on dry friction: a disturbance of their orbit shrinks
+Fast, wide gaits settle slowly on Coulomb friction: a disturbance of their orbit shrinks
 only by a few per cent each half cycle, so the measurement cannot settle from a poor
 start and the orbit search (:func:`snakemj.engine.coulomb_orbit.kinematic_orbit`)
 must converge by itself. The gaits below are such gaits, on the default six-link robot

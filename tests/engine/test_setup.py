@@ -46,7 +46,7 @@ def test_the_setup_key_is_the_grid_key(backend, ground):
     key = settings_dict(spec, robot, backend=backend, ground=ground, controller=controller,
                         sim=sim)
     assert setup.settings(grid=dataclasses.asdict(spec)) == key
-    assert ("coulomb_revision" in key) == setup.dry == (ground == "coulomb")
+    assert ("coulomb_revision" in key) == setup.coulomb == (ground == "coulomb")
     assert "grid" not in setup.settings()
 
 

@@ -1,4 +1,4 @@
-"""MuJoCo's ``coulomb`` ground against the analytic dry model across the search space.
+"""MuJoCo's ``coulomb`` ground against the analytic Coulomb model across the search space.
 
 The ground's friction acts on the slip biased by J' q' / b (the links' centripetal
 acceleration over the friction damping, :mod:`snakemj.model.coulomb`); these tests bound what is
@@ -17,10 +17,10 @@ from scipy.stats import qmc
 from conftest import gait_array
 from snakemj.engine import mujoco_backend
 from snakemj.engine.evaluate import evaluate
-from snakemj.model import coulomb as dry
+from snakemj.model import coulomb
 from snakemj.params import FRICTION_CASES, Controller, Robot, SearchSpace, Simulation
 
-MIN_SPEED = 0.01  # m/s, a gait that moves (as the validation's dry block)
+MIN_SPEED = 0.01  # m/s, a gait that moves (as the validation's Coulomb block)
 TARGET = 0.02  # relative, speed and power
 RK4_LIMIT = 2.785  # |lambda dt| of classical RK4 on a real decay
 
@@ -44,16 +44,16 @@ def test_fast_gaits_are_within_two_percent_of_perfect_tracking(friction):
 @pytest.mark.parametrize("friction", FRICTION_CASES)
 def test_regularise_raises_the_normal_rows_and_keeps_the_friction_rows(friction):
     robot = Robot(friction=friction)
-    settings = dry.DryContact()
+    settings = coulomb.CoulombContact()
     model = mujoco_backend.compiled_model(robot, "coulomb", Controller(), "RK4")
     data = mujoco.MjData(model)
-    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = dry.rest_height(model)
+    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = coulomb.rest_height(model)
     mujoco.mj_forward(model, data)
-    mu = np.array(dry.pair_friction(robot)[:3])
-    R_f = dry.friction_regulariser(robot, settings)
+    mu = np.array(coulomb.pair_friction(robot)[:3])
+    R_f = coulomb.friction_regulariser(robot, settings)
     for c in data.contact[:data.ncon]:
         R = data.efc_R[c.efc_address:c.efc_address + c.dim]
-        assert R[0] == pytest.approx(dry.normal_regulariser(robot, settings), rel=1e-9)
+        assert R[0] == pytest.approx(coulomb.normal_regulariser(robot, settings), rel=1e-9)
         np.testing.assert_allclose(R[1:], R_f * mu[0] ** 2 / mu[:c.dim - 1] ** 2, rtol=1e-9)
     # The spring-damper is unchanged: at rest every link still carries m g.
     loads = [data.efc_force[c.efc_address] for c in data.contact[:data.ncon]]
@@ -64,10 +64,10 @@ def test_regularise_raises_the_normal_rows_and_keeps_the_friction_rows(friction)
 def test_stuck_contacts_relax_within_rk4s_limit_at_the_largest_step(friction):
     """Every friction row stuck: the slips relax as b (A + R)^-1 A, A = J M^-1 J'."""
     robot = Robot(friction=friction)
-    settings = dry.DryContact()
+    settings = coulomb.CoulombContact()
     model = mujoco_backend.compiled_model(robot, "coulomb", Controller(), "RK4")
     data = mujoco.MjData(model)
-    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = dry.rest_height(model)
+    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = coulomb.rest_height(model)
     mujoco.mj_forward(model, data)
     rows = [c.efc_address + k for c in data.contact[:data.ncon] for k in range(1, c.dim)]
     J = data.efc_J.reshape(data.nefc, model.nv)[rows]

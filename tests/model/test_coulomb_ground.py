@@ -1,9 +1,9 @@
-"""The ``coulomb`` ground: MuJoCo's elliptic-cone contacts as dry anisotropic friction.
+"""The ``coulomb`` ground: MuJoCo's elliptic-cone contacts as Coulomb anisotropic friction.
 
 Small chains and few gaits: the model compiles and steps quietly, every link carries its
 weight, the contact frame follows the link, a slipping contact's friction is mu N in the
 direction of the elliptic Coulomb law, anisotropy propels and isotropy does not, the input
-power is dissipated by the friction, and the dry coefficients stay out of the old keys.
+power is dissipated by the friction, and the Coulomb coefficients stay out of the old keys.
 """
 
 import dataclasses
@@ -16,7 +16,7 @@ import pytest
 from conftest import gait_array
 from snakemj.engine import analytic_backend, mujoco_backend
 from snakemj.engine.evaluate import evaluate
-from snakemj.model import coulomb as dry
+from snakemj.model import coulomb
 from snakemj.model.mjcf import compile_model, default_model_path, model_xml, scene
 from snakemj.params import (
     GRAVITY,
@@ -34,10 +34,10 @@ SMALL = Robot(n_links=4, mu_t=0.1, mu_n=1.0)
 SHORT = Simulation(settle_time=0.3, min_cycles=0.5, max_cycles=3)
 
 
-def _model(robot: Robot, settings: dry.DryContact = dry.DryContact()) -> mujoco.MjModel:
+def _model(robot: Robot, settings: coulomb.CoulombContact = coulomb.CoulombContact()) -> mujoco.MjModel:
     """The coulomb model with ``settings``, its normal regulariser raised as the backend's."""
-    model = compile_model(scene(robot, ground="coulomb", dry=settings))
-    dry.regularise(model, robot, settings)
+    model = compile_model(scene(robot, ground="coulomb", coulomb=settings))
+    coulomb.regularise(model, robot, settings)
     return model
 
 
@@ -83,7 +83,7 @@ def _walk(robot: Robot, gait_deg, steps: int, sample, model: mujoco.MjModel | No
 def test_model_compiles_and_steps_with_random_controls_without_warning():
     model = _model(Robot(n_links=3))
     data = mujoco.MjData(model)
-    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = dry.rest_height(model)
+    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = coulomb.rest_height(model)
     rng = np.random.default_rng(0)
     for _ in range(500):
         data.ctrl[:] = rng.normal(scale=0.5, size=model.nu)
@@ -109,14 +109,14 @@ def test_every_link_carries_its_weight_at_rest():
     robot = Robot(n_links=5, mass=2.0)
     model = _model(robot)
     data = mujoco.MjData(model)
-    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = dry.rest_height(model)
+    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = coulomb.rest_height(model)
     mujoco.mj_forward(model, data)
     N, _, _ = _contact_forces(model, data)
     np.testing.assert_allclose(N, robot.mass * GRAVITY, rtol=1e-9)
     assert np.abs(data.qacc[[model.jnt_dofadr[j] for j in range(model.njnt)
                              if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE
                              and model.jnt_axis[j][2] == 1.0]]).max() < 1e-9
-    assert dry.rest_height(model) == pytest.approx(-dry.DryContact().rest_depth(), rel=1e-9)
+    assert coulomb.rest_height(model) == pytest.approx(-coulomb.CoulombContact().rest_depth(), rel=1e-9)
 
 
 def test_in_motion_each_link_carries_its_own_weight():
@@ -144,7 +144,7 @@ def test_a_chain_rigid_in_height_shifts_weight_between_its_links():
     share one degree of freedom, and the slip moves weight between them (measured 1.7 % at
     most on the gait above), while the chain's total load stays n m g."""
     robot = SMALL
-    model = _model(robot, dry.DryContact(own_heights=False))
+    model = _model(robot, coulomb.CoulombContact(own_heights=False))
     slides = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE]
     assert len(slides) == 3 and model.nv == robot.n_links + 3  # x, y, z, yaw and the joints
     own = _model(robot)
@@ -160,7 +160,7 @@ def test_a_chain_rigid_in_height_shifts_weight_between_its_links():
 def test_first_tangent_lies_along_the_link():
     model = _model(Robot(n_links=4))
     data = mujoco.MjData(model)
-    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = dry.rest_height(model)
+    data.qpos[model.jnt_qposadr[model.joint("root_z").id]] = coulomb.rest_height(model)
     for j, angle in enumerate([0.7, -0.4, 1.1]):  # a bent chain
         data.qpos[model.jnt_qposadr[model.joint(f"joint{j}").id]] = angle
     mujoco.mj_forward(model, data)
@@ -169,7 +169,7 @@ def test_first_tangent_lies_along_the_link():
         axis = data.xmat[model.geom_bodyid[c.geom2]].reshape(3, 3)[:, 0]
         assert abs(np.dot(c.frame[3:6], axis)) == pytest.approx(1.0, abs=1e-12)
         np.testing.assert_allclose(c.frame[:3], [0.0, 0.0, 1.0], atol=1e-12)
-    np.testing.assert_array_equal(np.abs(dry.tangent_signs(model)), 1.0)
+    np.testing.assert_array_equal(np.abs(coulomb.tangent_signs(model)), 1.0)
 
 
 def test_a_slipping_contact_obeys_the_elliptic_coulomb_law():
@@ -243,14 +243,14 @@ def _key(robot: Robot, ground: str) -> str:
 
 def test_dry_coefficients_enter_the_coulomb_keys_only(monkeypatch):
     monkeypatch.setattr(grid_module.native, "kernel_form", lambda: "compiled")
-    dry_robot = Robot(mu_t=0.3, mu_n=0.9)
+    coulomb_robot = Robot(mu_t=0.3, mu_n=0.9)
     assert _key(Robot(), "contact") == "c5d1a6067cdd"  # the stored reproductions' keys
     assert _key(Robot(friction="rolling"), "contact") == "b46b5dd88c59"
     for ground in ("contact", "viscous"):
-        assert _key(dry_robot, ground) == _key(Robot(), ground)
-        assert "mu_t" not in robot_settings(dry_robot, dry=False)
-    assert _key(dry_robot, "coulomb") != _key(Robot(), "coulomb")
-    assert robot_settings(dry_robot, dry=True)["mu_n"] == 0.9
+        assert _key(coulomb_robot, ground) == _key(Robot(), ground)
+        assert "mu_t" not in robot_settings(coulomb_robot, coulomb=False)
+    assert _key(coulomb_robot, "coulomb") != _key(Robot(), "coulomb")
+    assert robot_settings(coulomb_robot, coulomb=True)["mu_n"] == 0.9
 
 
 @pytest.mark.parametrize("option, value", [("--mu-t", "0"), ("--mu-n", "-1")])
@@ -294,7 +294,7 @@ def test_the_orbit_search_starts_the_measurement_on_the_steady_state():
 
 
 def test_the_perfect_tracking_orbit_shortens_the_search_to_the_same_orbit():
-    """The coarse orbit of the numpy dry law and its Jacobian against a search from rest."""
+    """The coarse orbit of the numpy Coulomb law and its Jacobian against a search from rest."""
     from snakemj.engine import coulomb_backend
     from snakemj.engine.timings import Timings, collecting
 
@@ -365,7 +365,7 @@ def test_the_energy_balance_measures_the_power_s_step_error(friction):
 
 
 def test_step_control_brings_a_gait_within_the_target_and_leaves_the_others():
-    """The dry ground's step control runs a gait off the power target again at smaller steps.
+    """The coulomb ground's step control runs a gait off the power target again at smaller steps.
 
     21 deg, 168 deg, 5 rad/s is 2.2e-3 off a quarter of the step at the planned one; with the
     control (the default on MuJoCo's coulomb ground) it is within the 5e-4 target (up to the
@@ -398,7 +398,7 @@ def test_step_control_brings_a_gait_within_the_target_and_leaves_the_others():
 ])
 def test_bad_dry_contact_settings_are_refused(field, value, message):
     with pytest.raises(ParameterError, match=message):
-        dry.DryContact(**{field: value})
+        coulomb.CoulombContact(**{field: value})
 
 
 def test_the_dry_ground_compiles_with_its_solver():

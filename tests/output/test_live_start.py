@@ -49,7 +49,7 @@ def test_live_view_starts_where_the_backend_starts_the_gait(setup):
 
 
 def test_live_view_on_the_dry_ground_starts_on_the_dry_orbit_not_at_rest():
-    """On ``coulomb`` the backend starts the gait on the dry law's orbit (moving), not at rest."""
+    """On ``coulomb`` the backend starts the gait on the Coulomb law's orbit (moving), not at rest."""
     snake = LiveSnake(GAIT, ground="coulomb")
     assert np.abs(snake.data.qvel).max() > 1e-3
 

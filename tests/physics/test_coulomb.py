@@ -1,4 +1,4 @@
-"""The dry (Coulomb) ground of the analytic model: the friction law and the motion it gives.
+"""The Coulomb ground of the analytic model: the friction law and the motion it gives.
 
 The simulations use small robots (n = 4), a coarse regularisation (v_reg = 1e-2 m/s
 unless a test is about it) and short periods, so that the file runs in well under a
@@ -22,8 +22,8 @@ V = 1.0e-2  # m/s, the regularisation of the simulations below
 SIM = Simulation(settle_time=0.0, min_cycles=0.5, max_cycles=3)
 
 
-def dry_robot(**fields) -> Robot:
-    """A four-link robot with the given dry friction fields (mu_t, mu_n) and others."""
+def coulomb_robot(**fields) -> Robot:
+    """A four-link robot with the given Coulomb friction fields (mu_t, mu_n) and others."""
     return Robot(n_links=4, **fields)
 
 
@@ -79,11 +79,11 @@ def test_equal_coefficients_give_isotropic_coulomb_and_differ_from_the_decoupled
     np.testing.assert_allclose(f, -0.6 * u / np.linalg.norm(u, axis=1, keepdims=True),
                                rtol=1e-13)
     mu = np.array([0.11, 0.20])
-    dry = coulomb.elliptic_friction(u, mu, 1.0, 0.0)
+    elliptic = coulomb.elliptic_friction(u, mu, 1.0, 0.0)
     decoupled = -mu * u / np.linalg.norm(u, axis=1, keepdims=True)
     np.testing.assert_allclose(((decoupled / mu) ** 2).sum(1), 1.0, rtol=1e-12)
     oblique = np.abs(u).min(axis=1) > 0.1 * np.abs(u).max(axis=1)
-    gain = (-(dry * u).sum(1)) / (-(decoupled * u).sum(1)) - 1
+    gain = (-(elliptic * u).sum(1)) / (-(decoupled * u).sum(1)) - 1
     assert (gain[oblique] > 1e-4).all() and (gain > -1e-12).all()
 
 
@@ -104,8 +104,8 @@ def test_regularised_law_is_smooth_and_converges_to_the_exact_one():
         slope = -coulomb.elliptic_friction(tiny, mu, 1.0, v_reg).diagonal() / (1e-6 * v_reg)
         np.testing.assert_allclose(slope, mu**2 / (0.2 * v_reg), rtol=1e-9)
     assert (coulomb.elliptic_friction(np.zeros((1, 3)), mu, 1.0, 1e-3) == 0).all()
-    assert coulomb.max_step(dry_robot(), 1e-3) == pytest.approx(2e-3 / (9.81 * 0.2))
-    assert coulomb.max_step(dry_robot(), 1e-3, closed_loop=True) == pytest.approx(1e-3 / 1.962)
+    assert coulomb.max_step(coulomb_robot(), 1e-3) == pytest.approx(2e-3 / (9.81 * 0.2))
+    assert coulomb.max_step(coulomb_robot(), 1e-3, closed_loop=True) == pytest.approx(1e-3 / 1.962)
     with pytest.raises(ValueError):
         coulomb.elliptic_friction(u, mu, 1.0, -1.0)
 
@@ -153,8 +153,8 @@ def _velocities(theta, theta_dot, w_dot, ch):
 
 
 def test_kinematic_torques_produce_the_prescribed_motion():
-    """Feeding the perfect-tracking torques into eq. 4 with dry friction gives phi'' = phi_r''."""
-    robot = dry_robot(friction="rolling")
+    """Feeding the perfect-tracking torques into eq. 4 with Coulomb friction gives phi'' = phi_r''."""
+    robot = coulomb_robot(friction="rolling")
     G = gait_array((40, 70, 3.0))
     z = np.array([[0.3, 0.0, 0.0, 0.2, 0.5, -0.1]])
     t = 0.41
@@ -185,8 +185,8 @@ def test_isotropic_friction_gives_hardly_any_propulsion():
     Measured here (n = 4, v_reg = 5e-2): 0.022 m/s against 2.44 m/s, 0.9 %.
     """
     G = gait_array((30, 60, 3.0))
-    aniso = kinematic(G, dry_robot(friction="rolling", mu_t=0.1, mu_n=1.0), v_reg=5e-2)
-    iso = kinematic(G, dry_robot(friction="rolling", mu_t=0.3, mu_n=0.3), v_reg=5e-2)
+    aniso = kinematic(G, coulomb_robot(friction="rolling", mu_t=0.1, mu_n=1.0), v_reg=5e-2)
+    iso = kinematic(G, coulomb_robot(friction="rolling", mu_t=0.3, mu_n=0.3), v_reg=5e-2)
     assert aniso["steady"].all() and iso["steady"].all()
     assert aniso["speed"][0] > 1.0
     assert abs(iso["speed"][0]) < 0.02 * aniso["speed"][0]
@@ -200,7 +200,7 @@ def fast_gaits():
     from the perfect-tracking orbit solved at the coarse step.
     """
     G = gait_array((30, 60, 5.0), (50, 100, 5.0))
-    robot = dry_robot()
+    robot = coulomb_robot()
     kin = kinematic(G, robot)
     y0, ratio = coulomb_backend.warm_start(G, robot, COARSE, V)  # the orbit at 10 ms steps
     ana = coulomb_backend.simulate_closed_loop(
@@ -229,14 +229,14 @@ def test_perfect_tracking_agrees_with_the_pd_loop(fast_gaits):
 
 
 def test_at_low_frequency_speed_and_power_grow_as_omega():
-    """Inertia negligible, the dry law (homogeneous of degree 0 in the velocity) makes a fixed
+    """Inertia negligible, the Coulomb law (homogeneous of degree 0 in the velocity) makes a fixed
     shape played twice as fast go twice as fast for twice the power. v_reg grows with omega
     here (0.1 omega, a fifth of the joint speed scale), so that the regularised law scales
     too and only inertia (m alpha omega^2 l against m g mu: 2 % and 7 %) breaks the scaling.
     Measured from omega = 0.25 to 0.5: speed / omega +0.02 %, power / omega +0.15 %,
     power / speed +0.13 %."""
     sim = dataclasses.replace(COARSE, max_timestep=2e-2)
-    runs = [kinematic(gait_array((30, 60, w)), dry_robot(), v_reg=0.1 * w, sim=sim)
+    runs = [kinematic(gait_array((30, 60, w)), coulomb_robot(), v_reg=0.1 * w, sim=sim)
             for w in (0.25, 0.5)]
     assert all(r["steady"].all() for r in runs)
     speed, power = (np.array([r[key][0] for r in runs]) for key in ("speed", "power"))
@@ -252,7 +252,7 @@ def test_regularisation_converges():
     1.1e-4, relative.
     """
     G = gait_array((30, 60, 4.0))
-    runs = [kinematic(G, dry_robot(), v_reg=v) for v in (4e-2, 2e-2, 1e-2)]
+    runs = [kinematic(G, coulomb_robot(), v_reg=v) for v in (4e-2, 2e-2, 1e-2)]
     for key in ("speed", "power"):
         values = np.array([r[key][0] for r in runs])
         change = np.abs(np.diff(values))
@@ -265,7 +265,7 @@ def test_a_cold_start_too_short_to_settle_is_flagged_not_steady(backend):
     """Through evaluate(): the coulomb ground's fields, label and the steady-state test."""
     cold = Simulation(warm_start=False, settle_time=0.0, min_cycles=0.5, max_cycles=0.5)
     G = gait_array((30, 60, 5.0))
-    out = evaluate(G, dry_robot(), backend=backend, ground="coulomb", sim=cold, nthread=1)
+    out = evaluate(G, coulomb_robot(), backend=backend, ground="coulomb", sim=cold, nthread=1)
     assert out.ground == "coulomb" and list(out.status) == ["not_steady"]
     assert out.mirror_error[0] > cold.steady_rtol
     record = out.record(0)

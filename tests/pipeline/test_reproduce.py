@@ -291,8 +291,8 @@ def test_reproduce_command_is_registered(tmp_path) -> None:
     assert args.func is command.run and args.quick and args.seeds == 3
     default = build_parser().parse_args(["reproduce"])
     assert str(command.output_folder(default)) == "renders/paper" and default.ground == "contact"
-    dry = build_parser().parse_args(["reproduce", "--ground", "coulomb"])
-    assert str(command.output_folder(dry)) == "renders/paper-coulomb"
+    coulomb = build_parser().parse_args(["reproduce", "--ground", "coulomb"])
+    assert str(command.output_folder(coulomb)) == "renders/paper-coulomb"
 
 
 def test_budget_curve_holds_the_report_budget() -> None:

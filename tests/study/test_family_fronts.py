@@ -169,7 +169,7 @@ def test_the_study_refuses_a_list_without_the_serpenoid_first():
     assert "harmonic2" not in FamiliesConfig().families_on("coulomb")
     assert FamiliesConfig().families_on("coulomb") == ("serpenoid", "taper", "harmonic")
     with pytest.raises(ValueError, match="even harmonics"):
-        FamiliesConfig(dry_families=("serpenoid", "fourier2"))
+        FamiliesConfig(coulomb_families=("serpenoid", "fourier2"))
     assert "harmonic2" in FamiliesConfig().families_on("viscous")
     assert FamiliesConfig(robot=Robot(n_links=4)).limits == LIMITS
 

@@ -69,7 +69,7 @@ def test_validate_command_over_the_whole_bounds(capsys):
         return float(part[1].split(f"{what} ")[1].split(",")[0].split(")")[0])
 
     assert worst(lines[0], "power") < 1e-4 and worst(lines[1], "power") < 1e-2
-    # MuJoCo's dry contacts against the analytic dry model, both within the 2 % target over the
+    # MuJoCo's Coulomb contacts against the analytic Coulomb model, both within the 2 % target over the
     # steady gaits (measured 0.040 % and 1.6 %: the friction damping's lag, which
     # scripts/probe_coulomb_gap.py measures). Of the rows left out, sliding 60/30/5 is compared with
     # an analytic run still relaxing (3.9 % in speed), hence the looser bound there; against
@@ -83,7 +83,7 @@ def test_validate_command_over_the_whole_bounds(capsys):
 
 
 def test_normal_forces_carry_the_weight_of_each_link():
-    """On the dry ground every link rests on the floor: its mean normal force is m g."""
+    """On the coulomb ground every link rests on the floor: its mean normal force is m g."""
     for friction in ("sliding", "rolling"):
         nf = normal_forces(Gait.from_degrees(30.0, 60.0, 2.0), Robot(friction=friction),
                            seconds=2.0)
@@ -115,7 +115,7 @@ def test_validate_json_is_strict(monkeypatch, capsys):
 
 
 def test_an_unsteady_perfect_tracking_run_is_run_again_until_steady():
-    """The dry block's ``kinematic-steady``: only the gaits whose run was not steady are run
+    """The Coulomb block's ``kinematic-steady``: only the gaits whose run was not steady are run
     again, for longer, and their steady values replace the unsteady ones."""
     import dataclasses
 

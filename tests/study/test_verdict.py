@@ -15,7 +15,7 @@ from snakemj.study import validate
 from snakemj.study.validate import NormalForces, ValidationRow
 from snakemj.study.verdict import (
     CONTACT_TOL,
-    DRY_TOL,
+    COULOMB_TOL,
     VISCOUS_TOL,
     Check,
     coulomb_verdict,
@@ -33,7 +33,7 @@ def viscous_row(*, viscous=1.0, contact=1.0, balance=1e-6, speed=1.0, friction="
                          balance=balance)
 
 
-def dry_row(*, ratio=1.0, status=None, steady_ratio=1.0, speed=1.0):
+def coulomb_row(*, ratio=1.0, status=None, steady_ratio=1.0, speed=1.0):
     labels = ("mujoco-coulomb", "analytic", "kinematic", "kinematic-steady")
     return ValidationRow(friction="rolling", alpha_deg=60, beta_deg=30, omega=5,
                          power={"mujoco-coulomb": 10.0 * ratio, "analytic": 10.0,
@@ -70,7 +70,7 @@ def test_a_check_over_no_rows_passes_and_an_undefined_value_fails():
 def test_coulomb_verdict_covers_the_rows_left_out_and_the_normal_forces():
     not_steady = {"mujoco-coulomb": "ok", "analytic": "not_steady", "kinematic": "ok",
                   "kinematic-steady": "ok"}
-    rows = [dry_row(ratio=1 + 0.5 * DRY_TOL), dry_row(ratio=1.01, status=not_steady)]
+    rows = [coulomb_row(ratio=1 + 0.5 * COULOMB_TOL), coulomb_row(ratio=1.01, status=not_steady)]
     ok = coulomb_verdict(rows, [WEIGHT])
     assert ok.passed and len(ok.checks) == 11, ok.line()
     names = {c.name: c for c in ok.checks}
@@ -78,7 +78,7 @@ def test_coulomb_verdict_covers_the_rows_left_out_and_the_normal_forces():
     assert names["mujoco-coulomb vs analytic (not steady) power"].rows == 1
     # The left-out row still not steady after the longer run fails the block.
     still = dict(not_steady, **{"kinematic-steady": "not_steady"})
-    assert not coulomb_verdict([dry_row(status=still)], [WEIGHT]).passed
+    assert not coulomb_verdict([coulomb_row(status=still)], [WEIGHT]).passed
     # A chain that does not carry its weight fails it.
     light = dataclasses.replace(WEIGHT, total=0.999)
     bad = coulomb_verdict(rows, [light])
@@ -112,7 +112,7 @@ def test_the_command_exits_1_when_a_block_fails(monkeypatch, capsys, factor, sta
 
 
 def test_the_dry_block_verdict_from_the_command(monkeypatch, capsys):
-    rows = [dry_row(ratio=1.05)]
+    rows = [coulomb_row(ratio=1.05)]
     monkeypatch.setattr(validate, "coulomb_validation", lambda robot, **o: rows)
     monkeypatch.setattr(validate, "normal_forces", lambda gait, robot: dataclasses.replace(
         WEIGHT, friction=robot.friction))
