@@ -86,8 +86,9 @@ def _pct(x: float) -> str:
 def fronts_table(result: FamiliesResult) -> str:
     """One row per ground, case and family: its front, checks and savings."""
     lines = ["| ground | case | family | parameters | points | gaits simulated | dense check: "
-             "worst % below | CMA-ES: best % vs front (25/50/75 %) | CMA-ES again, on the "
-             "folded front | saved median % | saved at 25/50/75 % of top speed | "
+             "worst % below | CMA-ES: best % vs front (at 25/50/75 % of the family's top speed) | "
+             "CMA-ES again, on the folded front | saved median % | saved at 25/50/75 % of "
+             "the serpenoid's top speed | "
              "top speed gain % |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     n = result.config.robot.n_links
@@ -182,12 +183,14 @@ def markdown(result: FamiliesResult) -> str:
         "Each front: NSGA-II read by its archive (seeded with the fronts of the families it "
         "contains), refined at target speeds, densified until a dense perturbation check "
         "finds no gait more than 0.2 % below it ('worst % below' is that check's own). "
-        "CMA-ES at 25/50/75 % of the top speed is an independent check: a negative figure "
+        "CMA-ES at 25/50/75 % of the family's own top speed is an independent check: a negative figure "
         "is a gait it found below the front. Those gaits are folded into the front, which "
         "is densified again from them (its dense check then the last, with new seeds), and "
-        "a second CMA-ES with new seeds checks the folded front: the front, savings and "
-        "MuJoCo rows are the folded front's, and a negative figure in 'CMA-ES again' is "
-        "a speed at which the reported front is still not optimal.",
+        "a second CMA-ES with new seeds checks the folded front. The front reported (its "
+        "points, savings and MuJoCo rows) is the folded one with the second CMA-ES's gaits "
+        "below it joined: the best gait any search found at each speed. A negative figure "
+        "in 'CMA-ES again' is a speed at which the front is not shown optimal, and its "
+        "saving there a lower bound.",
         "",
         "Saved: 100 (1 - P_family(v) / P_serpenoid(v)) at matched speed v, median over "
         "10-99 % of the serpenoid's top speed.",

@@ -44,13 +44,14 @@ from snakemj.study.families import (
     cmaes_check,
     family_objective,
     fold_in,
+    join_found,
     family_reference,
     polish,
     savings,
 )
 from snakemj.study.grid import settings_key
 from snakemj.study.optimality import CheckSettings, DensifySettings
-from snakemj.study.reference import RefineSettings
+from snakemj.study.reference import RefineSettings, union_front
 
 GROUNDS: tuple[str, ...] = ("viscous", "coulomb")  # the perfect-tracking model's grounds
 MUJOCO_GROUND = {"viscous": "contact", "coulomb": "coulomb"}  # where each is validated
@@ -282,10 +283,12 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
            ) -> tuple[dict[str, FamilyFront], dict[str, list], dict[str, list]]:
     """One ground and case: each family's final front and both CMA-ES checks, cached.
 
-    Three fronts per family: as found (it seeds the families after it), polished (the
-    first CMA-ES checks it) and folded (CMA-ES's gaits below it joined and densified, with
-    the contained families' folded fronts; the second CMA-ES checks it, and it is the one
-    reported).
+    Four fronts per family: as found (it seeds the families after it), polished (the
+    first CMA-ES checks it), folded (CMA-ES's gaits below it joined and densified, with
+    the contained families' folded fronts; the second CMA-ES checks it) and shown, the one
+    reported: the folded front with the second CMA-ES's gaits below it, the polished front
+    and the contained families' shown fronts, so that it holds the best gait any search
+    found.
     """
     n = config.robot.n_links
     robot = dataclasses.replace(config.robot, friction=friction)
@@ -295,6 +298,7 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
     cma: dict[str, list] = {}
     final: dict[str, FamilyFront] = {}
     again: dict[str, list] = {}
+    shown: dict[str, FamilyFront] = {}
     for name in config.families_on(ground):
         fam = family(name, n_links=n, space=config.space)
         objective = family_objective(fam, setup, limits=config.limits, nthread=nthread,
@@ -332,7 +336,16 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
             lambda: {"rows": cmaes_check(objective, fam, (front.X, front.power, front.speed),
                                          settings=config.recheck_for(ground))},
             timings, f"CMA-ES again {label}", report, 0)["rows"]
-    return final, cma, again
+        # Densification prunes points close to the chord of their neighbours, and the
+        # monotone interpolation over the gap can pass above them: the front shown keeps
+        # every gait of the polished front too.
+        polished = reported[name]
+        contained = _seeds(fam, shown, n)
+        shown[name] = join_found(front, again[name], extra=(polished.X, polished.power,
+                                                            polished.speed)
+                                 if contained is None else union_front(
+                                     (polished.X, polished.power, polished.speed), contained))
+    return shown, cma, again
 
 
 def _polish_key(config: FamiliesConfig, key: dict, ground: str,

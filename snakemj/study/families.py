@@ -268,15 +268,12 @@ def fold_in(objective: BatchObjective, fam: GaitFamily, front: FamilyFront,
     The last check is the folded front's own; without gaits below, ``front`` joined with
     ``extra`` is returned with its checks unchanged.
     """
-    below = [r for r in found if r.get("x") is not None and r["excess_pct"] < 0.0]
+    gaits = _below(found)
     points = (front.X, front.power, front.speed)
     parts = [points] + ([extra] if extra is not None and len(extra[2]) else [])
-    if not below:
+    if gaits is None:
         X, P, v = union_front(*parts)
         return dataclasses.replace(front, X=X, power=P, speed=v)
-    gaits = (np.array([r["x"] for r in below], dtype=float),
-             np.array([r["power"] for r in below], dtype=float),
-             np.array([r["speed"] for r in below], dtype=float))
     joined = union_front(*parts, gaits)
     ref = ReferenceFront(X=joined[0], power=joined[1], speed=joined[2], targets=np.zeros(0),
                          passes=((),), moves=(), converged=False, n_simulated=0)
@@ -286,6 +283,29 @@ def fold_in(objective: BatchObjective, fam: GaitFamily, front: FamilyFront,
                        nsga2_simulated=front.nsga2_simulated,
                        n_simulated=front.n_simulated + dense.n_simulated - len(joined[2]),
                        checks=front.checks + dense.checks)
+
+
+def _below(found: list[dict]) -> Front | None:
+    """The gaits of CMA-ES records that lie below the front they were checked against."""
+    below = [r for r in found if r.get("x") is not None and r["excess_pct"] < 0.0]
+    if not below:
+        return None
+    return (np.array([r["x"] for r in below], dtype=float),
+            np.array([r["power"] for r in below], dtype=float),
+            np.array([r["speed"] for r in below], dtype=float))
+
+
+def join_found(front: FamilyFront, found: list[dict], *,
+               extra: Front | None = None) -> FamilyFront:
+    """``front`` joined with the gaits of ``found`` below it and with ``extra``; nothing simulated.
+
+    The front a study reports holds every gait its searches found, so that its savings read
+    the best gait any of them found at each speed; its checks are ``front``'s.
+    """
+    parts = [(front.X, front.power, front.speed)]
+    parts += [p for p in (_below(found), extra) if p is not None and len(p[2])]
+    X, P, v = union_front(*parts)
+    return dataclasses.replace(front, X=X, power=P, speed=v)
 
 
 def _front_power(front: np.ndarray, speed: np.ndarray) -> np.ndarray:

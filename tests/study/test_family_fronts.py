@@ -163,6 +163,19 @@ def test_the_reported_front_is_checked_by_a_second_cmaes_with_new_seeds(quick_st
     assert config.fold_for("viscous").check.seed == 200
 
 
+def test_the_reported_front_holds_the_gaits_the_second_cmaes_found_below(quick_study):
+    _, _, result = quick_study
+    found = 0
+    for key, rows in result.recheck.items():
+        front = result.fronts[key].front
+        for r in rows:
+            if r["x"] is not None and r["excess_pct"] < 0:
+                found += 1
+                assert reference_power(front, np.array([r["speed"]]))[0] <= r["power"] * (
+                    1 + 1e-9), key
+    assert found, "no CMA-ES gait below a quick front: this test checks nothing"
+
+
 def test_the_study_refuses_a_list_without_the_serpenoid_first():
     with pytest.raises(ValueError, match="starts with the serpenoid"):
         FamiliesConfig(families=("taper", "serpenoid"))
