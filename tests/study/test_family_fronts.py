@@ -1,6 +1,8 @@
 """The families study: joint limits, savings, the CMA-ES check, and no family losing."""
 
+import concurrent.futures
 import dataclasses
+import multiprocessing
 
 import numpy as np
 import pytest
@@ -187,27 +189,33 @@ def test_the_study_refuses_a_list_without_the_serpenoid_first():
     assert FamiliesConfig(robot=Robot(n_links=4)).limits == LIMITS
 
 
-def test_chains_in_worker_processes_give_the_fronts_of_one_process(tmp_path):
-    """Both friction cases: computed in two worker processes, then read; or here, in turn.
+def _serial_study(args: tuple) -> None:
+    config, out = args
+    run_families(config, out, nthread=1)
 
-    Run alone, the two agree bit for bit. After some earlier test of the whole suite, this
-    process's numbers differ from fresh workers' by about 2e-10 relative (the numpy kernels
-    an earlier test can leave behind are one such cause; another state is not identified),
-    which can tip a pruning or a search the other way: the fronts are compared within the
-    dense check's own tolerance, 0.2 %, over its window.
+
+def test_chains_in_worker_processes_give_the_fronts_of_one_process(tmp_path):
+    """Both friction cases: computed in two worker processes, then read; or in one, in turn.
+
+    The one process is a fresh one too (``spawn``), as the workers are: a process that ran
+    other tests first can differ from a fresh one in the last bits (2e-10 relative, seen
+    after some earlier test of the whole suite), which a search can carry into a different
+    front. Fresh, the two agree bit for bit.
     """
     config = FamiliesConfig.quick_config(frictions=("sliding", "rolling"),
                                          families=("serpenoid", "taper"), validate=False)
     parallel = run_families(config, tmp_path / "two", nthread=2)
+    spawn = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
+        pool.submit(_serial_study, (config, tmp_path / "one")).result()
     serial = run_families(config, tmp_path / "one", nthread=1)
-    assert all(t.cached for k, t in parallel.timings.items() if k != "total")
-    assert not any(t.cached for k, t in serial.timings.items() if k != "total")
+    for result in (parallel, serial):
+        assert all(t.cached for k, t in result.timings.items() if k != "total")
+    assert serial.fronts.keys() == parallel.fronts.keys()
     for key, front in serial.fronts.items():
-        ref = np.column_stack([front.power, front.speed])
-        got = np.column_stack([parallel.fronts[key].power, parallel.fronts[key].speed])
-        top = front.speed.max()  # the dense check's window: 10-99 % of the top speed
-        v = front.speed[(front.speed >= 0.1 * top) & (front.speed <= 0.99 * top)]
-        np.testing.assert_allclose(reference_power(got, v), reference_power(ref, v), rtol=2e-3)
+        np.testing.assert_array_equal(parallel.fronts[key].power, front.power)
+        np.testing.assert_array_equal(parallel.fronts[key].speed, front.speed)
+        np.testing.assert_array_equal(parallel.fronts[key].X, front.X)
 
 
 def test_a_front_that_fails_its_check_is_densified_further_before_it_is_reported(quick_study):
