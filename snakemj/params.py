@@ -287,20 +287,25 @@ class Controller:
         """Whether kp and kd were given (True) or follow the robot (False)."""
         return self._given  # type: ignore[attr-defined]
 
-    def fitted(self, robot: "Robot") -> "Controller":
+    def fitted(self, robot: "Robot", stiffness: float = 1.0) -> "Controller":
         """The gains for ``robot``: each gain not given scaled from the report's by J / J_ref.
 
-        kp = 1e5 N m/rad * J / (1/3 kg m^2) and kd = 200 N m s/rad * J / (1/3 kg m^2), with
-        J = m l^2 / 3 (exactly the report's gains for m = 1 kg, l = 1 m).
+        kp = s 1e5 N m/rad * J / (1/3 kg m^2) and kd = sqrt(s) 200 N m s/rad * J /
+        (1/3 kg m^2), with J = m l^2 / 3 (exactly the report's gains for m = 1 kg, l = 1 m
+        and s = 1). ``stiffness`` s raises the servo's natural frequency by sqrt(s) at the
+        same damping ratio and divides the tracking error under a load, about torque / kp,
+        by s; the ground chooses it (:attr:`snakemj.model.mjcf.GroundSpec.servo_stiffness`).
 
         Raises:
-            ParameterError: if ``robot`` is not a :class:`Robot`.
+            ParameterError: if ``robot`` is not a :class:`Robot`, or ``stiffness`` is not
+                positive.
         """
         if not isinstance(robot, Robot):
             raise ParameterError(f"robot must be a Robot, got {type(robot).__name__}")
+        stiffness = _require_positive("stiffness", stiffness)
         scale = robot.mass * robot.half_length**2  # = J / J_ref, exactly 1 for the report's
-        kp = self.kp if self.given[0] else REFERENCE_KP * scale
-        kd = self.kd if self.given[1] else REFERENCE_KD * scale
+        kp = self.kp if self.given[0] else REFERENCE_KP * scale * stiffness
+        kd = self.kd if self.given[1] else REFERENCE_KD * scale * math.sqrt(stiffness)
         return Controller(kp=kp, kd=kd)
 
     def __eq__(self, other: object) -> bool:

@@ -119,10 +119,12 @@ def diverged_message(setup, gait) -> str:
     diverge: the default gains keep it at 548 rad/s (:meth:`Controller.fitted`), which is
     stable up to a step of about 2.7 ms.
     """
+    import dataclasses
+
     from snakemj.params import Controller
 
     robot, c, dt = setup.robot, setup.controller, setup.sim.max_timestep
-    fitted = Controller().fitted(robot)
+    fitted = dataclasses.replace(setup, controller=Controller()).controller
     omega_n = (c.kp / robot.inertia) ** 0.5
     if (c.kp, c.kd) != (fitted.kp, fitted.kd):
         fix = (f"try the gains fitted to this robot: --kp {fitted.kp:.3g} --kd {fitted.kd:.3g} "

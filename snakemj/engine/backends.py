@@ -16,6 +16,7 @@ cache key and every consumer pick it up from there (docs/model.md).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import TYPE_CHECKING, Callable, ClassVar, Protocol, TypeVar
 
 import numpy as np
@@ -30,6 +31,10 @@ if TYPE_CHECKING:
     from snakemj.engine.setup import Setup
 
 STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a Coulomb gait off the power target
+# The joint servo's natural frequency sqrt(kp / J) times the step, at most, on MuJoCo's
+# coulomb ground: its contacts couple the servos, and RK4 diverged on 2 of 64 Sobol gaits
+# per friction case at 1.24 (twice the report's stiffness, 1.6 ms) and on none at 1.16.
+SERVO_STEP = 1.1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +68,11 @@ class Backend(Protocol):
     # each ground is a model of its own (else contact and viscous are one viscous law)
     simulates_scene: ClassVar[bool]
     setup: Setup
+
+    def max_step(self) -> float:
+        """The largest step this model takes, s (``sim.max_timestep``, or less where the
+        model needs it)."""
+        ...
 
     def start(self, gaits: np.ndarray) -> Start:
         """The batch's initial states and step bounds (may run on a helper thread)."""
@@ -126,6 +136,9 @@ class _Model:
     vectorised: ClassVar[bool] = False
     step_controlled: ClassVar[bool] = False
     simulates_scene: ClassVar[bool] = False
+
+    def max_step(self) -> float:
+        return self.setup.sim.max_timestep
 
     def refine(self, gaits, out, start, *, nthread):
         return out
@@ -197,10 +210,15 @@ class MujocoCoulomb(MujocoViscous):
     coulomb: ClassVar[bool] = True
     step_controlled: ClassVar[bool] = True
 
+    def max_step(self) -> float:
+        """The largest step, s: ``sim.max_timestep``, at most SERVO_STEP / sqrt(kp / J)."""
+        s = self.setup
+        return min(s.sim.max_timestep, SERVO_STEP / math.sqrt(s.controller.kp / s.robot.inertia))
+
     def start(self, gaits):
         s = self.setup
         require_half_wave(gaits, s)
-        plain = np.full(len(gaits), s.sim.max_timestep)
+        plain = np.full(len(gaits), self.max_step())
         if not s.sim.warm_start:
             return Start(analytic_backend.cold_start(gaits, s.robot), plain)
         # No viscous orbit fits Coulomb friction: the coarse perfect-tracking orbit of the Coulomb
@@ -216,25 +234,32 @@ class MujocoCoulomb(MujocoViscous):
         step's error, so the energy balance |power / dissipated - 1| estimates the power's
         step error (docs/measurement.md). A steady gait above ``sim.power_rtol`` runs again
         from its start with its step shrunk as dt^4 asks for half the target (at most 4
-        times smaller a round, never below ``sim.min_timestep``), at most
-        STEP_CONTROL_ROUNDS times. ``out`` is updated in place and returned.
+        times smaller a round, never below ``sim.min_timestep``), and a gait that diverged
+        runs again at half its step, at most STEP_CONTROL_ROUNDS times. ``out`` is updated
+        in place and returned.
         """
         sim = self.setup.sim
         dt, _, _ = analytic_backend.step_plan(gaits, sim, start.max_dt)
         for _ in range(STEP_CONTROL_ROUNDS):
             with np.errstate(divide="ignore", invalid="ignore"):
                 balance = np.abs(out["power"] / out["dissipated"] - 1.0)
-            rows = np.flatnonzero((balance > sim.power_rtol) & out["steady"] & ~out["unstable"]
-                                  & (dt > sim.min_timestep))
-            if not rows.size or sim.power_rtol <= 0:
+            off = (balance > sim.power_rtol) & out["steady"] & (sim.power_rtol > 0)
+            rows = np.flatnonzero((off | out["unstable"]) & (dt > sim.min_timestep))
+            if not rows.size:
                 break
-            shrink = np.clip((0.5 * sim.power_rtol / balance[rows]) ** 0.25, 0.25, 1.0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                shrink = np.where(out["unstable"][rows], 0.5, np.clip(
+                    (0.5 * sim.power_rtol / balance[rows]) ** 0.25, 0.25, 1.0))
             dt[rows] = np.maximum(dt[rows] * shrink, sim.min_timestep)
             again = start.take(rows)
             again = Start(again.state, dt[rows], again.orbit_jacobian)
             for key, value in self.run(gaits[rows], again, nthread=nthread).items():
                 out[key][rows] = value
         return out
+
+    def trajectory(self, gait, *, interval, count, max_dt):
+        return super().trajectory(gait, interval=interval, count=count,
+                                  max_dt=min(max_dt, self.max_step()))
 
 
 # --- eq. 4 under the PD loop -------------------------------------------------------------

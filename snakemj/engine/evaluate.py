@@ -62,7 +62,7 @@ if TYPE_CHECKING:
 RESULTS_REVISION = 7
 # Likewise for the coulomb ground alone (every backend on it), whose keys alone carry it,
 # so that every other stored result keeps its key.
-COULOMB_REVISION = 7
+COULOMB_REVISION = 8
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "mirror_error", "cycles",

@@ -11,7 +11,7 @@ import dataclasses
 from collections.abc import Mapping
 
 from snakemj.engine.backends import BACKENDS, REGISTRY, Backend
-from snakemj.model.mjcf import check_ground
+from snakemj.model.mjcf import check_ground, ground_spec
 from snakemj.params import (
     Controller,
     ParameterError,
@@ -43,7 +43,9 @@ class Setup:
     Attributes:
         robot: robot parameters (n, m, l, c_t, c_n, friction case, Coulomb coefficients).
         controller: joint PD gains (the perfect-tracking backend has none); gains left out
-            are fitted to the robot here (:meth:`~snakemj.params.Controller.fitted`).
+            are fitted to the robot and the ground here
+            (:meth:`~snakemj.params.Controller.fitted`; the ``coulomb`` ground's servo is
+            twice as stiff, :attr:`~snakemj.model.mjcf.GroundSpec.servo_stiffness`).
         sim: time step, settling and steady-state test.
         backend: ``mujoco``, ``analytic`` or ``kinematic``.
         ground: ``contact``, ``viscous`` or ``coulomb``; the analytic and kinematic backends
@@ -64,10 +66,12 @@ class Setup:
             if not isinstance(getattr(self, name), kind):
                 raise ParameterError(f"{name} must be a {kind.__name__}, "
                                      f"got {type(getattr(self, name)).__name__}")
-        # Gains left out follow the robot (Controller.fitted): exactly the report's for its robot.
-        object.__setattr__(self, "controller", self.controller.fitted(self.robot))
         check_backend(self.backend)
         check_ground(self.ground)
+        # Gains left out follow the robot and the ground (Controller.fitted): exactly the
+        # report's for its robot on the viscous grounds.
+        object.__setattr__(self, "controller", self.controller.fitted(
+            self.robot, stiffness=ground_spec(self.ground).servo_stiffness))
         if (self.backend, self.ground) not in REGISTRY:
             raise ParameterError(f"no model of backend {self.backend!r} on ground "
                                  f"{self.ground!r}")

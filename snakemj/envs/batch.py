@@ -94,7 +94,7 @@ class SnakeBatch:
         base = compiled_model(s.robot, s.model_ground, s.controller, s.sim.integrator)
         self.n = s.robot.n_links
         self.lay = Layout(base, self.n)
-        self.K, dt = config.physics_steps(s.sim.max_timestep)
+        self.K, dt = config.physics_steps(s.make_backend().max_step())
         model = copy.copy(base)
         model.opt.timestep = dt
         if config.action == "torque":

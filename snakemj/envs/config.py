@@ -21,7 +21,8 @@ class EnvConfig:
 
     Attributes:
         control_dt: s, one environment step: a whole number of physics steps, each the
-            largest that divides it and is no longer than the Setup's ``sim.max_timestep``.
+            largest that divides it and is no longer than the Setup's largest step (its backend's
+            ``max_step()``: ``sim.max_timestep``, less on the ``coulomb`` ground).
         action: ``reference`` (the joints' reference angles, scaled by ``max_angle``) or
             ``torque`` (the joint torques, scaled by ``max_torque``; no PD loop).
         max_angle: rad, joint reference angle at action +-1.

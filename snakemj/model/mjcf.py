@@ -92,6 +92,10 @@ class GroundSpec:
     contacts: bool  # collision capsules and one contact pair per link (else site actuators)
     coulomb: bool  # Coulomb friction: gravity on, the chain resting on the floor
     soft: bool  # MuJoCo's soft contact friction tuned to the viscous law, links sunk law.depth
+    # The joint servo's stiffness over the report's (Controller.fitted): on Coulomb friction
+    # the joints' load does not vanish with the gait's speed, and the loop's lag, about
+    # torque / kp, moves a slow gait's speed by per cent at the report's gains.
+    servo_stiffness: float = 1.0
 
     def __post_init__(self) -> None:
         if (self.coulomb or self.soft) != self.contacts or (self.coulomb and self.soft):
@@ -102,7 +106,7 @@ class GroundSpec:
 GROUND_SPECS: dict[str, GroundSpec] = {
     "contact": GroundSpec(contacts=True, coulomb=False, soft=True),
     "viscous": GroundSpec(contacts=False, coulomb=False, soft=False),
-    "coulomb": GroundSpec(contacts=True, coulomb=True, soft=False),
+    "coulomb": GroundSpec(contacts=True, coulomb=True, soft=False, servo_stiffness=2.0),
 }
 GROUNDS: tuple[str, ...] = tuple(GROUND_SPECS)
 # The MJCF files ship inside the package, so a wheel finds them from any directory.

@@ -9,13 +9,16 @@ friction damping possible: the regularisers on the compiled model and the stuck 
 relaxation rate against RK4's stability limit.
 """
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
 from scipy.stats import qmc
 
 from conftest import gait_array
-from snakemj.engine import mujoco_backend
+from snakemj.engine import backends, mujoco_backend
+from snakemj.engine.setup import Setup
 from snakemj.engine.evaluate import evaluate
 from snakemj.model import coulomb
 from snakemj.params import FRICTION_CASES, Controller, Robot, SearchSpace, Simulation
@@ -88,25 +91,54 @@ def _sobol(count: int, seed: int) -> np.ndarray:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("friction", FRICTION_CASES)
-def test_a_sobol_sample_is_within_two_percent_of_the_dry_model(friction):
-    """64 gaits spread over the search space, every moving one bounded.
+def test_a_sobol_sample_is_within_two_percent_of_the_coulomb_model(friction):
+    """64 gaits spread over the search space: every moving one within 2 % of perfect tracking.
 
-    Against the PD loop (the same controller as MuJoCo's) every moving gait, and against
-    perfect tracking every moving gait on which the PD loop itself is within 1 % of it: on a
-    few slow gaits the loop's own lag moves the speed by more (3.3 % at alpha 89 deg, beta
-    10 deg, omega 1.7 rad/s, 0.014 m/s, sliding), which no ground can remove.
+    And of the PD loop, the same controller as MuJoCo's. The ground's servo is twice the
+    report's stiffness: at the report's, the loop's own lag moved the speed of a few slow
+    gaits by more than 2 % (3.3 % at alpha 89 deg, beta 10 deg, omega 1.7 rad/s,
+    0.014 m/s, sliding).
     """
     robot = Robot(friction=friction)
     G = _sobol(64, seed=0)
     mj = evaluate(G, robot, ground="coulomb", nthread=1)
     kin = evaluate(G, robot, backend="kinematic", ground="coulomb")
     loop = evaluate(G, robot, backend="analytic", ground="coulomb", nthread=1)
-    moving = (np.abs(kin.speed) > MIN_SPEED) & (mj.status == "ok") & (kin.status == "ok")
+    assert (mj.status == "ok").all() and (kin.status == "ok").all()
+    moving = np.abs(kin.speed) > MIN_SPEED
     assert moving.sum() >= 50
     dv, dp = _gaps(mj, loop)
     assert dv[moving].max() < TARGET and dp[moving].max() < TARGET
-    lag, _ = _gaps(loop, kin)
-    tracked = moving & (lag < 0.01)
-    assert tracked.sum() >= moving.sum() - 3
     dv, dp = _gaps(mj, kin)
-    assert dv[tracked].max() < TARGET and dp[tracked].max() < TARGET
+    assert dv[moving].max() < TARGET and dp[moving].max() < TARGET, (dv.max(), dp.max())
+
+
+def test_the_coulomb_ground_fits_a_stiffer_servo_and_a_step_it_is_stable_at():
+    """Twice the report's stiffness at its damping ratio, unless a gain is given; the step is
+    at most backends.SERVO_STEP over the servo's natural frequency sqrt(kp / J)."""
+    robot = Robot()
+    assert Setup(ground="coulomb").controller == Controller(kp=2.0e5, kd=200.0 * math.sqrt(2))
+    assert Setup(backend="analytic", ground="coulomb").controller.kp == 2.0e5
+    assert Setup(ground="contact").controller == Controller(kp=1.0e5, kd=200.0)
+    given = Setup(ground="coulomb", controller=Controller(kp=3.0e5)).controller
+    assert (given.kp, given.kd) == (3.0e5, pytest.approx(200.0 * math.sqrt(2)))
+    step = Setup(ground="coulomb").make_backend().max_step()
+    assert step == pytest.approx(backends.SERVO_STEP / math.sqrt(2.0e5 / robot.inertia))
+    assert step < Simulation().max_timestep
+
+
+def test_a_gait_that_diverges_is_run_again_at_half_its_step(monkeypatch):
+    """Two gaits on which RK4 diverges at 1.6 ms with the ground's servo: with the step cap
+    lifted, the step control runs them again at half the step, as the cap would have."""
+    G = np.array([[math.radians(4.0216), math.radians(162.2635), 1.0992],
+                  [math.radians(4.9183), math.radians(17.4978), 2.3169]])
+    setup = Setup(ground="coulomb", sim=Simulation(max_timestep=1.6e-3))
+    capped = evaluate(G, setup=setup)
+    monkeypatch.setattr(backends, "SERVO_STEP", 10.0)
+    backend = setup.make_backend()
+    plain = backend.run(G, backend.start(G), nthread=1)
+    assert plain["unstable"].all()  # else this test checks nothing
+    again = evaluate(G, setup=setup)
+    assert (again.status == "ok").all() and (capped.status == "ok").all()
+    np.testing.assert_allclose(again.speed, capped.speed, rtol=1e-3, atol=1e-6)
+    np.testing.assert_allclose(again.power, capped.power, rtol=1e-3)
