@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluate import Evaluation, evaluate, label_family
 from snakemj.engine.evaluators import Evaluator
 from snakemj.engine.setup import Setup, setup_for
 from snakemj.params import (
@@ -43,6 +43,9 @@ from snakemj.params import (
     SearchSpace,
     Simulation,
 )
+from snakemj.physics.families import GaitFamily
+from snakemj.physics.families import family as gait_family
+from snakemj.study.families import JointLimits, family_objective
 from snakemj.study.lockstep import run_lockstep
 from snakemj.study.pareto import front_indices
 from snakemj.study.reference import RefineSettings, search, target_speeds
@@ -97,15 +100,31 @@ class OptimalGaits:
         """(K,) forward speed, m/s."""
         return self.evaluation.speed
 
+    @property
+    def gait_columns(self) -> tuple[str, ...]:
+        """The columns of a result's gait: alpha_deg, beta_deg, omega_rad_s for the
+        serpenoid, else its family's parameters (:attr:`GaitFamily.columns`)."""
+        e = self.evaluation
+        return SERPENOID_COLUMNS if e.params is None else tuple(e.param_columns)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The keys of :meth:`records`, in order."""
+        family = () if self.evaluation.params is None else ("family",)
+        return (COLUMNS[:1] + family + self.gait_columns
+                + COLUMNS[1 + len(SERPENOID_COLUMNS):])
+
     def records(self) -> list[dict]:
-        """One flat dict per result (alpha and beta in degrees), for a table, CSV or JSON."""
+        """One flat dict per result (angles in degrees), for a table, CSV or JSON."""
         rows = []
         for i in range(len(self)):
             rec = self.evaluation.record(i)
+            gait = ({"alpha_deg": rec["alpha_deg"], "beta_deg": rec["beta_deg"],
+                     "omega_rad_s": rec["omega"]} if self.evaluation.params is None else
+                    {"family": rec["family"], **{k: rec[k] for k in self.gait_columns}})
             rows.append({
-                "target_m_s": _finite(self.targets[i]),
-                "alpha_deg": rec["alpha_deg"], "beta_deg": rec["beta_deg"],
-                "omega_rad_s": rec["omega"], "power_W": rec["power"],
+                "target_m_s": _finite(self.targets[i]), **gait,
+                "power_W": rec["power"],
                 "speed_m_s": rec["speed"], "status": str(self.status[i]),
                 "cost_of_transport": _finite(self.cost_of_transport[i]),
                 "grid_power_W": _finite(self.grid_power[i]),
@@ -117,7 +136,8 @@ class OptimalGaits:
 COLUMNS: tuple[str, ...] = ("target_m_s", "alpha_deg", "beta_deg", "omega_rad_s", "power_W",
                             "speed_m_s", "status", "cost_of_transport", "grid_power_W",
                             "backend", "ground")
-"""The columns of :meth:`OptimalGaits.records`, in order."""
+"""The columns of :meth:`OptimalGaits.records` for the serpenoid, in order."""
+SERPENOID_COLUMNS: tuple[str, ...] = ("alpha_deg", "beta_deg", "omega_rad_s")
 
 
 def _finite(value: float) -> float | None:
@@ -143,6 +163,7 @@ def optimal_gait(
     top_speed: bool = False,
     space: SearchSpace = SearchSpace(),
     grid: tuple[int, int, int] = (10, 10, 6),
+    family: str | GaitFamily | None = None,
     nthread: int | None = None,
     evaluator: Evaluator | None = None,
 ) -> OptimalGaits:
@@ -162,6 +183,11 @@ def optimal_gait(
         top_speed: also the fastest gait (the last result, its target NaN).
         space: bounds of the search (eq. 24).
         grid: nodes of the coarse perfect-tracking grid along alpha, beta, omega.
+        family: the gait family to optimise (:mod:`snakemj.physics.families`, by name or
+            object; None or ``serpenoid``: the serpenoid). Its searches start from the
+            serpenoid's perfect-tracking optima written in its parameters, and its gaits
+            keep the joints within the serpenoid box's largest angle and rate
+            (:class:`~snakemj.study.families.JointLimits`), as in the families study.
         nthread: threads of the simulation (default: all cores).
         evaluator: where the chosen model's gaits are simulated (e.g. a Dask cluster's
             :class:`~snakemj.engine.evaluators.Evaluator`; default this process). The
@@ -172,10 +198,12 @@ def optimal_gait(
 
     Raises:
         ParameterError: for no target asked for, a target speed <= 0 or above the top
-            speed the perfect-tracking model reaches in ``space``, or bad model arguments.
+            speed the perfect-tracking model reaches in ``space``, an unknown family, or
+            bad model arguments.
     """
     setup = setup_for(setup, robot, backend=backend, ground=ground, controller=controller,
                       sim=sim)
+    fam = _family(family, setup, space)
     wanted = _targets(speeds, front)
     if not len(wanted) and not front and not top_speed:
         raise ParameterError("ask for at least one target: speeds, front or top_speed")
@@ -195,15 +223,41 @@ def optimal_gait(
     found = _search_all(kinematic, starts, wanted, space, KINEMATIC_SEARCH)
     starts = [r.x for r in found] + ([kin_top.x] if top_speed else [])
     run = evaluate if evaluator is None else evaluator
-    chosen, counter = _counting(_objective(setup, nthread, run))
+    n = setup.robot.n_links
+    if fam is None:
+        bounds, simulate = space, lambda G: run(G, setup=setup, nthread=nthread)
+        chosen, counter = _counting(_objective(setup, nthread, run))
+        grid_gaits = X
+    else:
+        limits = JointLimits.of(space)
+        bounds, grid_gaits = fam, fam.from_serpenoid(X, n)
+        starts = [r.x for r in _search_all(
+            family_objective(fam, cheap, limits=limits, nthread=nthread),
+            list(fam.from_serpenoid(np.array(starts), n)), goals, fam, KINEMATIC_SEARCH)]
+        chosen, counter = _counting(family_objective(fam, setup, limits=limits,
+                                                     nthread=nthread, evaluator=evaluator))
+
+        def simulate(F: np.ndarray) -> Evaluation:
+            return label_family(run(fam.waveforms(F, n), setup=setup, nthread=nthread),
+                                fam, F)
     if not setup.backend_class.tracks_perfectly:
-        starts = [r.x for r in _search_all(chosen, starts, goals, space, MODEL_SEARCH)]
-    result = run(np.array(starts), setup=setup, nthread=nthread)
+        starts = [r.x for r in _search_all(chosen, starts, goals, bounds, MODEL_SEARCH)]
+    result = simulate(np.array(starts))
     counter[0] += len(starts)
-    result, grid_power = _grid_check(result, np.array(goals), (X, P, v), chosen, space,
-                                     setup=setup, nthread=nthread, run=run)
+    result, grid_power = _grid_check(result, np.array(goals), (grid_gaits, P, v), chosen,
+                                     bounds, simulate=simulate)
     return _assemble(np.array(goals), result, grid_power, setup, (X, P, v),
                      counter[0])
+
+
+def _family(family: str | GaitFamily | None, setup: Setup, space: SearchSpace
+            ) -> GaitFamily | None:
+    """The family to optimise; None for the serpenoid (whose searches are the plain ones)."""
+    if family is None:
+        return None
+    fam = family if isinstance(family, GaitFamily) else gait_family(
+        family, n_links=setup.robot.n_links, space=space)
+    return None if fam.name == "serpenoid" else fam
 
 
 def _targets(speeds: float | Sequence[float] | None, front: int) -> np.ndarray:
@@ -247,8 +301,11 @@ def _search_all(objective, starts, goals, space: SearchSpace, settings: RefineSe
 
 
 def _grid_check(result: Evaluation, goals: np.ndarray, grid, chosen, space: SearchSpace, *,
-                setup: Setup, nthread: int | None, run=evaluate):
+                simulate):
     """Score the grid gaits of similar speed on the chosen model; restart where one is better.
+
+    ``grid``: (gaits in the searched parameters, perfect-tracking power, speed);
+    ``simulate``: those parameters (K, P) -> the Evaluation of the results.
 
     Returns:
         (the results, improved where a grid gait was better, (K,) the grid's least power).
@@ -276,7 +333,7 @@ def _grid_check(result: Evaluation, goals: np.ndarray, grid, chosen, space: Sear
         keys = sorted(restarts)
         again = _search_all(chosen, [restarts[k] for k in keys], goals[keys], space,
                             MODEL_SEARCH)
-        better = run(np.array([r.x for r in again]), setup=setup, nthread=nthread)
+        better = simulate(np.array([r.x for r in again]))
         for n, k in enumerate(keys):
             if better.power[n] < result.power[k] and abs(better.speed[n] / goals[k] - 1) <= SPEED_RTOL:
                 result = _replace_row(result, k, better, n)

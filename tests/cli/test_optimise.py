@@ -26,6 +26,22 @@ def test_optimise_prints_and_writes_its_table(tmp_path, capsys) -> None:
     assert len(lines) == 4 and lines[1].startswith("0.05,")
 
 
+def test_optimise_a_gait_family(tmp_path, capsys) -> None:
+    out = tmp_path / "best.csv"
+    assert main(["optimise", "--links", "4", "--backend", "kinematic", "--ground", "viscous",
+                 "--family", "harmonic", "--speed", "0.5", "--out", str(out),
+                 "--threads", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "family harmonic" in text and "a3_deg" in text
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("target_m_s,family,alpha_deg,beta_deg,omega_rad_s,a3_deg,"
+                               "psi3_deg,power_W")
+    assert lines[1].startswith("0.5,harmonic,")
+    assert main(["optimise", "--family", "taper", "--speed", "0.5", "--video",
+                 str(tmp_path / "x.gif")]) == 2
+    assert "serpenoid gaits only" in capsys.readouterr().err
+
+
 def test_optimise_writes_json(tmp_path) -> None:
     out = tmp_path / "best.json"
     assert main(["optimise", *SMALL, "--backend", "kinematic", "--speed", "0.1",

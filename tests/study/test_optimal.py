@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 import snakemj
+import snakemj.physics.families
 from snakemj.engine.evaluate import evaluate
 from snakemj.params import ParameterError, Robot
+from snakemj.study.families import JointLimits
 from snakemj.study.optimal import GRID_BAND, SPEED_RTOL, coarse_grid, optimal_gait
 
 SMALL = Robot(n_links=8, half_length=0.05, mass=0.2, c_t=0.05, c_n=2.0)
@@ -95,3 +97,33 @@ def test_mujoco_optimum_at_30_percent_of_top_speed(name: str, friction: str) -> 
     assert out.setup.backend == "mujoco" and out.setup.controller == \
         snakemj.Controller().fitted(robot)
     _check(out, out.setup)
+
+
+@pytest.mark.parametrize("name", ["harmonic", "fourier1"])
+def test_a_family_optimum_needs_no_more_power_than_the_serpenoids(name: str) -> None:
+    """The family contains the serpenoid and its searches start at the serpenoid's optima:
+    at each target it meets the speed, re-simulates to its numbers, keeps the joints
+    within the serpenoid box's limits and needs at most the serpenoid optimum's power."""
+    setup = snakemj.Setup(robot=Robot(n_links=4), backend="kinematic", ground="viscous")
+    serpenoid = optimal_gait([0.5, 1.0], setup=setup, nthread=1)
+    result = optimal_gait([0.5, 1.0], setup=setup, family=name, nthread=1)
+    fam = snakemj.physics.families.family(name, n_links=4)
+    assert result.evaluation.family == name and result.evaluation.params.shape == (2, fam.n_var)
+    again = evaluate(result.evaluation.params, setup=setup, family=name, nthread=1)
+    np.testing.assert_array_equal(again.power, result.power)
+    assert (np.abs(result.speed / result.targets - 1) <= SPEED_RTOL).all()
+    # At matched speed (P ~ v^2 here; the searches meet their targets within 1e-5), to the
+    # searches' tolerance.
+    assert (result.power / result.speed**2
+            <= serpenoid.power / serpenoid.speed**2 * (1 + 1e-5)).all()
+    assert JointLimits.of(snakemj.SearchSpace()).admits(fam, result.evaluation.params, 4).all()
+    assert result.columns[:2] == ("target_m_s", "family")
+    assert set(fam.columns) <= set(result.records()[0])
+
+
+def test_the_serpenoid_family_is_the_plain_search() -> None:
+    setup = snakemj.Setup(robot=Robot(n_links=4), backend="kinematic", ground="viscous")
+    plain = optimal_gait([0.5], setup=setup, nthread=1)
+    named = optimal_gait([0.5], setup=setup, family="serpenoid", nthread=1)
+    np.testing.assert_array_equal(named.gaits, plain.gaits)
+    assert named.columns == plain.columns
