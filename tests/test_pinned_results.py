@@ -5,7 +5,8 @@ scored by :func:`snakemj.engine.evaluate.evaluate` on one backend and ground, in
 friction case, under one of the measurements in :data:`SIMS`. The numbers were computed
 by the code as it stands; a refactoring must leave them where they are. A change that
 moves them on purpose changes the results users have stored, so it bumps the revision
-that keys them (``RESULTS_REVISION``, or ``COULOMB_REVISION`` for the ``coulomb`` ground,
+that keys them (``RESULTS_REVISION``, or ``COULOMB_REVISION`` for the ``coulomb`` ground
+(``COULOMB_TRACKING_REVISION`` with perfect tracking),
 in snakemj/engine/evaluate.py) and pins the new numbers here.
 """
 
@@ -93,7 +94,8 @@ PINNED = {
 def test_results_have_not_moved(backend, ground, friction, measurement):
     result = evaluate(GAITS, Robot(n_links=4, friction=friction), backend=backend,
                       ground=ground, sim=SIMS[measurement], nthread=1)
-    revision = "COULOMB_REVISION" if ground == "coulomb" else "RESULTS_REVISION"
+    revision = ("RESULTS_REVISION" if ground != "coulomb" else "COULOMB_TRACKING_REVISION"
+                if backend == "kinematic" else "COULOMB_REVISION")
     got = [(float(p), float(v), str(s))
            for p, v, s in zip(result.power, result.speed, result.status)]
     want = PINNED[backend, ground, friction, measurement]

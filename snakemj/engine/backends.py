@@ -60,7 +60,7 @@ class Backend(Protocol):
     """
 
     ground: ClassVar[str]  # the ground its results report (and its cache key holds)
-    coulomb: ClassVar[bool]  # Coulomb friction: keyed by COULOMB_REVISION too; contact forces drawn
+    coulomb: ClassVar[bool]  # Coulomb friction: keyed by a coulomb revision too; contact forces drawn
     tracks_perfectly: ClassVar[bool]  # joints on the reference: no controller, no settings keyed
     vectorised: ClassVar[bool]  # cost per gait falls with the batch; batches side by side
     step_controlled: ClassVar[bool]  # refine() evaluates again gaits off the power target

@@ -60,9 +60,12 @@ if TYPE_CHECKING:
 # Bumped whenever evaluate() returns different numbers for the same settings
 # (stored results keyed on settings alone would otherwise be silently stale).
 RESULTS_REVISION = 7
-# Likewise for the coulomb ground alone (every backend on it), whose keys alone carry it,
-# so that every other stored result keeps its key.
+# Likewise for the coulomb ground alone, whose keys alone carry it, so that every other
+# stored result keeps its key: COULOMB_REVISION for the backends with a PD loop (mujoco,
+# analytic), COULOMB_TRACKING_REVISION for the perfect-tracking one, so that a change to
+# the loop leaves the perfect-tracking results their keys.
 COULOMB_REVISION = 8
+COULOMB_TRACKING_REVISION = 7
 FIELDS: tuple[str, ...] = (
     "power", "speed", "vx", "vy", "lateral_speed", "heading_rate", "drift_angle",
     "dissipated", "max_tracking_error", "mirror_error", "cycles",

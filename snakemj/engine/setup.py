@@ -100,15 +100,22 @@ class Setup:
         """The revisions of the code that key this Setup's stored results.
 
         ``revision`` is :data:`snakemj.engine.evaluate.RESULTS_REVISION`; the coulomb ground
-        adds ``coulomb_revision`` (:data:`~snakemj.engine.evaluate.COULOMB_REVISION`), so
-        that every other stored result keeps its key.
+        adds ``coulomb_revision`` (:data:`~snakemj.engine.evaluate.COULOMB_REVISION` under
+        a PD loop, :data:`~snakemj.engine.evaluate.COULOMB_TRACKING_REVISION` with perfect
+        tracking), so that every other stored result keeps its key.
         """
         # The revisions live beside evaluate(), whose numbers they key.
-        from snakemj.engine.evaluate import COULOMB_REVISION, RESULTS_REVISION
+        from snakemj.engine.evaluate import (
+            COULOMB_REVISION,
+            COULOMB_TRACKING_REVISION,
+            RESULTS_REVISION,
+        )
 
         out = {"revision": RESULTS_REVISION}
         if self.coulomb:
-            out["coulomb_revision"] = COULOMB_REVISION
+            out["coulomb_revision"] = (COULOMB_TRACKING_REVISION
+                                       if self.backend_class.tracks_perfectly
+                                       else COULOMB_REVISION)
         return out
 
     def settings(self, grid: Mapping[str, object] | None = None) -> dict:

@@ -61,7 +61,8 @@ from snakemj.physics.analytic import (
 from snakemj.physics.gait import joint_reference
 
 # m/s. The speeds and powers of the results depend on it: changing it changes what
-# evaluate() returns for the coulomb ground (bump COULOMB_REVISION with it).
+# evaluate() returns for the coulomb ground (bump COULOMB_REVISION and
+# COULOMB_TRACKING_REVISION with it).
 V_REG = 1.0e-3
 # Steps of the explicit RK4 (stable to |lambda dt| = 2.78 on a real decay) in units of
 # v_reg / (g mu_max). Measured largest |lambda| of the linearised chain with every link

@@ -97,3 +97,15 @@ def test_pictures_need_the_mujoco_model():
     with pytest.raises(ParameterError, match="backend 'mujoco', got 'kinematic'"):
         Setup(backend="kinematic").make_backend().trajectory(G[0], interval=0.1, count=2,
                                                                max_dt=2e-3)
+
+
+def test_a_change_to_the_coulomb_loop_leaves_perfect_tracking_its_keys():
+    """The PD-loop backends on the coulomb ground carry COULOMB_REVISION, the perfect-tracking
+    one COULOMB_TRACKING_REVISION: the servo's stiffness moved the first, not the second."""
+    from snakemj.engine.evaluate import COULOMB_REVISION, COULOMB_TRACKING_REVISION
+
+    assert Setup(backend="kinematic", ground="coulomb").settings()["coulomb_revision"] == \
+        COULOMB_TRACKING_REVISION
+    for backend in ("mujoco", "analytic"):
+        assert Setup(backend=backend, ground="coulomb").settings()["coulomb_revision"] == \
+            COULOMB_REVISION
