@@ -10,14 +10,15 @@
    run from rest), in that order within each repeat. Cost is the process's
    CPU time (one thread: the wall time also counts what the host's other jobs take); the
    median ratio is the cost of a grid gait on coulomb as a multiple of one on contact.
-2. **The same power accuracy**: the sample on coulomb at its planned step (1.75 ms at
-   most) against the same gaits at a quarter of it, for both friction cases: the power and
+2. **The same power accuracy**: the sample on coulomb at its planned step (at most the
+   ground's largest step, ``max_step()``: 1.42 ms for the report's robot) against the same
+   gaits at a quarter of that, for both friction cases: the power and
    speed errors and the share of gaits above the contact ground's 5e-4 target, and the
    power errors with the step control (the default).
 3. **Step convergence**: power and speed of a few gaits (alpha 30 deg, beta 60 deg at
    omega 0.5 and 2 rad/s, and two more across the bounds) for both friction pairs
-   (mu_t, mu_n) = (0.1, 1.0) and the default (0.11, 0.20), at steps from 1.75 ms down to
-   0.22 ms.
+   (mu_t, mu_n) = (0.1, 1.0) and the default (0.11, 0.20), at steps from the ground's
+   largest down to 0.22 ms.
 
 The sample is one engine batch (256 gaits) by default: a gait's cost varies several-fold
 across the grid (its half period, 0.6-6.3 s, and its orbit search's length), so a small
@@ -51,7 +52,7 @@ from snakemj.engine.setup import Setup
 from snakemj.engine.timings import Timings, collecting
 from snakemj.params import Robot, Simulation
 
-STEPS_MS = (1.75, 1.25, 0.875, 0.4375, 0.21875)  # ms, the convergence ladder
+STEPS_MS = (1.25, 0.875, 0.4375, 0.21875)  # ms, the convergence ladder below the largest step
 PROBES_DEG = ((30, 60, 0.5), (30, 60, 2.0), (60, 120, 5.0), (10, 30, 1.0))
 FRICTIONS = ((0.1, 1.0), (0.11, 0.20))  # (mu_t, mu_n)
 
@@ -66,7 +67,7 @@ class SearchFromRest(MujocoCoulomb):
 
     def start(self, gaits):
         s = self.setup
-        return Start(cold_start(gaits, s.robot), np.full(len(gaits), s.sim.max_timestep))
+        return Start(cold_start(gaits, s.robot), np.full(len(gaits), self.max_step()))
 
 
 class MeasuredAfterSearch(MujocoCoulomb):
@@ -155,9 +156,9 @@ def accuracy(sample: np.ndarray, log) -> dict:
     sample's fastest (a relative error of a speed near zero says nothing).
     """
     out = {}
-    fine = Simulation(max_timestep=Simulation().max_timestep / 4)
     for friction in ("sliding", "rolling"):
         robot = Robot(friction=friction)
+        fine = Simulation(max_timestep=largest_step(robot) / 4)
         _, ref = timed(sample, robot, "coulomb", fine)
         _, ev = timed(sample, robot, "coulomb", Simulation())
         _, controlled = timed(sample, robot, "coulomb", Simulation(), step_control=True)
@@ -180,19 +181,25 @@ def accuracy(sample: np.ndarray, log) -> dict:
     return out
 
 
+def largest_step(robot: Robot) -> float:
+    """The coulomb ground's largest step for ``robot``, s (its servo bounds it)."""
+    return Setup(robot=robot, ground="coulomb").make_backend().max_step()
+
+
 def convergence(log, steps_ms=STEPS_MS) -> list[dict]:
-    """Power and speed of the probe gaits at each step of the ladder, both friction pairs."""
+    """Power and speed of the probe gaits at the ground's largest step and each step of the
+    ladder, both friction pairs."""
     rows = []
     G = gaits_deg(PROBES_DEG)
     for mu_t, mu_n in FRICTIONS:
         robot = Robot(mu_t=mu_t, mu_n=mu_n)
-        for dt_ms in steps_ms:
+        for dt_ms in (largest_step(robot) * 1e3, *steps_ms):
             sim = dataclasses.replace(Simulation(), max_timestep=dt_ms * 1e-3)
             wall, ev = timed(G, robot, "coulomb", sim)
             log(f"mu ({mu_t}, {mu_n}) dt {dt_ms} ms: {wall:.1f} s")
             for i, g in enumerate(PROBES_DEG):
                 rows.append({"mu_t": mu_t, "mu_n": mu_n, "alpha_deg": g[0], "beta_deg": g[1],
-                             "omega": g[2], "timestep_ms": dt_ms, "power": float(ev.power[i]),
+                             "omega": g[2], "timestep_ms": round(dt_ms, 4), "power": float(ev.power[i]),
                              "speed": float(ev.speed[i]), "dissipated": float(ev.dissipated[i]),
                              "status": str(ev.status[i]), "cycles": float(ev.cycles[i])})
     return rows

@@ -41,6 +41,7 @@ from scipy.stats import qmc
 from snakemj.engine import coulomb_backend, mujoco_coulomb_orbit, mujoco_backend
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.evaluate import evaluate
+from snakemj.engine.setup import Setup
 from snakemj.model import coulomb as coulomb_ground
 from snakemj.model.coulomb import CoulombContact
 from snakemj.model.mjcf import compile_model, scene
@@ -63,9 +64,13 @@ def sobol_gaits(count: int, seed: int) -> np.ndarray:
     return lo + qmc.Sobol(3, scramble=True, seed=seed).random(count) * (hi - lo)
 
 
-def tuned_model(robot: Robot, contact: CoulombContact, integrator: str = "RK4") -> mujoco.MjModel:
-    """The coulomb model with ``contact``, regularised as the backend's."""
-    model = compile_model(scene(robot, ground="coulomb", controller=Controller(),
+def tuned_model(robot: Robot, contact: CoulombContact, integrator: str = "RK4",
+                controller: Controller | None = None) -> mujoco.MjModel:
+    """The coulomb model with ``contact``, regularised as the backend's; the ground's servo
+    (its Setup's gains) unless ``controller`` is given."""
+    if controller is None:
+        controller = Setup(robot=robot, ground="coulomb").controller
+    model = compile_model(scene(robot, ground="coulomb", controller=controller,
                                 integrator=integrator, coulomb=contact))
     coulomb_ground.regularise(model, robot, contact)
     return model
@@ -79,7 +84,7 @@ def mujoco_settings(contact: CoulombContact):
     def compiled(robot, ground, controller, integrator):
         if ground != "coulomb":
             return original(robot, ground, controller, integrator)
-        return tuned_model(robot, contact, integrator)
+        return tuned_model(robot, contact, integrator, controller)
 
     mujoco_backend.compiled_model = compiled
     try:
@@ -122,7 +127,8 @@ def orbit_rows(gait: np.ndarray, robot: Robot, contact: CoulombContact) -> dict:
     the friction force, slip u, J q'', and c and the frame term in the contact frame."""
     G, sim = gait[None, :], Simulation()
     base = tuned_model(robot, contact)
-    dt, half, _ = step_plan(G, sim)
+    dt, half, _ = step_plan(G, sim, np.array([Setup(robot=robot, ground="coulomb")
+                                              .make_backend().max_step()]))
     model = copy.copy(base)
     model.opt.timestep = dt[0]
     lay = mujoco_backend.Layout(base, robot.n_links)
