@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 from snakemj import GridSpec, Robot, compute_grid, front_indices
-from snakemj.engine.evaluate import RESULT_COLUMNS
+from snakemj.engine.evaluation import RESULT_COLUMNS
 from snakemj.files import atomic_write_text
 from snakemj.output.tables import format_rows, grid_rows
 

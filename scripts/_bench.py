@@ -32,7 +32,8 @@ import numpy as np
 import scipy
 
 from snakemj.engine import mujoco_backend
-from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.machine import MachineMeter
 from snakemj.engine.timings import Timings
 from snakemj.model.mjcf import MODELS_DIR

@@ -19,7 +19,8 @@ from typing import Any, Callable
 import numpy as np
 
 import _bench as bench
-from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import Evaluation
 from snakemj.params import TIGHT, Simulation
 
 GROUNDS = ("viscous", "contact")

@@ -32,7 +32,8 @@ import benchmark_tight as tight
 from _bench import Clock
 from _bench_methods import OMEGAS, Gaits, Plan, Rows
 from snakemj.engine import analytic_backend
-from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import Evaluation
 from snakemj.params import Controller, Robot, Simulation
 
 IVP_RTOL, IVP_ATOL = 1e-6, 1e-9

@@ -41,13 +41,8 @@ import _bench as bench
 from snakemj.engine import mujoco_backend
 from snakemj.engine.analytic_backend import cold_start
 from snakemj.engine.backends import MujocoCoulomb, Start
-from snakemj.engine.evaluate import (
-    DEFAULT_BATCH,
-    Evaluation,
-    batch_plan,
-    evaluate,
-    evaluate_batch,
-)
+from snakemj.engine.evaluate import DEFAULT_BATCH, batch_plan, evaluate, evaluate_batch
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.setup import Setup
 from snakemj.engine.timings import Timings, collecting
 from snakemj.params import Robot, Simulation

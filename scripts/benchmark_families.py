@@ -44,7 +44,8 @@ from scipy.stats import qmc
 import _bench as bench
 import _bench_methods as methods
 from _bench import Clock
-from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.setup import Setup
 from snakemj.engine.timings import Timings
 from snakemj.params import Robot, SearchSpace

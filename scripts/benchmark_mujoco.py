@@ -38,7 +38,7 @@ import benchmark_tight as tight
 from _bench import Clock, EnginePlan
 from _bench_methods import GROUNDS, OMEGAS, Gaits, Plan, Rows
 from snakemj.engine import mujoco_backend
-from snakemj.engine.evaluate import Evaluation
+from snakemj.engine.evaluation import Evaluation
 from snakemj.params import Robot, Simulation
 from snakemj.physics.gait import reference_slopes
 

@@ -30,7 +30,8 @@ import _bench as bench
 import _bench_methods as methods
 from _bench import Clock
 from _bench_methods import GROUNDS, Gaits, Plan
-from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import Evaluation
 from snakemj.params import TIGHT
 
 

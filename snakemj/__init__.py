@@ -28,7 +28,7 @@ _EXPORTS: dict[str, str] = {
     "family": "snakemj.physics.families",
     "GaitFamily": "snakemj.physics.families",
     "evaluate": "snakemj.engine.evaluate",
-    "Evaluation": "snakemj.engine.evaluate",
+    "Evaluation": "snakemj.engine.evaluation",
     "GridSpec": "snakemj.study.grid",
     "GridData": "snakemj.study.grid",
     "compute_grid": "snakemj.study.grid",
@@ -50,7 +50,8 @@ __all__ = ["__version__", *_EXPORTS]
 
 if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports these
     __version__: str
-    from snakemj.engine.evaluate import Evaluation, evaluate
+    from snakemj.engine.evaluate import evaluate
+    from snakemj.engine.evaluation import Evaluation
     from snakemj.engine.setup import Setup
     from snakemj.files import OutputError
     from snakemj.output.gl import RenderBackendError

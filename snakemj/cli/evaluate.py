@@ -36,7 +36,8 @@ from snakemj.cli.options import (
     robot_from,
 )
 from snakemj.engine.distributed import SCHEDULER_ENV, scheduler_address
-from snakemj.engine.evaluate import BACKENDS, FIELD_COLUMNS, Evaluation, evaluate, label_family
+from snakemj.engine.evaluate import BACKENDS, evaluate, label_family
+from snakemj.engine.evaluation import FIELD_COLUMNS, Evaluation
 from snakemj.engine.setup import Setup
 from snakemj.files import OutputError, check_output_path, dumps
 from snakemj.model.mjcf import GROUNDS

@@ -41,7 +41,6 @@ import numpy as np
 from snakemj.engine.evaluate import (
     DEFAULT_BATCH,
     KINEMATIC_BATCH,
-    Evaluation,
     Progress,
     batch_plan,
     check_backend,
@@ -49,6 +48,7 @@ from snakemj.engine.evaluate import (
     evaluate_batch,
     evaluate_batches,
 )
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.setup import Setup, setup_for
 from snakemj.model.mjcf import check_ground
 from snakemj.params import Controller, Gait, ParameterError, Robot, Simulation, require_int

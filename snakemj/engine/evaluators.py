@@ -21,7 +21,8 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from snakemj.engine.distributed import DaskEvaluator, scheduler_address
-from snakemj.engine.evaluate import Evaluation, Progress, evaluate, evaluate_batches
+from snakemj.engine.evaluate import Progress, evaluate, evaluate_batches
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.setup import Setup
 from snakemj.params import Controller, Gait, Robot, Simulation
 

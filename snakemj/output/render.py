@@ -29,7 +29,8 @@ import mujoco
 import numpy as np
 
 from snakemj.engine import mujoco_backend
-from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.mujoco_backend import STATE_SPEC
 from snakemj.engine.setup import Setup, setup_for
 from snakemj.engine.trajectory import Trajectory

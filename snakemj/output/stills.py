@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from snakemj.engine import mujoco_backend
-from snakemj.engine.evaluate import Evaluation
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.mujoco_backend import STATE_SPEC
 from snakemj.files import atomic_write_bytes
 from snakemj.model.mjcf import check_ground

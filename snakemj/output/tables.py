@@ -2,12 +2,12 @@
 
 Every CSV snakemj reads or writes names its columns with their units:
 ``alpha_deg, beta_deg, omega_rad_s`` for a gait, then ``power_W, speed_m_s, ...``
-(:data:`snakemj.engine.evaluate.RESULT_COLUMNS`). Input: a CSV with a header naming the three gait columns (the
+(:data:`snakemj.engine.evaluation.RESULT_COLUMNS`). Input: a CSV with a header naming the three gait columns (the
 older names ``alpha, beta, omega`` are accepted; other columns are ignored), so any
 result, front or grid file can be fed back to ``snakemj evaluate --gaits``. A UTF-8
 byte-order mark and CRLF line ends (a spreadsheet's CSV) are accepted. Output: one row per
 input row, in input order, the input values echoed exactly as written, the results of
-:class:`~snakemj.engine.evaluate.Evaluation` and a ``status`` column (``ok``, ``not_steady``,
+:class:`~snakemj.engine.evaluation.Evaluation` and a ``status`` column (``ok``, ``not_steady``,
 ``unstable`` or ``invalid: <reason>``). A missing value is an empty field, everywhere.
 """
 
@@ -23,7 +23,7 @@ from typing import TextIO
 
 import numpy as np
 
-from snakemj.engine.evaluate import (
+from snakemj.engine.evaluation import (
     FIELD_COLUMNS,
     FIELDS,
     GAIT_COLUMNS,

@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from snakemj.engine.evaluate import FIELDS, evaluate_batches
+from snakemj.engine.evaluate import evaluate_batches
+from snakemj.engine.evaluation import FIELDS
 from snakemj.engine.evaluators import Evaluator
 from snakemj.engine.setup import Setup
 

@@ -32,7 +32,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from snakemj.engine.evaluate import Evaluation, evaluate, label_family
+from snakemj.engine.evaluate import evaluate, label_family
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.evaluators import Evaluator
 from snakemj.engine.setup import Setup, setup_for
 from snakemj.params import (

@@ -13,7 +13,8 @@ from typing import Callable
 
 import numpy as np
 
-from snakemj.engine.evaluate import Evaluation, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import Evaluation
 from snakemj.engine.evaluators import Evaluator
 from snakemj.params import FRICTION_CASES, Controller, Gait, Robot, Simulation
 

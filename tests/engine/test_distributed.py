@@ -21,7 +21,8 @@ from snakemj.engine.distributed import (  # noqa: E402
     evaluate_distributed,
     scheduler_address,
 )
-from snakemj.engine.evaluate import FIELDS, Evaluation, evaluate  # noqa: E402
+from snakemj.engine.evaluate import evaluate  # noqa: E402
+from snakemj.engine.evaluation import FIELDS, Evaluation  # noqa: E402
 from snakemj.params import ParameterError, Simulation  # noqa: E402
 
 # Cheap MuJoCo measurement: short settling, at most 2 cycles, omega 3-5 rad/s.

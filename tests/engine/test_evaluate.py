@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import gait_array
-from snakemj.engine.evaluate import FIELD_COLUMNS, FIELDS, RESULT_COLUMNS, Evaluation, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import FIELD_COLUMNS, FIELDS, RESULT_COLUMNS, Evaluation
 from snakemj.output.tables import evaluation_rows, format_rows
 
 

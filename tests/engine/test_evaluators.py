@@ -15,13 +15,12 @@ distributed = pytest.importorskip("distributed")
 
 from snakemj.engine.distributed import SCHEDULER_ENV, DaskEvaluator, batch_indices  # noqa: E402
 from snakemj.engine.evaluate import (  # noqa: E402
-    FIELDS,
     FIRST_BATCH,
-    Evaluation,
     evaluate,
     evaluate_batch,
     evaluate_batches,
 )
+from snakemj.engine.evaluation import FIELDS, Evaluation  # noqa: E402
 from snakemj.engine.evaluators import LocalEvaluator, evaluator_for  # noqa: E402
 from snakemj.engine.setup import Setup  # noqa: E402
 from snakemj.params import ParameterError, Robot, Simulation  # noqa: E402

@@ -9,7 +9,8 @@ import pytest
 
 from conftest import FAST, gait_array
 from snakemj.engine import analytic_backend, mujoco_backend
-from snakemj.engine.evaluate import FIELDS, evaluate, evaluate_batches, timestep_for
+from snakemj.engine.evaluate import evaluate, evaluate_batches, timestep_for
+from snakemj.engine.evaluation import FIELDS
 from snakemj.engine.timings import Timings
 from snakemj.model.mjcf import (
     calibrate_friction_damping, compile_model, default_model_path, model_xml, scene,

@@ -7,7 +7,8 @@ import pytest
 
 from conftest import gait_array
 from snakemj.engine import backends
-from snakemj.engine.evaluate import FIELDS, evaluate
+from snakemj.engine.evaluate import evaluate
+from snakemj.engine.evaluation import FIELDS
 from snakemj.engine.setup import Setup, setup_for
 from snakemj.model.mjcf import GROUNDS
 from snakemj.params import Controller, ParameterError, Robot, Simulation

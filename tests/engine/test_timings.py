@@ -9,7 +9,8 @@ import pytest
 
 from snakemj.engine import mujoco_backend
 from snakemj.engine.backends import MujocoCoulomb
-from snakemj.engine.evaluate import FIELDS, evaluate, evaluate_batch
+from snakemj.engine.evaluate import evaluate, evaluate_batch
+from snakemj.engine.evaluation import FIELDS
 from snakemj.engine.setup import Setup
 from snakemj.engine.timings import Timings, stage
 from snakemj.params import ParameterError, Simulation

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from snakemj.cli import main
-from snakemj.engine.evaluate import RESULT_COLUMNS
+from snakemj.engine.evaluation import RESULT_COLUMNS
 from snakemj.output.tables import format_rows, read_gait_table, write_grid_csv
 from snakemj.params import ParameterError
 from snakemj.study.grid import GridSpec, compute_grid

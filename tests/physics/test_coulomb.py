@@ -13,7 +13,8 @@ from conftest import gait_array
 
 from snakemj.engine import coulomb_backend, coulomb_orbit
 from snakemj.engine.analytic_backend import step_plan
-from snakemj.engine.evaluate import FIELDS, evaluate, timestep_for
+from snakemj.engine.evaluate import evaluate, timestep_for
+from snakemj.engine.evaluation import FIELDS
 from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics import coulomb
 from snakemj.physics.analytic import chain_matrices, dynamics_terms

@@ -19,7 +19,7 @@ distributed = pytest.importorskip("distributed")
 from snakemj.cli import build_parser, main  # noqa: E402
 from snakemj.cli.cluster import evaluator_from  # noqa: E402
 from snakemj.engine.distributed import SCHEDULER_ENV, DaskEvaluator  # noqa: E402
-from snakemj.engine.evaluate import FIELDS  # noqa: E402
+from snakemj.engine.evaluation import FIELDS  # noqa: E402
 from snakemj.engine.evaluators import LocalEvaluator  # noqa: E402
 from snakemj.params import SearchSpace, Simulation  # noqa: E402
 from snakemj.pipeline.reference_study import ReferenceSettings  # noqa: E402
