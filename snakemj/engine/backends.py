@@ -35,6 +35,12 @@ STEP_CONTROL_ROUNDS = 2  # re-evaluations at most of a Coulomb gait off the powe
 # coulomb ground: its contacts couple the servos, and RK4 diverged on 2 of 64 Sobol gaits
 # per friction case at 1.24 (twice the report's stiffness, 1.6 ms) and on none at 1.16.
 SERVO_STEP = 1.1
+# |power / dissipated - 1| above which a Coulomb run is broken, not merely off its power
+# target: a run that conserves energy dissipates what it is given to a step error of
+# 5e-4 or so; runs of rolling gaits at alpha near 90 deg, beta near 6 deg, omega near
+# 5 rad/s that slowly diverge dissipate 1.5-200 times their input and report speeds of
+# 10-130 m/s (the top speed on that ground is 2.5 m/s).
+BROKEN_BALANCE = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -235,26 +241,31 @@ class MujocoCoulomb(MujocoViscous):
         step error (docs/measurement.md). A steady gait above ``sim.power_rtol`` runs again
         from its start with its step shrunk as dt^4 asks for half the target (at most 4
         times smaller a round, never below ``sim.min_timestep``), and a gait that diverged
-        runs again at half its step, at most STEP_CONTROL_ROUNDS times. ``out`` is updated
-        in place and returned.
+        or whose balance is off by more than BROKEN_BALANCE, steady or not, runs again at
+        half its step, at most STEP_CONTROL_ROUNDS times; one still off by that much is
+        unstable (its numbers NaN). ``out`` is updated in place and returned.
         """
         sim = self.setup.sim
         dt, _, _ = analytic_backend.step_plan(gaits, sim, start.max_dt)
         for _ in range(STEP_CONTROL_ROUNDS):
             with np.errstate(divide="ignore", invalid="ignore"):
                 balance = np.abs(out["power"] / out["dissipated"] - 1.0)
+            broken = out["unstable"] | (balance > BROKEN_BALANCE)
             off = (balance > sim.power_rtol) & out["steady"] & (sim.power_rtol > 0)
-            rows = np.flatnonzero((off | out["unstable"]) & (dt > sim.min_timestep))
+            rows = np.flatnonzero((off | broken) & (dt > sim.min_timestep))
             if not rows.size:
                 break
             with np.errstate(divide="ignore", invalid="ignore"):
-                shrink = np.where(out["unstable"][rows], 0.5, np.clip(
+                shrink = np.where(broken[rows], 0.5, np.clip(
                     (0.5 * sim.power_rtol / balance[rows]) ** 0.25, 0.25, 1.0))
             dt[rows] = np.maximum(dt[rows] * shrink, sim.min_timestep)
             again = start.take(rows)
             again = Start(again.state, dt[rows], again.orbit_jacobian)
             for key, value in self.run(gaits[rows], again, nthread=nthread).items():
                 out[key][rows] = value
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["unstable"] = out["unstable"] | (
+                np.abs(out["power"] / out["dissipated"] - 1.0) > BROKEN_BALANCE)
         return out
 
     def trajectory(self, gait, *, interval, count, max_dt):

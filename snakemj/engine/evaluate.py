@@ -37,7 +37,7 @@ RESULTS_REVISION = 7
 # stored result keeps its key: COULOMB_REVISION for the backends with a PD loop (mujoco,
 # analytic), COULOMB_TRACKING_REVISION for the perfect-tracking one, so that a change to
 # the loop leaves the perfect-tracking results their keys.
-COULOMB_REVISION = 8
+COULOMB_REVISION = 9
 COULOMB_TRACKING_REVISION = 7
 Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)

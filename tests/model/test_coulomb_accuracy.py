@@ -142,3 +142,20 @@ def test_a_gait_that_diverges_is_run_again_at_half_its_step(monkeypatch):
     assert (again.status == "ok").all() and (capped.status == "ok").all()
     np.testing.assert_allclose(again.speed, capped.speed, rtol=1e-3, atol=1e-6)
     np.testing.assert_allclose(again.power, capped.power, rtol=1e-3)
+
+
+def test_a_run_that_does_not_conserve_energy_is_run_again_then_called_unstable(monkeypatch):
+    """Rolling gaits at alpha near 90 deg, beta near 6-7 deg, omega near 5 rad/s diverge
+    slowly: without the guard they come back not steady, dissipating many times their
+    input, at speeds far above the ground's top speed (2.5 m/s); with it, run again at half
+    their step and still off, they are unstable, their numbers NaN."""
+    G = np.array([[1.531189351029, 0.104968724426, 4.860121764643], [1.570324335202, 0.119906609305, 4.998601217631]])
+    robot = Robot(friction="rolling")
+    monkeypatch.setattr(backends, "BROKEN_BALANCE", math.inf)
+    loose = evaluate(G, robot, ground="coulomb", nthread=1)
+    assert (loose.status == "not_steady").all()
+    assert (np.abs(loose.power / loose.dissipated - 1) > 0.4).all()
+    assert (np.abs(loose.speed) > 10.0).all()
+    monkeypatch.undo()
+    guarded = evaluate(G, robot, ground="coulomb", nthread=1)
+    assert (guarded.status == "unstable").all() and np.isnan(guarded.speed).all()
