@@ -38,8 +38,8 @@ SERVO_STEP = 1.1
 # |power / dissipated - 1| above which a Coulomb run is broken, not merely off its power
 # target: a run that conserves energy dissipates what it is given to a step error of
 # 5e-4 or so; runs of rolling gaits at alpha near 90 deg, beta near 6 deg, omega near
-# 5 rad/s that slowly diverge dissipate 1.5-200 times their input and report speeds of
-# 10-130 m/s (the top speed on that ground is 2.5 m/s).
+# 5 rad/s that slowly diverge dissipate 2-200 times their input and report speeds of
+# 13-130 m/s (the top speed on that ground is 2.5 m/s).
 BROKEN_BALANCE = 0.05
 
 
