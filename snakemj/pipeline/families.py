@@ -320,22 +320,23 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
                                          settings=config.polish_for(ground),
                                          extra=_seeds(fam, reported, n))),
             timings, f"polish {label}", report, 0))
-        cma[name] = cached_stage(
-            cache, "family-cmaes", _cmaes_key(config, key, ground, front),
-            lambda: {"rows": cmaes_check(objective, fam, (front.X, front.power, front.speed),
-                                         settings=config.cmaes_for(ground))},
-            timings, f"CMA-ES {label}", report, 0)["rows"]
+
+        def checked(stage: str, front: FamilyFront, settings: CmaesSettings, title: str) -> list:
+            return cached_stage(
+                cache, stage, _cmaes_key(key, front, settings, stage),
+                lambda: {"rows": cmaes_check(objective, fam, (front.X, front.power, front.speed),
+                                             settings=settings)},
+                timings, f"{title} {label}", report, 0)["rows"]
+
+        cma[name] = checked("family-cmaes", front, config.cmaes_for(ground), "CMA-ES")
         final[name] = front = front_from_dict(cached_stage(
             cache, "family-fold", _fold_key(config, key, ground, front, cma[name], final),
             lambda: front_to_dict(fold_in(objective, fam, front, cma[name],
                                           settings=config.fold_for(ground),
                                           extra=_seeds(fam, final, n))),
             timings, f"fold {label}", report, 0))
-        again[name] = cached_stage(
-            cache, "family-recheck", _recheck_key(config, key, ground, front),
-            lambda: {"rows": cmaes_check(objective, fam, (front.X, front.power, front.speed),
-                                         settings=config.recheck_for(ground))},
-            timings, f"CMA-ES again {label}", report, 0)["rows"]
+        again[name] = checked("family-recheck", front, config.recheck_for(ground),
+                              "CMA-ES again")
         # Densification prunes points close to the chord of their neighbours, and the
         # monotone interpolation over the gap can pass above them: the front shown keeps
         # every gait of the polished front too.
@@ -357,9 +358,14 @@ def _polish_key(config: FamiliesConfig, key: dict, ground: str,
                          for src in CONTAINS[key["family"]] if src in reported}}
 
 
-def _cmaes_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront) -> dict:
-    return {**key, "cmaes": dataclasses.asdict(config.cmaes_for(ground)),
-            "cmaes_form": CMAES_FORM, "front": settings_key(jsonable(front.X))}
+def _cmaes_key(key: dict, front: FamilyFront, settings: CmaesSettings, stage: str) -> dict:
+    """A CMA-ES stage's settings: the front's stage key, the run's settings, the front checked.
+
+    The first check's key keeps the front stage's name (the keys of every stored check).
+    """
+    named = {} if stage == "family-cmaes" else {"stage": stage}
+    return {**key, **named, "cmaes": dataclasses.asdict(settings), "cmaes_form": CMAES_FORM,
+            "front": settings_key(jsonable(front.X))}
 
 
 def _fold_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront,
@@ -369,12 +375,6 @@ def _fold_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront
             "front": settings_key(jsonable(front.X)), "found": settings_key(jsonable(rows)),
             "final": {src: settings_key(jsonable(final[src].X))
                       for src in CONTAINS[key["family"]] if src in final}}
-
-
-def _recheck_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront) -> dict:
-    return {**key, "stage": "family-recheck",
-            "cmaes": dataclasses.asdict(config.recheck_for(ground)),
-            "cmaes_form": CMAES_FORM, "front": settings_key(jsonable(front.X))}
 
 
 def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: str) -> bool:
@@ -393,7 +393,7 @@ def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: st
         if not stage_is_cached(cache, "family-polish", polish_key):
             return False
         reported[name] = front = front_from_dict(read_stage(cache, "family-polish", polish_key))
-        cmaes_key = _cmaes_key(config, key, ground, front)
+        cmaes_key = _cmaes_key(key, front, config.cmaes_for(ground), "family-cmaes")
         if not stage_is_cached(cache, "family-cmaes", cmaes_key):
             return False
         rows = read_stage(cache, "family-cmaes", cmaes_key)["rows"]
@@ -401,7 +401,8 @@ def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: st
         if not stage_is_cached(cache, "family-fold", fold_key):
             return False
         final[name] = front = front_from_dict(read_stage(cache, "family-fold", fold_key))
-        if not stage_is_cached(cache, "family-recheck", _recheck_key(config, key, ground, front)):
+        if not stage_is_cached(cache, "family-recheck", _cmaes_key(
+                key, front, config.recheck_for(ground), "family-recheck")):
             return False
     return True
 
