@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from snakemj.model.mjcf import GROUNDS, default_model_path, model_xml
+from snakemj.model.export import default_model_path, model_xml
+from snakemj.model.mjcf import GROUNDS
 from snakemj.params import FRICTION_CASES, Robot
 
 

@@ -14,7 +14,8 @@ import mujoco
 import pytest
 
 import snakemj
-from snakemj.model.mjcf import BASE_XML, MODELS_DIR, model_xml
+from snakemj.model.export import model_xml
+from snakemj.model.mjcf import BASE_XML, MODELS_DIR
 from snakemj.output import gl
 from snakemj.params import Robot
 

@@ -12,9 +12,8 @@ from snakemj.engine import analytic_backend, mujoco_backend
 from snakemj.engine.evaluate import evaluate, evaluate_batches, timestep_for
 from snakemj.engine.evaluation import FIELDS
 from snakemj.engine.timings import Timings
-from snakemj.model.mjcf import (
-    calibrate_friction_damping, compile_model, default_model_path, model_xml, scene,
-)
+from snakemj.model.export import default_model_path, model_xml
+from snakemj.model.mjcf import calibrate_friction_damping, compile_model, scene
 from snakemj.params import Controller, Robot
 
 # Spread over the bounds of eq. 24: low/high amplitude, phase lag and frequency.

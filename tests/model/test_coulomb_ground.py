@@ -17,7 +17,8 @@ from conftest import gait_array
 from snakemj.engine import analytic_backend, mujoco_backend
 from snakemj.engine.evaluate import evaluate
 from snakemj.model import coulomb
-from snakemj.model.mjcf import compile_model, default_model_path, model_xml, scene
+from snakemj.model.export import default_model_path, model_xml
+from snakemj.model.mjcf import compile_model, scene
 from snakemj.params import (
     GRAVITY,
     Controller,
