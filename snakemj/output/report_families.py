@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from snakemj.files import atomic_write_text, jsonable
 from snakemj.physics.families import family
 from snakemj.pipeline.families import MUJOCO_GROUND, FamiliesResult
+from snakemj.study.families import cmaes_passed
 from snakemj.study.indicators import reference_power
 
 _STYLE = {"serpenoid": ("k", "-"), "taper": ("tab:green", "--"), "harmonic": ("tab:blue", "-"),
@@ -83,14 +84,23 @@ def _pct(x: float) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.2f}"
 
 
+def _worst(rows: list[dict]) -> str:
+    """The lowest excess of a CMA-ES round, % vs the front, and the fraction it was at."""
+    finite = [r for r in rows if r["excess_pct"] is not None and math.isfinite(r["excess_pct"])]
+    if not finite:
+        return "n/a"
+    r = min(finite, key=lambda r: r["excess_pct"])
+    return f"{r['excess_pct']:.2f} at {r['fraction']:g}"
+
+
 def fronts_table(result: FamiliesResult) -> str:
     """One row per ground, case and family: its front, checks and savings."""
     lines = ["| ground | case | family | parameters | points | gaits simulated | dense check: "
-             "worst % below | CMA-ES: best % vs front (at 25/50/75 % of the family's top speed) | "
-             "CMA-ES again, on the folded front | saved median % | saved at 25/50/75 % of "
-             "the serpenoid's top speed | "
+             "worst % below | CMA-ES rounds | first CMA-ES: lowest % vs front (at fraction "
+             "of the family's top speed) | last CMA-ES, on the front reported | saved "
+             "median % | saved at 25/50/75 % of the serpenoid's top speed | "
              "top speed gain % |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     n = result.config.robot.n_links
     for ground, friction in _panels(result):
         for name in result.config.families_on(ground):
@@ -98,16 +108,18 @@ def fronts_table(result: FamiliesResult) -> str:
             check = f.optimality
             worst = -check.get("worst_excess_pct", math.nan) if check else math.nan
             passed = "" if check.get("passed") else " (failed)"
-            cma = "/".join(_pct(r["excess_pct"]) for r in result.cmaes[ground, friction, name])
-            again = "/".join(_pct(r["excess_pct"])
-                             for r in result.recheck[ground, friction, name])
+            rounds = result.rounds[ground, friction, name]
+            cma, again = _worst(rounds[0]), _worst(rounds[-1])
+            if not cmaes_passed(rounds[-1]):
+                again += " (beaten)"
             s = result.savings.get((ground, friction, name))
             saved = ("—", "—", "—") if s is None else (
                 _pct(s["saved_median_pct"]), "/".join(_pct(v) for v in s["saved_at"].values()),
                 _pct(s["top_speed_gain_pct"]))
             lines.append(f"| {ground} | {friction} | {name} | {family(name, n_links=n).n_var} | "
                          f"{len(f.speed)} | {f.n_simulated} | {_pct(max(worst, 0.0))}{passed} | "
-                         f"{cma} | {again} | {saved[0]} | {saved[1]} | {saved[2]} |")
+                         f"{len(rounds)} | {cma} | {again} | {saved[0]} | {saved[1]} | "
+                         f"{saved[2]} |")
     return "\n".join(lines)
 
 
@@ -155,10 +167,9 @@ def summary(result: FamiliesResult) -> dict:
                                  "optimality": f.optimality,
                                  "top_speed": float(f.speed.max())}
                    for k, f in result.fronts.items()},
-        "cmaes": {"/".join(k): [{key: r[key] for key in ("fraction", "target", "excess_pct")}
-                                for r in v] for k, v in result.cmaes.items()},
-        "recheck": {"/".join(k): [{key: r[key] for key in ("fraction", "target", "excess_pct")}
-                                  for r in v] for k, v in result.recheck.items()},
+        "cmaes_rounds": {"/".join(k): [[{key: r[key] for key in ("fraction", "target",
+                                                                "excess_pct")} for r in rows]
+                                       for rows in v] for k, v in result.rounds.items()},
         "savings": {"/".join(k): v for k, v in result.savings.items()},
         "validation": {"/".join(k): v for k, v in result.validation.items()},
         "timings": {k: {"seconds": t.seconds, "computed_seconds": t.computed_seconds,
@@ -183,14 +194,18 @@ def markdown(result: FamiliesResult) -> str:
         "Each front: NSGA-II read by its archive (seeded with the fronts of the families it "
         "contains), refined at target speeds, densified until a dense perturbation check "
         "finds no gait more than 0.2 % below it ('worst % below' is that check's own). "
-        "CMA-ES at 25/50/75 % of the family's own top speed is an independent check: a negative figure "
-        "is a gait it found below the front. Those gaits are folded into the front, which "
-        "is densified again from them (its dense check then the last, with new seeds), and "
-        "a second CMA-ES with new seeds checks the folded front. The front reported (its "
-        "points, savings and MuJoCo rows) is the folded one with the second CMA-ES's gaits "
-        "below it joined: the best gait any search found at each speed. A negative figure "
-        "in 'CMA-ES again' is a speed at which the front is not shown optimal, and its "
-        "saving there a lower bound.",
+        f"CMA-ES at {len(c.cmaes.fractions)} speeds "
+        f"({100 * min(c.cmaes.fractions):g}-{100 * max(c.cmaes.fractions):g} % of the "
+        "family's own top speed) is an independent check: a negative figure is a gait it "
+        "found below the front (the lowest of its speeds is shown). While a round finds a gait "
+        "more than 0.2 % below, its gaits are folded into the front, which is densified "
+        "again from them (its dense check then the last, with new seeds), and CMA-ES runs "
+        f"again with new seeds on the folded front, at most {c.cmaes_rounds} rounds. The "
+        "front reported (its points, savings and MuJoCo rows) is the envelope of the last "
+        "front, the last round's gaits below it and the fronts of the families it "
+        "contains: it lies at or below the best gait any search found at each speed. "
+        "'(beaten)' marks a front whose last round still found a gait more than 0.2 % "
+        "below: there the front is not shown optimal, and its saving is a lower bound.",
         "",
         "Saved: 100 (1 - P_family(v) / P_serpenoid(v)) at matched speed v, median over "
         "10-99 % of the serpenoid's top speed.",

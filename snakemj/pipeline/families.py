@@ -4,8 +4,9 @@ For every ground (the viscous law and the ``coulomb`` ground, on the perfect-tra
 model), friction case and family, one stage finds the family's reference front
 (:func:`snakemj.study.families.family_reference`), seeded with the fronts of the families
 it contains (:data:`snakemj.physics.families.CONTAINS`); a second stage checks it with
-CMA-ES; where CMA-ES finds gaits below the front they are folded in and the front densified
-again, and a second CMA-ES with new seeds checks the folded front, which is the one reported.
+CMA-ES at nine speeds; while CMA-ES finds gaits more than 0.2 % below the front (and at
+most ``cmaes_rounds`` times), they are folded in, the front densified again, and CMA-ES
+with new seeds checks the folded front. The last front is the one reported.
 The best gaits are re-simulated on MuJoCo. Every stage is cached under the output
 folder's ``cache`` by its settings and written atomically, so a second run reads files and
 an interrupted one resumes at the stage it was in.
@@ -42,6 +43,7 @@ from snakemj.study.families import (
     FamilySettings,
     JointLimits,
     cmaes_check,
+    cmaes_passed,
     family_objective,
     fold_in,
     join_found,
@@ -69,7 +71,12 @@ COULOMB_SETTINGS = FamilySettings(
     densify=DensifySettings(max_gap=0.05, max_rounds=2, max_new=32,
                             search=RefineSettings(maxiter=6),
                             check=CheckSettings(samples=1200, centres=48)))
-COULOMB_CMAES = CmaesSettings(popsize=24, iterations=10)
+# CMA-ES checks each front at nine speeds, 10-90 % of the family's top speed: a front
+# can be beaten between the speeds a few targets would test.
+CMAES_FRACTIONS: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+VISCOUS_CMAES = CmaesSettings(fractions=CMAES_FRACTIONS)
+COULOMB_CMAES = CmaesSettings(fractions=CMAES_FRACTIONS, popsize=24, iterations=10)
+CMAES_ROUNDS = 3  # CMA-ES runs per front at most, a fold of the gaits found between two
 # A front whose own check failed is densified further before it is reported (seeds of the
 # check from 100 on: none of its earlier checks' samples).
 VISCOUS_POLISH = dataclasses.replace(VISCOUS_SETTINGS.densify, max_rounds=4,
@@ -80,7 +87,8 @@ COULOMB_POLISH = dataclasses.replace(COULOMB_SETTINGS.densify, max_rounds=6, max
 # The densification after CMA-ES's gaits are folded in: the polish's, with check seeds from
 # 200 on (none of the earlier checks' samples), and on the coulomb ground at most three rounds.
 FOLD_SEED = 200
-RECHECK_SEED_OFFSET = 100  # the second CMA-ES's seeds: the first's plus this
+ROUND_SEED_OFFSET = 100  # round k's CMA-ES seeds: the first's plus k times this; its fold's
+FOLD_FORM = "envelope"  # how a fold joins its parts (in the fold stages' keys)
 
 
 COULOMB_FAMILIES: tuple[str, ...] = ("serpenoid", "taper", "harmonic")
@@ -103,8 +111,11 @@ class FamiliesConfig:
     families: tuple[str, ...] = FAMILIES
     viscous: FamilySettings = VISCOUS_SETTINGS
     coulomb: FamilySettings = COULOMB_SETTINGS
-    cmaes: CmaesSettings = CmaesSettings()
+    cmaes: CmaesSettings = VISCOUS_CMAES
     coulomb_cmaes: CmaesSettings = COULOMB_CMAES
+    # CMA-ES runs per front at most: while one finds a gait more than 0.2 % below the
+    # front, its gaits are folded in and CMA-ES runs again with new seeds.
+    cmaes_rounds: int = CMAES_ROUNDS
     polish: DensifySettings = VISCOUS_POLISH
     coulomb_polish: DensifySettings = COULOMB_POLISH
     # On the coulomb ground: the families with the half-wave symmetry its orbit search needs,
@@ -123,6 +134,10 @@ class FamiliesConfig:
             if not family(name).symmetric:
                 raise ParameterError(f"the coulomb ground needs half-wave symmetric families; "
                                      f"{name} has even harmonics")
+        if isinstance(self.cmaes_rounds, bool) or not isinstance(self.cmaes_rounds, int) \
+                or self.cmaes_rounds < 1:
+            raise ParameterError(f"cmaes_rounds must be a positive integer, "
+                                 f"got {self.cmaes_rounds!r}")
         for ground in self.grounds:
             if ground not in GROUNDS:
                 raise ParameterError(f"grounds must be among {', '.join(GROUNDS)}, "
@@ -159,24 +174,27 @@ class FamiliesConfig:
     def settings_for(self, ground: str) -> FamilySettings:
         return self.coulomb if Setup(backend="kinematic", ground=ground).coulomb else self.viscous
 
-    def cmaes_for(self, ground: str) -> CmaesSettings:
-        return self.coulomb_cmaes if Setup(backend="kinematic", ground=ground).coulomb else self.cmaes
+    def cmaes_for(self, ground: str, round: int = 0) -> CmaesSettings:
+        """Round ``round``'s CMA-ES: the ground's settings, seeds ``round`` x 100 further on."""
+        first = self.coulomb_cmaes if Setup(backend="kinematic", ground=ground).coulomb \
+            else self.cmaes
+        if not round:
+            return first
+        return dataclasses.replace(first, seed=first.seed + ROUND_SEED_OFFSET * round)
 
     def polish_for(self, ground: str) -> DensifySettings:
         return self.coulomb_polish if Setup(backend="kinematic", ground=ground).coulomb else self.polish
 
-    def fold_for(self, ground: str) -> DensifySettings:
-        """The densification after CMA-ES's gaits are folded in (:func:`fold_in`)."""
+    def fold_for(self, ground: str, round: int = 1) -> DensifySettings:
+        """The densification after round ``round`` - 1's CMA-ES gaits are folded in
+        (:func:`fold_in`): the polish's, with check seeds from 200 + 100 (``round`` - 1) on,
+        and on the coulomb ground at most three rounds."""
         polish = self.polish_for(ground)
         rounds = min(polish.max_rounds, 3) if Setup(backend="kinematic", ground=ground).coulomb \
             else polish.max_rounds
+        seed = FOLD_SEED + ROUND_SEED_OFFSET * (round - 1)
         return dataclasses.replace(polish, max_rounds=rounds,
-                                   check=dataclasses.replace(polish.check, seed=FOLD_SEED))
-
-    def recheck_for(self, ground: str) -> CmaesSettings:
-        """The second CMA-ES, on the folded front: the first's settings, new seeds."""
-        first = self.cmaes_for(ground)
-        return dataclasses.replace(first, seed=first.seed + RECHECK_SEED_OFFSET)
+                                   check=dataclasses.replace(polish.check, seed=seed))
 
     @property
     def limits(self) -> JointLimits:
@@ -189,11 +207,22 @@ class FamiliesResult:
 
     config: FamiliesConfig
     fronts: dict[tuple[str, str, str], FamilyFront]  # (ground, friction, family) -> front
-    cmaes: dict[tuple[str, str, str], list[dict]]  # the first CMA-ES check of each front
-    recheck: dict[tuple[str, str, str], list[dict]]  # the second, on the folded front
+    # Every CMA-ES round's records on each front, in order: the first checks the polished
+    # front, each later one the front folded from the round before.
+    rounds: dict[tuple[str, str, str], list[list[dict]]]
     savings: dict[tuple[str, str, str], dict]  # against the serpenoid (not for itself)
     validation: dict[tuple[str, str], list[dict]]  # (ground, friction) -> MuJoCo rows
     timings: dict[str, StageTiming]
+
+    @property
+    def cmaes(self) -> dict[tuple[str, str, str], list[dict]]:
+        """The first CMA-ES check of each front."""
+        return {k: r[0] for k, r in self.rounds.items()}
+
+    @property
+    def recheck(self) -> dict[tuple[str, str, str], list[dict]]:
+        """The last CMA-ES check of each front: the one of the front reported."""
+        return {k: r[-1] for k, r in self.rounds.items()}
 
 
 def front_to_dict(f: FamilyFront) -> dict:
@@ -257,14 +286,13 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
         report(f"{len(missing)} ground-case chains in {workers} processes", 0, len(missing))
         parallel_map(_chain_job, [(config, str(cache), g, f) for g, f in
                                   sorted(missing, key=lambda c: c[0] == "viscous")], workers)
-    fronts, checks, rechecks, saved, validation = {}, {}, {}, {}, {}
+    fronts, rounds, saved, validation = {}, {}, {}, {}
     for ground, friction in chains:
-        done, cma, again = _chain(config, cache, ground, friction, timings=timings,
-                                  report=report, nthread=nthread, evaluator=evaluator)
+        done, cma = _chain(config, cache, ground, friction, timings=timings,
+                           report=report, nthread=nthread, evaluator=evaluator)
         for name, front in done.items():
             fronts[ground, friction, name] = front
-            checks[ground, friction, name] = cma[name]
-            rechecks[ground, friction, name] = again[name]
+            rounds[ground, friction, name] = cma[name]
             if name != "serpenoid":
                 saved[ground, friction, name] = savings(done["serpenoid"].front, front.front)
         if config.validate:
@@ -273,31 +301,32 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
                                                      timings, report, evaluator)
     timings["total"] = StageTiming(time.perf_counter() - t0,
                                    sum(t.computed_seconds for t in timings.values()), False)
-    return FamiliesResult(config=config, fronts=fronts, cmaes=checks, recheck=rechecks,
+    return FamiliesResult(config=config, fronts=fronts, rounds=rounds,
                           savings=saved, validation=validation, timings=timings)
 
 
 def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
            timings: dict, report: Progress, nthread: int | None,
            evaluator: Evaluator | None
-           ) -> tuple[dict[str, FamilyFront], dict[str, list], dict[str, list]]:
-    """One ground and case: each family's final front and both CMA-ES checks, cached.
+           ) -> tuple[dict[str, FamilyFront], dict[str, list[list[dict]]]]:
+    """One ground and case: each family's front shown and every CMA-ES round, cached.
 
-    Four fronts per family: as found (it seeds the families after it), polished (the
-    first CMA-ES checks it), folded (CMA-ES's gaits below it joined and densified, with
-    the contained families' folded fronts; the second CMA-ES checks it) and shown, the one
-    reported: the folded front with the second CMA-ES's gaits below it, the polished front
-    and the contained families' shown fronts, so that it holds the best gait any search
-    found.
+    The fronts per family: as found (it seeds the families after it); polished (the
+    first CMA-ES checks it); folded, once per further round (the last round's gaits below
+    it joined and densified, with the contained families' final fronts; that round's
+    CMA-ES, with new seeds, checks it), until a round finds nothing more than 0.2 % below
+    or ``config.cmaes_rounds`` have run; the last is the family's final front. The front
+    shown, the one reported, is the envelope of the final front, the last CMA-ES's gaits
+    below it, the polished front and the contained families' shown fronts: it lies at or
+    below the best gait any search found.
     """
     n = config.robot.n_links
     robot = dataclasses.replace(config.robot, friction=friction)
     setup = Setup(robot=robot, backend="kinematic", ground=ground)
     done: dict[str, FamilyFront] = {}
     reported: dict[str, FamilyFront] = {}
-    cma: dict[str, list] = {}
+    rounds: dict[str, list[list[dict]]] = {}
     final: dict[str, FamilyFront] = {}
-    again: dict[str, list] = {}
     shown: dict[str, FamilyFront] = {}
     for name in config.families_on(ground):
         fam = family(name, n_links=n, space=config.space)
@@ -328,25 +357,31 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
                                              settings=settings)},
                 timings, f"{title} {label}", report, 0)["rows"]
 
-        cma[name] = checked("family-cmaes", front, config.cmaes_for(ground), "CMA-ES")
-        final[name] = front = front_from_dict(cached_stage(
-            cache, "family-fold", _fold_key(config, key, ground, front, cma[name], final),
-            lambda: front_to_dict(fold_in(objective, fam, front, cma[name],
-                                          settings=config.fold_for(ground),
-                                          extra=_seeds(fam, final, n))),
-            timings, f"fold {label}", report, 0))
-        again[name] = checked("family-recheck", front, config.recheck_for(ground),
-                              "CMA-ES again")
-        # Densification prunes points close to the chord of their neighbours, and the
-        # monotone interpolation over the gap can pass above them: the front shown keeps
-        # every gait of the polished front too.
+        rows = checked("family-cmaes", front, config.cmaes_for(ground, 0), "CMA-ES")
+        rounds[name] = [rows]
+        for k in range(1, config.cmaes_rounds):
+            if cmaes_passed(rows):
+                break
+            front = front_from_dict(cached_stage(
+                cache, "family-fold", _fold_key(config, key, ground, front, rows, final, k),
+                lambda front=front, rows=rows, k=k: front_to_dict(fold_in(
+                    objective, fam, front, rows, settings=config.fold_for(ground, k),
+                    extra=_seeds(fam, final, n))),
+                timings, f"fold {k} {label}", report, 0))
+            rows = checked("family-recheck", front, config.cmaes_for(ground, k),
+                           f"CMA-ES {k + 1}")
+            rounds[name].append(rows)
+        final[name] = front
+        # The front shown keeps the polished front's gaits and the contained families' shown
+        # fronts where they lie below it (the envelope of all of them).
         polished = reported[name]
         contained = _seeds(fam, shown, n)
-        shown[name] = join_found(front, again[name], extra=(polished.X, polished.power,
-                                                            polished.speed)
+        shown[name] = join_found(front, rows, extra=(polished.X, polished.power,
+                                                     polished.speed)
                                  if contained is None else union_front(
-                                     (polished.X, polished.power, polished.speed), contained))
-    return shown, cma, again
+                                     (polished.X, polished.power, polished.speed), contained),
+                                 span=config.fold_for(ground, 1).prune_span)
+    return shown, rounds
 
 
 def _polish_key(config: FamiliesConfig, key: dict, ground: str,
@@ -369,9 +404,10 @@ def _cmaes_key(key: dict, front: FamilyFront, settings: CmaesSettings, stage: st
 
 
 def _fold_key(config: FamiliesConfig, key: dict, ground: str, front: FamilyFront,
-              rows: list[dict], final: dict[str, FamilyFront]) -> dict:
-    """A fold stage's settings: the polished front, CMA-ES's gaits, the contained finals."""
-    return {**key, "stage": "family-fold", "fold": dataclasses.asdict(config.fold_for(ground)),
+              rows: list[dict], final: dict[str, FamilyFront], round: int) -> dict:
+    """A fold stage's settings: the front folded into, CMA-ES's gaits, the contained finals."""
+    return {**key, "stage": "family-fold", "round": round, "fold_form": FOLD_FORM,
+            "fold": dataclasses.asdict(config.fold_for(ground, round)),
             "front": settings_key(jsonable(front.X)), "found": settings_key(jsonable(rows)),
             "final": {src: settings_key(jsonable(final[src].X))
                       for src in CONTAINS[key["family"]] if src in final}}
@@ -393,17 +429,22 @@ def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: st
         if not stage_is_cached(cache, "family-polish", polish_key):
             return False
         reported[name] = front = front_from_dict(read_stage(cache, "family-polish", polish_key))
-        cmaes_key = _cmaes_key(key, front, config.cmaes_for(ground), "family-cmaes")
+        cmaes_key = _cmaes_key(key, front, config.cmaes_for(ground, 0), "family-cmaes")
         if not stage_is_cached(cache, "family-cmaes", cmaes_key):
             return False
         rows = read_stage(cache, "family-cmaes", cmaes_key)["rows"]
-        fold_key = _fold_key(config, key, ground, front, rows, final)
-        if not stage_is_cached(cache, "family-fold", fold_key):
-            return False
-        final[name] = front = front_from_dict(read_stage(cache, "family-fold", fold_key))
-        if not stage_is_cached(cache, "family-recheck", _cmaes_key(
-                key, front, config.recheck_for(ground), "family-recheck")):
-            return False
+        for k in range(1, config.cmaes_rounds):
+            if cmaes_passed(rows):
+                break
+            fold_key = _fold_key(config, key, ground, front, rows, final, k)
+            if not stage_is_cached(cache, "family-fold", fold_key):
+                return False
+            front = front_from_dict(read_stage(cache, "family-fold", fold_key))
+            again_key = _cmaes_key(key, front, config.cmaes_for(ground, k), "family-recheck")
+            if not stage_is_cached(cache, "family-recheck", again_key):
+                return False
+            rows = read_stage(cache, "family-recheck", again_key)["rows"]
+        final[name] = front
     return True
 
 

@@ -45,7 +45,7 @@ from snakemj.physics.families import GaitFamily
 from snakemj.physics.gait import joint_reference
 from snakemj.study.indicators import reference_power
 from snakemj.study.lockstep import BatchObjective
-from snakemj.study.optimality import DensifySettings, DenseFront, densify
+from snakemj.study.optimality import DensifySettings, DenseFront, densify, envelope
 from snakemj.study.optimize import run_nsga2
 from snakemj.study.reference import ReferenceFront, RefineSettings, refine, union_front
 
@@ -264,21 +264,24 @@ def fold_in(objective: BatchObjective, fam: GaitFamily, front: FamilyFront,
     check's seeds from ``settings.check.seed`` on. A gait found below the front shows that
     the front's basin at that speed is not the best one; densifying from it carries the
     better basin to the neighbouring speeds. ``extra`` (the final fronts of the families
-    ``fam`` contains, in its parameters) is joined before and after, as in :func:`polish`.
-    The last check is the folded front's own; without gaits below, ``front`` joined with
-    ``extra`` is returned with its checks unchanged.
+    ``fam`` contains, in its parameters) is joined before and after. Every join is the
+    :func:`~snakemj.study.optimality.envelope` of its parts: a point above the chord of
+    close lower neighbours from another part is dropped, and the front's interpolation lies
+    at or below every gait joined. The last check is the folded front's own; without gaits
+    below, the envelope of ``front`` and ``extra`` is returned with its checks unchanged.
     """
     gaits = _below(found)
     points = (front.X, front.power, front.speed)
     parts = [points] + ([extra] if extra is not None and len(extra[2]) else [])
     if gaits is None:
-        X, P, v = union_front(*parts)
+        X, P, v = envelope(*parts, span=settings.prune_span)
         return dataclasses.replace(front, X=X, power=P, speed=v)
-    joined = union_front(*parts, gaits)
+    joined = envelope(*parts, gaits, span=settings.prune_span)
     ref = ReferenceFront(X=joined[0], power=joined[1], speed=joined[2], targets=np.zeros(0),
                          passes=((),), moves=(), converged=False, n_simulated=0)
     dense = densify(objective, ref, space=fam, settings=settings, extra=joined)
-    X, P, v = union_front((dense.X, dense.power, dense.speed), *parts[1:])
+    X, P, v = envelope((dense.X, dense.power, dense.speed), *parts, gaits,
+                       span=settings.prune_span)
     return FamilyFront(family=front.family, X=X, power=P, speed=v,
                        nsga2_simulated=front.nsga2_simulated,
                        n_simulated=front.n_simulated + dense.n_simulated - len(joined[2]),
@@ -295,16 +298,18 @@ def _below(found: list[dict]) -> Front | None:
             np.array([r["speed"] for r in below], dtype=float))
 
 
-def join_found(front: FamilyFront, found: list[dict], *,
-               extra: Front | None = None) -> FamilyFront:
-    """``front`` joined with the gaits of ``found`` below it and with ``extra``; nothing simulated.
+def join_found(front: FamilyFront, found: list[dict], *, extra: Front | None = None,
+               span: float = DensifySettings().prune_span) -> FamilyFront:
+    """The envelope of ``front``, the gaits of ``found`` below it and ``extra``; nothing simulated.
 
-    The front a study reports holds every gait its searches found, so that its savings read
-    the best gait any of them found at each speed; its checks are ``front``'s.
+    The front a study reports lies at or below every gait its searches found, so that its
+    savings read the best gait any of them found at each speed
+    (:func:`~snakemj.study.optimality.envelope`, pruned over ``span`` in log speed); its
+    checks are ``front``'s.
     """
     parts = [(front.X, front.power, front.speed)]
     parts += [p for p in (_below(found), extra) if p is not None and len(p[2])]
-    X, P, v = union_front(*parts)
+    X, P, v = envelope(*parts, span=span)
     return dataclasses.replace(front, X=X, power=P, speed=v)
 
 
@@ -431,6 +436,14 @@ def cmaes_check(objective: BatchObjective, fam: GaitFamily, front: Front, *,
              "power": p, "speed": s, "x": None if x is None else x.tolist(),
              "simulated": simulated}
             for f, t, (r, p, s, x) in zip(settings.fractions, targets, best)]
+
+
+CMAES_TOL_PCT = 0.2  # a CMA-ES gait beats a front when it is more than this % below it
+
+
+def cmaes_passed(rows: list[dict], tol_pct: float = CMAES_TOL_PCT) -> bool:
+    """Whether no record of :func:`cmaes_check` lies more than ``tol_pct`` % below its front."""
+    return all(not (r["excess_pct"] < -tol_pct) for r in rows)
 
 
 def embed_front(fam: GaitFamily, front: Front, n_links: int) -> np.ndarray:

@@ -153,6 +153,32 @@ def prune(front: Front, span: float) -> Front:
     return X[keep], P[keep], v[keep]
 
 
+ENVELOPE_PASSES = 4  # re-additions of points below the pruned front's interpolation
+
+
+def envelope(*parts: Front, span: float) -> Front:
+    """The front of every part's gaits, pruned (:func:`prune`), and never above any of them.
+
+    Joining fronts found by different searches interleaves their points: a gait of one
+    search between two lower gaits of another is no point of the front, and kept it makes
+    the interpolation zigzag above the lower ones. Pruning drops such points where the
+    neighbours are within ``span`` in log speed. The monotone interpolation between the
+    neighbours can pass above a dropped point, so every gait of the parts that lies below
+    the pruned front's interpolation is joined again (a few passes, until none is): the
+    envelope's interpolation lies at or below every gait of every part within its range.
+    """
+    joined = union_front(*parts)
+    front = prune(joined, span)
+    for _ in range(ENVELOPE_PASSES):
+        _, P, v = front
+        ref = reference_power(np.column_stack([P, v]), joined[2])
+        below = np.isfinite(ref) & (joined[1] < ref * (1.0 - 1e-12))
+        if not below.any():
+            break
+        front = union_front(front, tuple(a[below] for a in joined))
+    return front
+
+
 def _centres(front: Front, lo: float, hi: float, n: int) -> np.ndarray:
     """Indices of up to ``n`` front points in [lo, hi] m/s, spread evenly in log speed."""
     _, _, v = front

@@ -15,6 +15,7 @@ from snakemj.study.families import (
     CmaesSettings,
     JointLimits,
     cmaes_check,
+    cmaes_passed,
     fold_in,
     family_objective,
     joint_peaks,
@@ -156,21 +157,35 @@ def test_gaits_found_below_a_front_are_folded_in_and_densified_from(quick_study)
     assert same.checks == front.checks
 
 
-def test_the_reported_front_is_checked_by_a_second_cmaes_with_new_seeds(quick_study):
+def test_cmaes_runs_again_on_the_folded_front_until_a_round_finds_nothing_below(quick_study):
+    """A round runs only after one that found a gait more than 0.2 % below the front; the
+    rounds stop at the first that finds none, or after ``cmaes_rounds``; each has new seeds."""
     config, _, result = quick_study
-    for key, rows in result.recheck.items():
-        assert [r["fraction"] for r in rows] == list(config.cmaes.fractions), key
-        assert len(result.cmaes[key]) == len(rows)
-    assert config.recheck_for("viscous").seed == config.cmaes.seed + 100
-    assert config.fold_for("viscous").check.seed == 200
+    several = 0
+    for key, rounds in result.rounds.items():
+        assert 1 <= len(rounds) <= config.cmaes_rounds, key
+        for rows in rounds:
+            assert [r["fraction"] for r in rows] == list(config.cmaes.fractions), key
+        assert not any(cmaes_passed(rows) for rows in rounds[:-1]), key
+        if len(rounds) < config.cmaes_rounds:
+            assert cmaes_passed(rounds[-1]), key
+        several += len(rounds) > 1
+    assert several, "every quick front passed its first CMA-ES: no fold was tested"
+    assert [config.cmaes_for("viscous", k).seed for k in range(3)] == [
+        config.cmaes.seed, config.cmaes.seed + 100, config.cmaes.seed + 200]
+    assert [config.fold_for("viscous", k).check.seed for k in (1, 2)] == [200, 300]
+    with pytest.raises(ValueError, match="cmaes_rounds"):
+        FamiliesConfig(cmaes_rounds=0)
 
 
-def test_the_reported_front_holds_the_gaits_the_second_cmaes_found_below(quick_study):
+def test_the_reported_front_lies_at_or_below_every_gait_cmaes_found(quick_study):
+    """Every round's gaits below the front it checked, and the polished front's points:
+    the front reported (their envelope with the folds) is nowhere above one of them."""
     _, _, result = quick_study
     found = 0
-    for key, rows in result.recheck.items():
+    for key, rounds in result.rounds.items():
         front = result.fronts[key].front
-        for r in rows:
+        for r in (r for rows in rounds for r in rows):
             if r["x"] is not None and r["excess_pct"] < 0:
                 found += 1
                 assert reference_power(front, np.array([r["speed"]]))[0] <= r["power"] * (

@@ -12,12 +12,14 @@ from snakemj.study.optimality import (
     DensifySettings,
     check,
     densify,
+    envelope,
     gap_targets,
     perturbations,
     prune,
     with_dense,
 )
-from snakemj.study.reference import RefineSettings, refine
+from snakemj.study.indicators import reference_power
+from snakemj.study.reference import RefineSettings, refine, union_front
 
 SPACE = SearchSpace()
 
@@ -37,6 +39,28 @@ def test_prune_drops_a_bump_between_close_neighbours_only():
     assert len(vk) == len(v) - 1
     # A power law is straight in (log v, log P): nothing on it is pruned.
     assert len(prune(_front(v, 3.0 * v**2), span=0.04)[2]) == len(v)
+
+
+def test_the_envelope_of_interleaved_fronts_never_lies_above_one_of_their_gaits():
+    """Two searches' fronts, one 1 % above the other and interleaved with it in speed: the
+    envelope drops the higher points between close lower ones (no zigzag), keeps the
+    higher ones where the lower front has no points, and its interpolation lies at or
+    below every gait of both."""
+    v_low = np.concatenate([np.linspace(1.0, 2.0, 41), np.linspace(3.0, 4.0, 11)])
+    v_high = np.concatenate([np.linspace(1.0125, 1.9875, 40), np.linspace(2.1, 2.9, 9)])
+    low, high = _front(v_low, 3.0 * v_low**2), _front(v_high, 3.03 * v_high**2)
+    _, P, v = envelope(low, high, span=0.04)
+    # (points on a straight stretch in log-log may go: the interpolation is the same)
+    np.testing.assert_allclose(reference_power(np.column_stack([P, v]), v_low),
+                               3.0 * v_low**2, rtol=1e-9)
+    assert not set(v_high[:40]) & set(v)  # between close lower neighbours: dropped
+    assert set(v_high[40:]) <= set(v)  # the lower front's gap 2-3 m/s: kept
+    ref = np.column_stack([P, v])
+    for _, Pp, vp in (low, high):
+        assert (reference_power(ref, vp) <= Pp * (1 + 1e-9)).all()
+    # A plain union keeps the higher points: every point, interleaved: it zigzags.
+    _, Pu, vu = union_front(low, high)
+    assert len(vu) == len(v_low) + len(v_high)
 
 
 def test_gap_targets_close_every_gap():
