@@ -52,7 +52,7 @@ import math
 import numpy as np
 
 from snakemj.params import GRAVITY, Controller, Robot
-from snakemj.physics import analytic
+from snakemj.physics import analytic, native
 from snakemj.physics.analytic import (
     apply,
     chain_matrices,
@@ -238,6 +238,7 @@ def kinematic_rhs(
     gaits: np.ndarray,
     robot: Robot,
     v_reg: float = V_REG,
+    compiled: bool = False,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Perfect tracking on the Coulomb ground (the ``kinematic`` backend): 3 rigid-body DOF.
 
@@ -248,13 +249,32 @@ def kinematic_rhs(
     Args:
         t: time, s (scalar or (B,)). z: (B, 6) (theta_0 rad, w m, theta_0' rad/s, w' m/s).
         gaits: (B, 3) gait array. v_reg: m/s.
+        compiled: the compiled kernel (:func:`snakemj.physics.native.kinematic_rhs` with
+            law C_reg) where it is available. It agrees with numpy to rounding, in the
+            last bits, so a caller keeps one form for the numbers a cache key names.
 
     Returns:
         z_dot (B, 6) and samples ``power`` (B,) W, ``dissipated`` (B,) W, ``torque``
         (B, n-1) N m.
     """
+    shape = joint_reference(gaits, t, robot.n_links)
+    if compiled:
+        mu_t, mu_n, mu_r, normal = friction_coefficients(robot)
+        out = native.kinematic_rhs(z, shape, chain_matrices(robot),
+                                   (robot.inertia, 0.0, 0.0, 0.0, robot.total_mass),
+                                   law=(mu_t, mu_n, mu_r, normal, max(mu_t, mu_n) * v_reg))
+        if out is not None:
+            z_dot, power, dissipated, torque = out
+            return z_dot, {"power": power, "dissipated": dissipated, "torque": torque}
+    return kinematic_rhs_numpy(z, shape, robot, v_reg)
+
+
+def kinematic_rhs_numpy(z: np.ndarray, shape: tuple[np.ndarray, np.ndarray, np.ndarray],
+                        robot: Robot, v_reg: float = V_REG
+                        ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """:func:`kinematic_rhs` in numpy, for the prescribed ``shape`` (phi, phi', phi'')."""
     ch = chain_matrices(robot)
-    phi, phi_dot, phi_ddot = joint_reference(gaits, t, robot.n_links)
+    phi, phi_dot, phi_ddot = shape
     theta = z[:, :1] + apply(ch.T, phi)
     theta_dot = z[:, 3:4] + apply(ch.T, phi_dot)
     sincos = (np.sin(theta), np.cos(theta))

@@ -7,7 +7,7 @@ import pytest
 
 from snakemj.engine import analytic_backend
 from snakemj.params import Controller, Robot
-from snakemj.physics import analytic, native, orbit
+from snakemj.physics import analytic, coulomb, native, orbit
 from snakemj.physics.gait import joint_reference
 
 
@@ -76,6 +76,42 @@ def test_compiled_model_rows_equal_the_numpy_model(friction, n):
         alone = tuple(a[3:4] for a in shape)
         np.testing.assert_array_equal(native.kinematic_affine(alone, ch, k)[1], A[3:4])
         np.testing.assert_array_equal(native.kinematic_rhs(z[3:4], alone, ch, k)[1], power[3:4])
+
+
+@pytest.mark.parametrize("friction", ["sliding", "rolling"])
+@pytest.mark.parametrize("n", [2, 3, 6, 10])
+def test_compiled_coulomb_model_equals_the_numpy_model(friction, n):
+    """The Coulomb ground's perfect-tracking model: compiled == numpy to rounding, at slips
+    from well inside the law's viscous core (1e-5 m/s against v_reg 1e-3 m/s) to the
+    saturated law, and torsional friction when sliding."""
+    _kernel_or_skip()
+    robot = Robot(n_links=n, friction=friction)
+    rng = np.random.default_rng(11)
+    G = np.c_[rng.uniform(0.05, 1.6, 200), rng.uniform(0.1, 3.1, 200), rng.uniform(0.5, 5, 200)]
+    t = rng.uniform(0, 6, 200)
+    for size in (1.0, 1e-5):
+        z = rng.normal(scale=[1, 1, 1, 0.5, 2, 2], size=(200, 6))
+        z[:, 3:] *= size
+        if size < 1:  # the links' own motion is the reference's: slow the gaits down too
+            G[:, 2] = 1e-4
+        z_np, out = coulomb.kinematic_rhs(t, z, G, robot)
+        z_dot, got = coulomb.kinematic_rhs(t, z, G, robot, compiled=True)
+        np.testing.assert_allclose(z_dot, z_np, rtol=1e-11, atol=1e-12 * np.abs(z_np).max())
+        # Slow gaits' torques and power cancel to ~1e-12 of their terms: rounding is on the
+        # scale of the terms, friction force (m g a link) times the lever and the speeds.
+        force, lever = robot.mass * 9.81, robot.n_links * robot.half_length
+        speed = np.abs(z[:, 4:6]).max() + lever * np.abs(z[:, 3]).max() \
+            + lever * np.abs(G[:, 0] * G[:, 2]).max()
+        scales = {"torque": force * lever, "power": force * speed,
+                  "dissipated": force * robot.n_links * speed}
+        for key, scale in scales.items():
+            np.testing.assert_allclose(got[key], out[key], rtol=1e-11, atol=1e-12 * scale)
+        # Rows are independent: row 3 alone gives the same bits as in the batch.
+        alone = coulomb.kinematic_rhs(t[3:4], z[3:4], G[3:4], robot, compiled=True)[1]
+        np.testing.assert_array_equal(alone["power"], got["power"][3:4])
+    assert not np.array_equal(coulomb.kinematic_rhs(t, z, G, Robot(n_links=n, friction=friction,
+                                                                    mu_n=0.4), compiled=True)[0],
+                              z_dot)  # the law's coefficients reach the kernel
 
 
 def test_a_chain_longer_than_the_kernels_take_falls_back_to_numpy():

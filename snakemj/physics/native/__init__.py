@@ -11,7 +11,9 @@ reference of the tests:
 * :func:`kinematic_affine` and :func:`kinematic_rhs`, the perfect-tracking model of
   eq. 4 row by row (its coefficients and its measurement), which numpy builds from
   (B, n, n) temporaries; they take cos and sin of theta_i - theta_j from the links'
-  own sines and cosines, so they differ from numpy in the last bits.
+  own sines and cosines, so they differ from numpy in the last bits. With a ``law``,
+  :func:`kinematic_rhs` is the Coulomb ground's perfect-tracking model
+  (:func:`snakemj.physics.coulomb.kinematic_rhs`).
 
 All release the GIL, so that warm starts run beside the MuJoCo rollout threads instead
 of taking turns with them.
@@ -143,6 +145,10 @@ def _library():
     lib.kinematic_affine.restype = ctypes.c_int
     lib.kinematic_rhs.argtypes = [size, size] + [ptr] * 13
     lib.kinematic_rhs.restype = ctypes.c_int
+    # Raw addresses (checked by _address): the Coulomb model calls it four times per RK4
+    # step on a few numbers per gait, where ndpointer's checks would cost more than the rows.
+    lib.coulomb_kinematic_rhs.argtypes = [size, size] + [ctypes.c_void_p] * 14
+    lib.coulomb_kinematic_rhs.restype = ctypes.c_int
     return lib
 
 
@@ -250,9 +256,19 @@ def _rows(shape, n: int) -> tuple[np.ndarray, ...]:
 
 def _chain_args(chain, constants) -> list[np.ndarray]:
     """T, N, H, (D D')^-1 D and the constants (link inertia, c_t, c_n, c_rot, total mass)."""
-    matrices = [np.ascontiguousarray(m, dtype=np.float64)
-                for m in (chain.T, chain.N, chain.H, chain.DDt_inv_D)]
-    return matrices + [np.ascontiguousarray(constants, dtype=np.float64)]
+    key = (id(chain), tuple(float(c) for c in constants))
+    found = _CHAIN_ARGS.get(key)
+    if found is None or found[0] is not chain:
+        matrices = [np.ascontiguousarray(m, dtype=np.float64)
+                    for m in (chain.T, chain.N, chain.H, chain.DDt_inv_D)]
+        found = (chain, matrices + [np.array(key[1], dtype=np.float64)])
+        if len(_CHAIN_ARGS) >= 64:
+            _CHAIN_ARGS.clear()
+        _CHAIN_ARGS[key] = found  # holds the chain, so that its id is not reused meanwhile
+    return found[1]
+
+
+_CHAIN_ARGS: dict[tuple, tuple] = {}  # (id(chain), constants) -> (chain, the kernel's arrays)
 
 
 def kinematic_affine(shape, chain, constants):
@@ -277,11 +293,16 @@ def kinematic_affine(shape, chain, constants):
     return b, A
 
 
-def kinematic_rhs(z, shape, chain, constants):
+def kinematic_rhs(z, shape, chain, constants, law=None):
     """Compiled :func:`snakemj.physics.analytic.kinematic_rhs` with a given shape; None when unavailable.
+
+    With ``law`` = (mu_t, mu_n, mu_r m, normal force N, mu_max v_reg m/s), the compiled
+    :func:`snakemj.physics.coulomb.kinematic_rhs` (law C_reg; the constants' c_t, c_n
+    and c_rot are not read).
 
     Args:
         z: (R, 6) reduced state. shape, chain, constants: as for :func:`kinematic_affine`.
+        law: None for the viscous law, else law C_reg's coefficients as above.
 
     Returns:
         z' (R, 6), input power (R,) W, dissipated power (R,) W, joint torques (R, n-1) N m.
@@ -295,7 +316,20 @@ def kinematic_rhs(z, shape, chain, constants):
     if z.shape != (R, 6):
         raise ValueError(f"kinematic_rhs: z must be ({R}, 6), got {z.shape}")
     z_dot, power, dissipated, torque = np.empty((R, 6)), np.empty(R), np.empty(R), np.empty((R, n - 1))
-    if R and lib.kinematic_rhs(R, n, z, *rows, *_chain_args(chain, constants), z_dot, power,
-                               dissipated, torque):
+    if law is not None:
+        arrays = (z, *rows, *_chain_args(chain, constants),
+                  np.ascontiguousarray(law, dtype=np.float64).reshape(5),
+                  z_dot, power, dissipated, torque)
+        if R and lib.coulomb_kinematic_rhs(R, n, *map(_address, arrays)):
+            raise ValueError(f"kinematic_rhs: bad chain of {n} links")
+    elif R and lib.kinematic_rhs(R, n, z, *rows, *_chain_args(chain, constants), z_dot, power,
+                                 dissipated, torque):
         raise ValueError(f"kinematic_rhs: bad chain of {n} links")
     return z_dot, power, dissipated, torque
+
+
+def _address(a: np.ndarray) -> int:
+    """The data address of a C-contiguous float64 array (which the caller keeps alive)."""
+    if a.dtype != np.float64 or not a.flags.c_contiguous:
+        raise ValueError("a compiled kernel takes C-contiguous float64 arrays")
+    return a.__array_interface__["data"][0]

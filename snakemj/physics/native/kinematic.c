@@ -1,5 +1,6 @@
 /* The perfect-tracking model of eq. 4 row by row: the compiled twins of
- * snakemj.physics.analytic.kinematic_affine and kinematic_rhs.
+ * snakemj.physics.analytic.kinematic_affine and kinematic_rhs, and of
+ * snakemj.physics.coulomb.kinematic_rhs (law C_reg in place of the viscous law).
  *
  * Each row is one gait at one time, with its prescribed shape (phi, phi', phi'')
  * and the robot's constant matrices (row-major, C-contiguous float64):
@@ -83,6 +84,56 @@ static void friction(const Chain *c, const double *sn, const double *cs, const d
     *dissipated = d;
 }
 
+/* Law C_reg (snakemj.physics.coulomb.link_friction) at link rates td and centre-of-mass
+ * velocity (wx, wy), law = {mu_t, mu_n, mu_r, normal force, mu_max v_reg}: as friction(),
+ * with each link's torque -(generalised friction force)_i, the torsional torque included.
+ * The operations are numpy's, in its order.
+ */
+static void coulomb_friction(const Chain *c, const double *law, const double *sn,
+                             const double *cs, const double *td, double wx, double wy,
+                             double *fx_sum, double *fy_sum, double *tau, double *rot,
+                             double *dissipated)
+{
+    const long n = c->n;
+    const double mt2 = law[0] * law[0], mn2 = law[1] * law[1], mr2 = law[2] * law[2];
+    const double normal = law[3], eps = law[4];
+    double fx[NMAX], fy[NMAX], tq[NMAX];
+    double sx = 0.0, sy = 0.0, r = 0.0, d = 0.0;
+    for (long i = 0; i < n; ++i) {
+        double px = 0.0, py = 0.0;
+        for (long j = 0; j < n; ++j) {
+            px += c->N[i * n + j] * sn[j] * td[j];
+            py += c->N[i * n + j] * cs[j] * td[j];
+        }
+        const double xd = wx + px, yd = wy - py;
+        const double vt = cs[i] * xd + sn[i] * yd, vn = cs[i] * yd - sn[i] * xd;
+        const double at = mt2 * vt, an = mn2 * vn, ar = mr2 * td[i];
+        const double root = sqrt(at * vt + an * vn + ar * td[i] + eps * eps);
+        const double scale = root > 0.0 ? normal / root : 0.0;
+        const double ft = -at * scale, fn = -an * scale;
+        fx[i] = cs[i] * ft - sn[i] * fn;
+        fy[i] = sn[i] * ft + cs[i] * fn;
+        tq[i] = -ar * scale;
+        sx += fx[i];
+        sy += fy[i];
+        d -= fx[i] * xd + fy[i] * yd + tq[i] * td[i];
+    }
+    for (long i = 0; i < n; ++i) {
+        double gx = 0.0, gy = 0.0;
+        for (long k = 0; k < n; ++k) {
+            gx += c->N[k * n + i] * fx[k];
+            gy += c->N[k * n + i] * fy[k];
+        }
+        const double t = -(sn[i] * gx - cs[i] * gy + tq[i]);
+        tau[i] = t;
+        r += t;
+    }
+    *fx_sum = sx;
+    *fy_sum = sy;
+    *rot = r;
+    *dissipated = d;
+}
+
 /* b (R, 3) and A (R, 3, 3) of (w_x'', w_y'', theta_0'') = b + A xi at theta_0 = 0. */
 int kinematic_affine(long R, long n, const double *phi, const double *phi_dot,
                      const double *phi_ddot, const double *T, const double *N, const double *H,
@@ -131,14 +182,15 @@ int kinematic_affine(long R, long n, const double *phi, const double *phi_dot,
     return 0;
 }
 
-/* kinematic_rhs: z (R, 6) -> z' (R, 6), input power (R), dissipation (R), torques (R, n-1). */
-int kinematic_rhs(long R, long n, const double *z, const double *phi, const double *phi_dot,
-                  const double *phi_ddot, const double *T, const double *N, const double *H,
-                  const double *P, const double *k, double *z_dot, double *power,
-                  double *dissipated, double *torque)
+/* The rows of kinematic_rhs on the viscous law (law NULL) or law C_reg (law as for
+ * coulomb_friction). */
+static void rhs_rows(const Chain *cp, const double *law, long R, const double *z,
+                     const double *phi, const double *phi_dot, const double *phi_ddot,
+                     double *z_dot, double *power, double *dissipated, double *torque)
 {
-    if (n < 2 || n > NMAX) return 1;
-    const Chain c = chain(n, T, N, H, P, k);
+    const Chain c = *cp;
+    const long n = c.n;
+    const double *H = c.H, *P = c.P;
     for (long row = 0; row < R; ++row) {
         const double *zr = z + row * 6;
         double th[NMAX], td[NMAX], acc[NMAX], sn[NMAX], cs[NMAX], known[NMAX], res[NMAX];
@@ -169,7 +221,10 @@ int kinematic_rhs(long R, long n, const double *z, const double *phi, const doub
         }
         /* Friction at the actual link velocities, and its generalised force per link. */
         double tau[NMAX], sx, sy, rot, d;
-        friction(&c, sn, cs, td, zr[4], zr[5], &sx, &sy, tau, &rot, &d);
+        if (law)
+            coulomb_friction(&c, law, sn, cs, td, zr[4], zr[5], &sx, &sy, tau, &rot, &d);
+        else
+            friction(&c, sn, cs, td, zr[4], zr[5], &sx, &sy, tau, &rot, &d);
         for (long i = 0; i < n; ++i) {
             res[i] += tau[i];  /* bias_i */
             rhs_sum += known[i] + res[i];
@@ -200,5 +255,30 @@ int kinematic_rhs(long R, long n, const double *z, const double *phi, const doub
         power[row] = pw;
         dissipated[row] = d;
     }
+}
+
+/* kinematic_rhs: z (R, 6) -> z' (R, 6), input power (R), dissipation (R), torques (R, n-1). */
+int kinematic_rhs(long R, long n, const double *z, const double *phi, const double *phi_dot,
+                  const double *phi_ddot, const double *T, const double *N, const double *H,
+                  const double *P, const double *k, double *z_dot, double *power,
+                  double *dissipated, double *torque)
+{
+    if (n < 2 || n > NMAX) return 1;
+    const Chain c = chain(n, T, N, H, P, k);
+    rhs_rows(&c, NULL, R, z, phi, phi_dot, phi_ddot, z_dot, power, dissipated, torque);
+    return 0;
+}
+
+/* coulomb_kinematic_rhs: kinematic_rhs on law C_reg, law = {mu_t, mu_n, mu_r, normal force,
+ * mu_max v_reg} (k's c_t, c_n and c_rot are not read). */
+int coulomb_kinematic_rhs(long R, long n, const double *z, const double *phi,
+                          const double *phi_dot, const double *phi_ddot, const double *T,
+                          const double *N, const double *H, const double *P, const double *k,
+                          const double *law, double *z_dot, double *power, double *dissipated,
+                          double *torque)
+{
+    if (n < 2 || n > NMAX) return 1;
+    const Chain c = chain(n, T, N, H, P, k);
+    rhs_rows(&c, law, R, z, phi, phi_dot, phi_ddot, z_dot, power, dissipated, torque);
     return 0;
 }
