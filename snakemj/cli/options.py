@@ -83,7 +83,7 @@ def add_family_options(p: argparse.ArgumentParser) -> None:
                         "table with the family's columns")
     p.add_argument("--param", action="append", default=[], metavar="COLUMN=VALUE",
                    help="with --family: set one parameter of the gait in its column's unit, "
-                        "e.g. --param a3_deg=10 --param psi3_deg=30, or taper=0.5")
+                        "e.g. --param s3_deg=10 --param c3_deg=5, or taper=0.5")
 
 
 def family_params_from(args: argparse.Namespace, fam) -> np.ndarray:

@@ -18,13 +18,19 @@ The families (each contains the serpenoid: :meth:`GaitFamily.from_serpenoid`):
 * ``serpenoid``: phi_j = alpha sin(omega t + j beta) (eq. 20).
 * ``taper``: phi_j = alpha (1 + tau (2 j / (n-2) - 1)) sin(omega t + j beta), a linear
   amplitude envelope from head (j = 0) to tail (j = n-2); mean amplitude alpha.
-* ``harmonic``: the serpenoid plus a travelling 3rd harmonic, + a3 sin(3 (omega t +
-  j beta) + psi3); ``harmonic2`` adds a 2nd harmonic a2 sin(2 (omega t + j beta) + psi2).
+* ``harmonic``: the serpenoid plus a travelling 3rd harmonic, + s3 sin(3 (omega t +
+  j beta)) + c3 cos(3 (omega t + j beta)); ``harmonic2`` adds a 2nd harmonic s2 sin(2
+  (omega t + j beta)) + c2 cos(2 (omega t + j beta)). An added harmonic's two coefficients
+  (its amplitude hypot(s, c) and phase atan2(c, s)) are Cartesian so that the serpenoid,
+  where they vanish, is inside the box: in amplitude and phase it would be on a bound,
+  with every phase the same gait, and a search from it could not tell which way to go.
 * ``fourier1`` .. ``fourier3``: each joint its own K = 1..3 harmonics (s_kj, c_kj), one omega.
 
 A waveform without even harmonics is half-wave symmetric, phi(t + T/2) = -phi(t), as the
-serpenoid is; the engine's half-cycle measurement and Coulomb orbit search rely on that
-(:func:`half_wave_symmetric`). ``harmonic2``, ``fourier2`` and ``fourier3`` break it.
+serpenoid is (:func:`half_wave_symmetric`); the engine measures such a gait over half a
+cycle, and on the Coulomb ground solves the mirror map of a half cycle for its orbit.
+``harmonic2``, ``fourier2`` and ``fourier3`` break it: their gaits are measured over whole
+cycles, on the orbit of the map of a whole cycle (:func:`snakemj.engine.measure.measure_unit`).
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ import numpy as np
 from snakemj.params import ParameterError, SearchSpace
 
 SERPENOID_WIDTH = 3  # columns of a serpenoid waveform: (alpha rad, beta rad, omega rad/s)
-HARMONIC_MAX_DEG = 45.0  # deg, the largest amplitude of an added harmonic (harmonic, harmonic2)
+HARMONIC_MAX_DEG = 45.0  # deg, the largest coefficient of an added harmonic (harmonic, harmonic2)
 TAPER_MAX = 1.0  # |tau| at most: the head or the tail joint still at rest at the bound
 
 
@@ -174,12 +180,20 @@ def _taper_build(p: np.ndarray, n_links: int) -> np.ndarray:
     return fourier_row(p[:, 2], s[:, None], c[:, None])
 
 
+def _travelling(sine: np.ndarray, cosine: np.ndarray, beta: np.ndarray, n_links: int,
+                k: int) -> tuple[np.ndarray, np.ndarray]:
+    """s, c (B, n-1) of sine sin(k (omega t + j beta)) + cosine cos(k (omega t + j beta))."""
+    s_s, c_s = _serpenoid_coefficients(sine, beta, n_links, k=k)
+    s_c, c_c = _serpenoid_coefficients(cosine, beta, n_links, k=k, phase=math.pi / 2)
+    return s_s + s_c, c_s + c_c
+
+
 def _harmonic_build(p: np.ndarray, n_links: int, *, second: bool) -> np.ndarray:
     alpha, beta, omega = p[:, 0], p[:, 1], p[:, 2]
     s1, c1 = _serpenoid_coefficients(alpha, beta, n_links)
-    s3, c3 = _serpenoid_coefficients(p[:, 3], beta, n_links, k=3, phase=p[:, 4])
+    s3, c3 = _travelling(p[:, 3], p[:, 4], beta, n_links, 3)
     if second:
-        s2, c2 = _serpenoid_coefficients(p[:, 5], beta, n_links, k=2, phase=p[:, 6])
+        s2, c2 = _travelling(p[:, 5], p[:, 6], beta, n_links, 2)
     else:
         s2, c2 = np.zeros_like(s1), np.zeros_like(c1)
     return fourier_row(omega, np.stack([s1, s2, s3], axis=1), np.stack([c1, c2, c3], axis=1))
@@ -220,8 +234,7 @@ def family(name: str, *, n_links: int = 6, space: SearchSpace = SearchSpace()) -
 
     The serpenoid's parameters keep the bounds of ``space`` (eq. 24) in every family, so
     each family's box contains the serpenoid's. Added parameters: ``taper`` tau in
-    [-1, 1]; an added harmonic's amplitude in [0, 45 deg] and its phase in [-180, 180]
-    deg; a ``fourier`` coefficient of the first harmonic in [-alpha_max, alpha_max], of a
+    [-1, 1]; an added harmonic's coefficients each in [-45, 45] deg; a ``fourier`` coefficient of the first harmonic in [-alpha_max, alpha_max], of a
     higher one in [-45, 45] deg. The bounds leave joint angles above alpha_max possible;
     the families study admits a gait only within it
     (:func:`snakemj.study.families.peak_angle`).
@@ -231,7 +244,7 @@ def family(name: str, *, n_links: int = 6, space: SearchSpace = SearchSpace()) -
     """
     lo, hi = _bounds(space)
     n_links = int(n_links)
-    amp, ph = math.radians(HARMONIC_MAX_DEG), math.pi
+    amp = math.radians(HARMONIC_MAX_DEG)
     if name == "serpenoid":
         return GaitFamily(name, ("alpha", "beta", "omega"), ("rad", "rad", "rad/s"), lo, hi,
                           (1,), _serpenoid_build, _copy)
@@ -241,8 +254,8 @@ def family(name: str, *, n_links: int = 6, space: SearchSpace = SearchSpace()) -
                           np.append(hi, TAPER_MAX), (1,), _taper_build, partial(_pad, width=4))
     if name in ("harmonic", "harmonic2"):
         second = name == "harmonic2"
-        names = ("alpha", "beta", "omega", "a3", "psi3") + (("a2", "psi2") if second else ())
-        extra_lo, extra_hi = [0.0, -ph] * (1 + second), [amp, ph] * (1 + second)
+        names = ("alpha", "beta", "omega", "s3", "c3") + (("s2", "c2") if second else ())
+        extra_lo, extra_hi = [-amp, -amp] * (1 + second), [amp, amp] * (1 + second)
         return GaitFamily(name, names, ("rad", "rad", "rad/s") + ("rad",) * (len(names) - 3),
                           np.append(lo, extra_lo), np.append(hi, extra_hi),
                           (1, 2, 3) if second else (1, 3), partial(_harmonic_build, second=second),

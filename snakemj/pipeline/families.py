@@ -4,9 +4,10 @@ For every ground (the viscous law and the ``coulomb`` ground, on the perfect-tra
 model), friction case and family, one stage finds the family's reference front
 (:func:`snakemj.study.families.family_reference`), seeded with the fronts of the families
 it contains (:data:`snakemj.physics.families.CONTAINS`); a second stage checks it with
-CMA-ES at nine speeds; while CMA-ES finds gaits more than 0.2 % below the front (and at
-most ``cmaes_rounds`` times), they are folded in, the front densified again, and CMA-ES
-with new seeds checks the folded front. The last front is the one reported.
+CMA-ES at nine speeds; while CMA-ES finds gaits more than 0.2 % below the front or the
+front fails its own dense check (and at most ``cmaes_rounds`` times), CMA-ES's gaits are
+folded in, the front densified again, and CMA-ES with new seeds checks the folded front.
+The last front is the one reported.
 The best gaits are re-simulated on MuJoCo. Every stage is cached under the output
 folder's ``cache`` by its settings and written atomically, so a second run reads files and
 an interrupted one resumes at the stage it was in.
@@ -114,7 +115,8 @@ class FamiliesConfig:
     cmaes: CmaesSettings = VISCOUS_CMAES
     coulomb_cmaes: CmaesSettings = COULOMB_CMAES
     # CMA-ES runs per front at most: while one finds a gait more than 0.2 % below the
-    # front, its gaits are folded in and CMA-ES runs again with new seeds.
+    # front, or the front fails its own dense check, CMA-ES's gaits are folded in, the
+    # front densified again, and CMA-ES runs again with new seeds.
     cmaes_rounds: int = CMAES_ROUNDS
     polish: DensifySettings = VISCOUS_POLISH
     coulomb_polish: DensifySettings = COULOMB_POLISH
@@ -314,8 +316,9 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
     The fronts per family: as found (it seeds the families after it); polished (the
     first CMA-ES checks it); folded, once per further round (the last round's gaits below
     it joined and densified, with the contained families' final fronts; that round's
-    CMA-ES, with new seeds, checks it), until a round finds nothing more than 0.2 % below
-    or ``config.cmaes_rounds`` have run; the last is the family's final front. The front
+    CMA-ES, with new seeds, checks it), until a round finds nothing more than 0.2 % below a
+    front that passes its own dense check, or ``config.cmaes_rounds`` have run; the last is
+    the family's final front. The front
     shown, the one reported, is the envelope of the final front, the last CMA-ES's gaits
     below it, the polished front and the contained families' shown fronts: it lies at or
     below the best gait any search found.
@@ -360,7 +363,7 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
         rows = checked("family-cmaes", front, config.cmaes_for(ground, 0), "CMA-ES")
         rounds[name] = [rows]
         for k in range(1, config.cmaes_rounds):
-            if cmaes_passed(rows):
+            if _settled(front, rows):
                 break
             front = front_from_dict(cached_stage(
                 cache, "family-fold", _fold_key(config, key, ground, front, rows, final, k),
@@ -382,6 +385,12 @@ def _chain(config: FamiliesConfig, cache: Path, ground: str, friction: str, *,
                                      (polished.X, polished.power, polished.speed), contained),
                                  span=config.fold_for(ground, 1).prune_span)
     return shown, rounds
+
+
+def _settled(front: FamilyFront, rows: list[dict]) -> bool:
+    """Whether a front needs no further round: CMA-ES found nothing 0.2 % below it, and its
+    own dense check passed."""
+    return cmaes_passed(rows) and bool(front.optimality.get("passed", True))
 
 
 def _polish_key(config: FamiliesConfig, key: dict, ground: str,
@@ -434,7 +443,7 @@ def _chain_cached(config: FamiliesConfig, cache: Path, ground: str, friction: st
             return False
         rows = read_stage(cache, "family-cmaes", cmaes_key)["rows"]
         for k in range(1, config.cmaes_rounds):
-            if cmaes_passed(rows):
+            if _settled(front, rows):
                 break
             fold_key = _fold_key(config, key, ground, front, rows, final, k)
             if not stage_is_cached(cache, "family-fold", fold_key):

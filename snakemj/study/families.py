@@ -259,8 +259,8 @@ def fold_in(objective: BatchObjective, fam: GaitFamily, front: FamilyFront,
 
     ``found``: records of :func:`cmaes_check` (``x``, ``power``, ``speed``,
     ``excess_pct``); those below the front (``excess_pct`` < 0) are joined, and where there
-    are any the densification and dense check of
-    :func:`snakemj.study.optimality.densify` run again from the joined points, with the
+    are any, or where the front's own dense check failed, the densification and dense check
+    of :func:`snakemj.study.optimality.densify` run again from the joined points, with the
     check's seeds from ``settings.check.seed`` on. A gait found below the front shows that
     the front's basin at that speed is not the best one; densifying from it carries the
     better basin to the neighbouring speeds. ``extra`` (the final fronts of the families
@@ -268,20 +268,22 @@ def fold_in(objective: BatchObjective, fam: GaitFamily, front: FamilyFront,
     :func:`~snakemj.study.optimality.envelope` of its parts: a point above the chord of
     close lower neighbours from another part is dropped, and the front's interpolation lies
     at or below every gait joined. The last check is the folded front's own; without gaits
-    below, the envelope of ``front`` and ``extra`` is returned with its checks unchanged.
+    below a front that passed its own check, the envelope of ``front`` and ``extra`` is
+    returned with its checks unchanged.
     """
     gaits = _below(found)
     points = (front.X, front.power, front.speed)
     parts = [points] + ([extra] if extra is not None and len(extra[2]) else [])
-    if gaits is None:
+    if gaits is None and front.optimality.get("passed", True):
         X, P, v = envelope(*parts, span=settings.prune_span)
         return dataclasses.replace(front, X=X, power=P, speed=v)
-    joined = envelope(*parts, gaits, span=settings.prune_span)
+    if gaits is not None:
+        parts.append(gaits)
+    joined = envelope(*parts, span=settings.prune_span)
     ref = ReferenceFront(X=joined[0], power=joined[1], speed=joined[2], targets=np.zeros(0),
                          passes=((),), moves=(), converged=False, n_simulated=0)
     dense = densify(objective, ref, space=fam, settings=settings, extra=joined)
-    X, P, v = envelope((dense.X, dense.power, dense.speed), *parts, gaits,
-                       span=settings.prune_span)
+    X, P, v = envelope((dense.X, dense.power, dense.speed), *parts, span=settings.prune_span)
     return FamilyFront(family=front.family, X=X, power=P, speed=v,
                        nsga2_simulated=front.nsga2_simulated,
                        n_simulated=front.n_simulated + dense.n_simulated - len(joined[2]),

@@ -14,11 +14,11 @@ from snakemj.physics.families import family
 
 def test_one_gait_of_a_family_is_the_serpenoid_with_its_params_set(capsys):
     assert main(["evaluate", "--family", "harmonic", "--alpha", "45", "--beta", "90",
-                 "--omega", "2", "--param", "a3_deg=10", "--param", "psi3_deg=30",
+                 "--omega", "2", "--param", "s3_deg=10", "--param", "c3_deg=30",
                  "--backend", "kinematic", "--json"]) == 0
     rec = json.loads(capsys.readouterr().out)
     assert rec["family"] == "harmonic"
-    assert (rec["a3_deg"], rec["psi3_deg"]) == pytest.approx((10, 30), rel=1e-14)
+    assert (rec["s3_deg"], rec["c3_deg"]) == pytest.approx((10, 30), rel=1e-14)
     want = evaluate([[np.radians(45), np.radians(90), 2.0, np.radians(10), np.radians(30)]],
                     backend="kinematic", family="harmonic")
     assert rec["power_W"] == want.power[0] and rec["speed_m_s"] == want.speed[0]
@@ -47,12 +47,12 @@ def test_a_family_table_gives_one_row_per_input_row(tmp_path, capsys):
 
 def test_family_options_are_checked(capsys):
     base = ["evaluate", "--alpha", "45", "--beta", "90", "--omega", "2", "--backend", "kinematic"]
-    assert main(base + ["--param", "a3_deg=10"]) == 2
+    assert main(base + ["--param", "s3_deg=10"]) == 2
     assert "--family" in capsys.readouterr().err
     assert main(base + ["--family", "harmonic", "--param", "a4_deg=10"]) == 2
-    assert "a3_deg, psi3_deg" in capsys.readouterr().err
-    assert main(base + ["--family", "harmonic", "--param", "a3_deg=80"]) == 2
-    assert "outside [0, 45]" in capsys.readouterr().err
+    assert "s3_deg, c3_deg" in capsys.readouterr().err
+    assert main(base + ["--family", "harmonic", "--param", "s3_deg=80"]) == 2
+    assert "outside [-45, 45]" in capsys.readouterr().err
 
 
 def test_every_family_has_columns_with_units():

@@ -16,7 +16,7 @@ def test_quick_families_study_writes_its_outputs(tmp_path, capsys):
     for name in ("fronts.png", "savings.png", "fronts/viscous_sliding_taper.csv"):
         assert (out / name).stat().st_size > 0
     header = (out / "fronts/viscous_sliding_harmonic.csv").read_text().splitlines()[0]
-    assert header == "alpha_deg,beta_deg,omega_rad_s,a3_deg,psi3_deg,power_W,speed_m_s"
+    assert header == "alpha_deg,beta_deg,omega_rad_s,s3_deg,c3_deg,power_W,speed_m_s"
     # A second run reads every stage from the cache and writes the same tables.
     assert main(["families", "--quick", "--no-video", "--no-progress", "--out", str(out)]) == 0
     again = (out / "report.md").read_text()

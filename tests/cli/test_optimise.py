@@ -32,10 +32,10 @@ def test_optimise_a_gait_family(tmp_path, capsys) -> None:
                  "--family", "harmonic", "--speed", "0.5", "--out", str(out),
                  "--threads", "1"]) == 0
     text = capsys.readouterr().out
-    assert "family harmonic" in text and "a3_deg" in text
+    assert "family harmonic" in text and "s3_deg" in text
     lines = out.read_text().splitlines()
-    assert lines[0].startswith("target_m_s,family,alpha_deg,beta_deg,omega_rad_s,a3_deg,"
-                               "psi3_deg,power_W")
+    assert lines[0].startswith("target_m_s,family,alpha_deg,beta_deg,omega_rad_s,s3_deg,"
+                               "c3_deg,power_W")
     assert lines[1].startswith("0.5,harmonic,")
     assert main(["optimise", "--family", "taper", "--speed", "0.5", "--video",
                  str(tmp_path / "x.gif")]) == 2

@@ -120,10 +120,17 @@ def test_a_serpenoid_family_call_is_the_plain_call():
     np.testing.assert_array_equal(a.power, b.power)
 
 
-HARMONIC2 = np.array([[np.radians(45), np.radians(90), 2.0, np.radians(10), 0.5,
-                       np.radians(8), 0.3],
-                      [np.radians(60), np.radians(40), 3.0, np.radians(20), -1.0,
-                       np.radians(15), 1.0]])
+def _cartesian(amplitude_deg: float, phase: float) -> list[float]:
+    """An added harmonic's (s, c) coefficients, rad, of its amplitude (deg) and phase (rad)."""
+    a = np.radians(amplitude_deg)
+    return [a * np.cos(phase), a * np.sin(phase)]
+
+
+# 3rd harmonics of 10 and 20 deg, 2nd of 8 and 15 deg, at phases 0.5, -1, 0.3 and 1 rad.
+HARMONIC2 = np.array([[np.radians(45), np.radians(90), 2.0, *_cartesian(10, 0.5),
+                       *_cartesian(8, 0.3)],
+                      [np.radians(60), np.radians(40), 3.0, *_cartesian(20, -1.0),
+                       *_cartesian(15, 1.0)]])
 
 
 def test_a_gait_without_the_mirror_symmetry_agrees_across_models():
@@ -166,8 +173,9 @@ def test_the_dry_ground_refuses_gaits_without_the_mirror_symmetry():
 def test_family_results_table_has_the_family_columns():
     e = evaluate(HARMONIC2[:, :5], backend="kinematic", family="harmonic")
     frame = e.to_dataframe()
-    assert list(frame.columns[:5]) == ["alpha_deg", "beta_deg", "omega_rad_s", "a3_deg",
-                                       "psi3_deg"]
-    np.testing.assert_allclose(frame["a3_deg"], [10.0, 20.0])
+    assert list(frame.columns[:5]) == ["alpha_deg", "beta_deg", "omega_rad_s", "s3_deg",
+                                       "c3_deg"]
+    np.testing.assert_allclose(frame["s3_deg"], [10.0 * np.cos(0.5), 20.0 * np.cos(-1.0)])
+    np.testing.assert_allclose(frame["c3_deg"], [10.0 * np.sin(0.5), 20.0 * np.sin(-1.0)])
     assert frame.attrs["family"] == "harmonic"
     assert e.record(0)["family"] == "harmonic"

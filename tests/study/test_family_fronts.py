@@ -36,7 +36,7 @@ def test_the_joint_limits_are_the_serpenoid_box_extremes():
     # the tail joint at 80 (1 + 0.5) = 120 deg
     assert not LIMITS.admits(taper, [[np.radians(80), 1.0, 2.0, 0.5]], 6)[0]
     harmonic = family("harmonic")
-    # at t = 0 phi_0' = omega (alpha + 3 a3) = 8.3 rad/s > 7.85 rad/s, the angle below 45 deg
+    # at t = 0 phi_0' = omega (alpha + 3 s3) = 8.3 rad/s > 7.85 rad/s, the angle below 45 deg
     gait = [[np.radians(20), 1.0, 5.0, np.radians(25), 0.0]]
     angle, rate = joint_peaks(harmonic, gait, 6)
     assert angle[0] < LIMITS.angle and rate[0] > LIMITS.rate
@@ -158,17 +158,16 @@ def test_gaits_found_below_a_front_are_folded_in_and_densified_from(quick_study)
 
 
 def test_cmaes_runs_again_on_the_folded_front_until_a_round_finds_nothing_below(quick_study):
-    """A round runs only after one that found a gait more than 0.2 % below the front; the
-    rounds stop at the first that finds none, or after ``cmaes_rounds``; each has new seeds."""
+    """The rounds stop at the first that finds nothing more than 0.2 % below a front that
+    passes its own dense check, or after ``cmaes_rounds``; each has new seeds."""
     config, _, result = quick_study
     several = 0
     for key, rounds in result.rounds.items():
         assert 1 <= len(rounds) <= config.cmaes_rounds, key
         for rows in rounds:
             assert [r["fraction"] for r in rows] == list(config.cmaes.fractions), key
-        assert not any(cmaes_passed(rows) for rows in rounds[:-1]), key
         if len(rounds) < config.cmaes_rounds:
-            assert cmaes_passed(rounds[-1]), key
+            assert cmaes_passed(rounds[-1]) and result.fronts[key].optimality["passed"], key
         several += len(rounds) > 1
     assert several, "every quick front passed its first CMA-ES: no fold was tested"
     assert [config.cmaes_for("viscous", k).seed for k in range(3)] == [
