@@ -9,12 +9,11 @@ process per gait):
     ``harmonic`` and ``harmonic2`` parameters (``GaitFamily.from_serpenoid``: the same
     motions, simulated as Fourier waveforms of K = 1, 3 and 3 harmonics instead of the
     serpenoid's own row). A zero 2nd harmonic leaves the waveform half-wave symmetric, so
-    the ``harmonic2`` embedding is measured over the serpenoid's half cycle and runs on the
-    ``coulomb`` ground too.
+    the ``harmonic2`` embedding is measured over the serpenoid's half cycle.
 (b) **Gaits that use the family**: the same gaits with a 3rd harmonic of 10 deg
     (``harmonic``), a taper of 0.5 (``taper``) and a 2nd harmonic of 10 deg
-    (``harmonic2``, no half-wave symmetry: its measured unit is a whole cycle, and the
-    ``coulomb`` ground refuses it).
+    (``harmonic2``, no half-wave symmetry: its measured unit is a whole cycle, and on the
+    ``coulomb`` ground its orbit search maps whole cycles).
 
 Each repeat times the serpenoid batch and the variants alternately (serpenoid, variant 1,
 serpenoid, variant 2, ..., serpenoid); a variant's ratio in a repeat is its time over the
@@ -81,24 +80,23 @@ def with_param(fam: GaitFamily, gaits: np.ndarray, n_links: int, **values: float
     return params
 
 
-def variants(gaits: np.ndarray, n_links: int, coulomb: bool) -> list[dict]:
+def variants(gaits: np.ndarray, n_links: int) -> list[dict]:
     """The family batches timed against the serpenoid ``gaits``: part (a), then part (b)."""
-    a3, a2 = math.radians(ADDED_DEG), math.radians(ADDED_DEG)
+    s3, s2 = math.radians(ADDED_DEG), math.radians(ADDED_DEG)
     out = []
     for name in ("fourier1", "harmonic", "harmonic2"):
         fam = family(name, n_links=n_links)
         out.append({"part": "a", "family": name, "label": f"{name} (the serpenoid gaits)",
                     "fam": fam, "params": fam.from_serpenoid(gaits, n_links)})
     harmonic, taper = family("harmonic", n_links=n_links), family("taper", n_links=n_links)
-    out.append({"part": "b", "family": "harmonic", "label": f"harmonic, a3 {ADDED_DEG:g} deg",
-                "fam": harmonic, "params": with_param(harmonic, gaits, n_links, a3=a3)})
+    out.append({"part": "b", "family": "harmonic", "label": f"harmonic, s3 {ADDED_DEG:g} deg",
+                "fam": harmonic, "params": with_param(harmonic, gaits, n_links, s3=s3)})
     out.append({"part": "b", "family": "taper", "label": f"taper {TAPER:g}",
                 "fam": taper, "params": with_param(taper, gaits, n_links, taper=TAPER)})
-    if not coulomb:  # the coulomb ground refuses gaits without the half-wave symmetry
-        h2 = family("harmonic2", n_links=n_links)
-        out.append({"part": "b", "family": "harmonic2",
-                    "label": f"harmonic2, a2 {ADDED_DEG:g} deg (whole cycle)",
-                    "fam": h2, "params": with_param(h2, gaits, n_links, a2=a2)})
+    h2 = family("harmonic2", n_links=n_links)
+    out.append({"part": "b", "family": "harmonic2",
+                "label": f"harmonic2, s2 {ADDED_DEG:g} deg (whole cycle)",
+                "fam": h2, "params": with_param(h2, gaits, n_links, s2=s2)})
     return out
 
 
@@ -131,7 +129,7 @@ def measure_case(backend: str, ground: str, n_gaits: int, *, repeats: int, seed:
     setup = Setup(backend=backend, ground=ground)
     n_links = setup.robot.n_links
     gaits = sobol_gaits(n_gaits, seed)
-    vs = variants(gaits, n_links, setup.coulomb)
+    vs = variants(gaits, n_links)
     # The first call (compiling the model) decides how many calls a timing makes.
     pilot, _, _ = timed_batch(setup, gaits, None, 1)
     calls = max(1, math.ceil(cheap_s / (pilot[1] * n_gaits)))

@@ -25,7 +25,6 @@ from snakemj.engine import analytic_backend, coulomb_backend, mujoco_backend
 from snakemj.engine.timestep import timestep_for
 from snakemj.engine.trajectory import Trajectory, sample_trajectory
 from snakemj.params import ParameterError
-from snakemj.physics.families import FAMILIES, family, half_wave_symmetric
 
 if TYPE_CHECKING:
     from snakemj.engine.setup import Setup
@@ -105,22 +104,6 @@ class Backend(Protocol):
 
 REGISTRY: dict[tuple[str, str], type[Backend]] = {}
 B = TypeVar("B")
-
-
-def require_half_wave(gaits: np.ndarray, setup: Setup) -> None:
-    """Refuse gaits without the half-wave symmetry on a model that relies on it.
-
-    The coulomb ground's orbit searches solve the mirror map of a half cycle, whose fixed
-    point exists only where phi(t + T/2) = -phi(t) (:mod:`snakemj.physics.families`).
-
-    Raises:
-        ParameterError: naming the families that break the symmetry.
-    """
-    if not half_wave_symmetric(gaits, setup.robot.n_links).all():
-        raise ParameterError(
-            f"the {setup.ground} ground needs half-wave symmetric gaits: the families "
-            f"{', '.join(f for f in FAMILIES if not family(f).symmetric)} have even "
-            "harmonics; use serpenoid, taper, harmonic or fourier1 there")
 
 
 def register(backend: str, *grounds: str) -> Callable[[type[B]], type[B]]:
@@ -223,7 +206,6 @@ class MujocoCoulomb(MujocoViscous):
 
     def start(self, gaits):
         s = self.setup
-        require_half_wave(gaits, s)
         plain = np.full(len(gaits), self.max_step())
         if not s.sim.warm_start:
             return Start(analytic_backend.cold_start(gaits, s.robot), plain)
@@ -305,7 +287,6 @@ class AnalyticCoulomb(AnalyticViscous):
 
     def start(self, gaits):
         s = self.setup
-        require_half_wave(gaits, s)
         y0, ratio = coulomb_backend.warm_start(gaits, s.robot, s.sim)  # on the Coulomb orbit
         pd_dt = timestep_for(s.sim, ratio, gaits[:, 2], s.robot.friction)
         return Start(y0, pd_dt if s.sim.warm_start else np.full(len(gaits), s.sim.max_timestep))
@@ -340,10 +321,6 @@ class KinematicCoulomb(KinematicViscous):
 
     ground: ClassVar[str] = "coulomb"
     coulomb: ClassVar[bool] = True
-
-    def start(self, gaits):
-        require_half_wave(gaits, self.setup)
-        return super().start(gaits)
 
     def run(self, gaits, start, *, nthread):
         out = coulomb_backend.simulate_kinematic(gaits, self.setup.robot, self.setup.sim)

@@ -14,9 +14,10 @@ fastest wide gaits (alpha 60-90 deg, omega 5 rad/s) it keeps 90-95 % of it, so a
 run must start on the orbit to be steady within a few cycles. With
 ``sim.warm_start`` the perfect-tracking orbit is therefore solved first
 (:func:`snakemj.engine.coulomb_orbit.kinematic_orbit`: a damped Newton method on the
-mirror map of a half cycle, whose fixed point is the symmetric periodic orbit), and both
-backends start on it; without it they start at rest
-(:func:`snakemj.engine.analytic_backend.cold_start`).
+map of one measured unit, whose fixed point is the periodic orbit: the mirror map of a
+half cycle for half-wave symmetric gaits, the map of a whole cycle for gaits with even
+harmonics, which are measured over whole cycles), and both backends start on it; without
+it they start at rest (:func:`snakemj.engine.analytic_backend.cold_start`).
 The symmetric orbit is the one a plain run settles onto: on 488 gaits of the report's
 grid (both friction cases) the mirror map's Jacobian there has a spectral radius of at
 most 0.952.

@@ -26,7 +26,8 @@ second half of every cycle is the mirror image of the first. Two windows use it:
 Gaits of a family with even harmonics (:mod:`snakemj.physics.families`) lack the
 mirror symmetry; their unit is the whole cycle (``unit_cycles`` 1): the ``half`` window
 then measures one cycle and tests xi(t + T) = xi(t), and ``cycle`` compares consecutive
-cycles. A batch shares one unit (:func:`measure_unit`).
+cycles; on the Coulomb ground their warm start is the orbit of the whole cycle's map
+(:func:`unit_mirror` gives each unit's factor). A batch shares one unit (:func:`measure_unit`).
 
 Averages use the rectangle rule, which is spectrally accurate for periodic
 samples on an exact period grid (dt = T / (2 N_half), or T / N_cycle).
@@ -53,6 +54,15 @@ def measure_unit(gaits: np.ndarray, n_links: int) -> float:
     image half a cycle on, so its unit is the whole cycle and its test the periodicity of xi.
     """
     return 0.5 if half_wave_symmetric(gaits, n_links).all() else 1.0
+
+
+def unit_mirror(unit: float) -> np.ndarray:
+    """(3,) what the body velocity xi is multiplied by one unit later on the periodic orbit.
+
+    :data:`MIRROR` after half a cycle of a half-wave symmetric gait, 1 (xi(t + T) = xi(t))
+    after a whole cycle.
+    """
+    return MIRROR if unit == 0.5 else np.ones(3)
 
 
 def body_velocity(w_dot: np.ndarray, theta0: np.ndarray, rate: np.ndarray) -> np.ndarray:
@@ -108,7 +118,7 @@ class CycleMeter:
         if unit_cycles not in UNITS:
             raise ValueError(f"unit_cycles must be one of {UNITS}, got {unit_cycles!r}")
         self.unit = float(unit_cycles)
-        self.mirror = MIRROR if self.unit == 0.5 else np.ones(3)
+        self.mirror = unit_mirror(self.unit)
         self.window = window
         self.lever = float(lever)
         self.settle = np.asarray(settle_steps, dtype=np.int64)

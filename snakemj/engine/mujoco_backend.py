@@ -11,8 +11,9 @@ indices, each trajectory is integrated independently, and a gait stops being
 measured once it is done.
 
 On the ``coulomb`` ground (Coulomb friction) the chain starts on the floor, carrying its weight,
-and, with ``Simulation.warm_start``, the measurement is on MuJoCo's own symmetric orbit,
-found half cycle by half cycle (:mod:`snakemj.engine.mujoco_coulomb_orbit`); the dissipation is the
+and, with ``Simulation.warm_start``, the measurement is on MuJoCo's own periodic orbit,
+found unit by unit (half cycles, or whole cycles for gaits with even harmonics,
+:mod:`snakemj.engine.mujoco_coulomb_orbit`); the dissipation is the
 contact sensors' friction times the links' slip, and a gait whose link leaves the floor
 is reported unstable.
 """
@@ -36,7 +37,7 @@ from snakemj.engine.layout import Layout
 from snakemj.engine.measure import CycleMeter, body_velocity, measure_unit
 from snakemj.model import coulomb as coulomb_ground
 from snakemj.model.mjcf import compile_model, ground_spec, scene
-from snakemj.params import Controller, ParameterError, Robot, Simulation
+from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics.analytic import chain_matrices, split_state
 from snakemj.physics.gait import cumulative_matrix, joint_reference, reference_slopes
 
@@ -174,8 +175,8 @@ def simulate(
         orbit_jacobian: (B, 3, 3) the ``coulomb`` ground's first inverse Jacobian of its
             orbit search (:func:`snakemj.engine.mujoco_coulomb_orbit.orbit_search`), or None for -I.
         metered_search: on the ``coulomb`` ground with the half window, the search's last
-            half cycle is the measurement; False measures by a plain run (settle, then
-            the window) from the search's result instead.
+            unit (half or whole cycle) is the measurement; False measures by a plain run
+            (settle, then the window) from the search's result instead.
 
     Returns:
         The :meth:`CycleMeter.results` dict, plus ``unstable`` (B,) bool.
@@ -192,25 +193,22 @@ def simulate(
     timings.record_plan(gaits, y0, dt, half, settle)
     out, rest = None, np.arange(len(gaits))
     if lay.contact_found.size and sim.warm_start:  # coulomb: on MuJoCo's own orbit
-        if unit != 0.5:
-            raise ParameterError("the coulomb ground's orbit search needs half-wave "
-                                 "symmetric gaits (no even harmonic)")
         def measure(rows: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, dict]:
             meter = CycleMeter(np.zeros(rows.size, np.int64), half[rows], dt[rows],
-                               min_cycles=0.5, max_cycles=0.5, rtol=sim.steady_rtol,
-                               window="half", lever=robot.half_length)
+                               min_cycles=unit, max_cycles=unit, rtol=sim.steady_rtol,
+                               window="half", lever=robot.half_length, unit_cycles=unit)
             reducer = ChunkReducer(gaits[rows], dt[rows], lay, meter, controller,
                                    steps=chunk_steps)
             end = mujoco_coulomb_orbit.measured_half_cycle([models[b] for b in rows], datas, pool,
                                                 reducer, start, chunk_steps)
             return end, {**meter.results(), "unstable": reducer.unstable}
 
-        # With the half window, the search's last half cycle is the measurement.
-        metered = metered_search and sim.window == "half" and sim.min_cycles <= 0.5
+        # With the half window, the search's last unit is the measurement.
+        metered = metered_search and sim.window == "half" and sim.min_cycles <= unit
         found = mujoco_coulomb_orbit.orbit_search(models, datas, pool, lay, gaits, dt, half, state,
                                        rtol=sim.steady_rtol, lever=robot.half_length,
                                        inverse_jacobian=orbit_jacobian,
-                                       measure=measure if metered else None)
+                                       measure=measure if metered else None, unit=unit)
         state, out = found.state, found.measured
         if out is not None:
             rest = np.flatnonzero(~found.done)

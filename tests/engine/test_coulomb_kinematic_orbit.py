@@ -14,6 +14,7 @@ from conftest import gait_array
 from snakemj.engine import coulomb_backend, coulomb_orbit
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.evaluate import evaluate
+from snakemj.engine.measure import MIRROR
 from snakemj.params import Robot, Simulation
 from snakemj.physics import coulomb
 
@@ -61,7 +62,7 @@ def test_the_symmetric_orbit_is_slow_yet_stable(friction):
     max_dt = coulomb_orbit.max_steps(G, robot, sim)
     dt, half, _ = step_plan(G, sim, max_dt)
     end, _, _ = coulomb_orbit._half_map(G, robot, xi, dt, half, coulomb.V_REG)
-    F = coulomb_orbit.MIRROR * end * np.array([1.0, 1.0, robot.half_length]) - x
+    F = MIRROR * end * np.array([1.0, 1.0, robot.half_length]) - x
     J = coulomb_orbit.mirror_jacobian(G, robot, x, F, max_dt, coulomb.V_REG)
     radius = np.abs(np.linalg.eigvals(J + np.eye(3))).max(axis=1)
     assert ((radius > 0.85) & (radius < 1.0)).all(), radius

@@ -15,6 +15,7 @@ from snakemj.engine import coulomb_backend, coulomb_orbit
 from snakemj.engine.analytic_backend import step_plan
 from snakemj.engine.evaluate import evaluate, timestep_for
 from snakemj.engine.evaluation import FIELDS
+from snakemj.engine.measure import MIRROR
 from snakemj.params import Controller, Robot, Simulation
 from snakemj.physics import coulomb
 from snakemj.physics.analytic import chain_matrices, dynamics_terms
@@ -289,7 +290,7 @@ def test_mirror_jacobian_predicts_the_map_s_change_in_a_new_direction():
 
     def F(x):
         end, _, _ = coulomb_orbit._half_map(G, robot, x / scale, steps, half, coarse)
-        return coulomb_orbit.MIRROR * end * scale - x
+        return MIRROR * end * scale - x
 
     x = coulomb_orbit.viscous_guess(G, robot) * scale
     J = coulomb_orbit.mirror_jacobian(G, robot, x, F(x), dt, coarse)

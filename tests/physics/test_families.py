@@ -165,11 +165,6 @@ def test_symmetric_and_other_gaits_are_batched_apart():
     assert together.power[2] == alone.power[0] and together.speed[2] == alone.speed[0]
 
 
-def test_the_dry_ground_refuses_gaits_without_the_mirror_symmetry():
-    with pytest.raises(ParameterError, match="half-wave symmetric"):
-        evaluate(HARMONIC2, backend="kinematic", ground="coulomb", family="harmonic2")
-
-
 def test_family_results_table_has_the_family_columns():
     e = evaluate(HARMONIC2[:, :5], backend="kinematic", family="harmonic")
     frame = e.to_dataframe()
