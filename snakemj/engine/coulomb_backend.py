@@ -22,8 +22,11 @@ The symmetric orbit is the one a plain run settles onto: on 488 gaits of the rep
 grid (both friction cases) the mirror map's Jacobian there has a spectral radius of at
 most 0.952.
 
-A step's numpy calls cost about the same for one gait as for a hundred, so the backends
-want large batches; docs/performance.md gives the cost per gait in a batch and alone.
+The ``kinematic`` backend steps the model in the compiled kernel where it is available
+(:func:`snakemj.physics.coulomb.kinematic_rhs` with ``compiled``); the PD loop's start, which
+keys the ``analytic`` and ``mujoco`` results, keeps the numpy form. A step's remaining numpy
+calls cost about the same for one gait as for a hundred, so the backends want large
+batches; docs/performance.md gives the cost per gait in a batch and alone.
 """
 
 from __future__ import annotations
@@ -92,12 +95,12 @@ def simulate_kinematic(
         out = _measure_kinematic(gaits, kinematic_cold_start(gaits, robot), robot, sim, v_reg)
         out["orbit_residual"] = np.full(len(gaits), np.nan)
         return out
-    xi, residual, _ = kinematic_orbit(gaits, robot, sim, v_reg)
+    xi, residual, _ = kinematic_orbit(gaits, robot, sim, v_reg, compiled=True)
     out = _measure_kinematic(gaits, reduced_state(gaits, robot, xi), robot, sim, v_reg)
     out["orbit_residual"] = residual
     again = np.flatnonzero(~out["steady"] & ~out["failed"])
     if again.size:
-        xi, residual = refine_orbit(gaits[again], robot, sim, xi[again], v_reg)
+        xi, residual = refine_orbit(gaits[again], robot, sim, xi[again], v_reg, compiled=True)
         longer = dataclasses.replace(sim, max_cycles=RETRY_CYCLES * sim.max_cycles)
         redo = _measure_kinematic(gaits[again], reduced_state(gaits[again], robot, xi), robot,
                                   longer, v_reg)
@@ -108,8 +111,9 @@ def simulate_kinematic(
 
 
 def _measure_kinematic(gaits, z0, robot, sim, v_reg):
-    """:func:`measure_rk4` of the perfect-tracking model from z0 (B, 6)."""
-    return measure_rk4(gaits, z0, lambda t, z, g: coulomb.kinematic_rhs(t, z, g, robot, v_reg),
+    """:func:`measure_rk4` of the perfect-tracking model from z0 (B, 6), compiled."""
+    return measure_rk4(gaits, z0,
+                       lambda t, z, g: coulomb.kinematic_rhs(t, z, g, robot, v_reg, True),
                        lambda z, s, t, g: _observe_reduced(z, s, t, g, robot), robot, sim,
                        max_steps(gaits, robot, sim, v_reg))
 

@@ -111,11 +111,12 @@ def _unit(gaits: np.ndarray, robot: Robot, unit: float | None) -> float:
     return measure_unit(gaits, robot.n_links) if unit is None else unit
 
 
-def _half_map(gaits, robot, xi, dt, half, v_reg):
+def _half_map(gaits, robot, xi, dt, half, v_reg, compiled=False):
     """One unit from body velocity xi (B, 3) at t = 0: RK4, ``half`` (B,) steps of dt (B,).
 
     ``half`` counts the steps of a half cycle, or of a whole one for a batch whose unit is
-    the cycle (:func:`snakemj.engine.analytic_backend.step_plan`).
+    the cycle (:func:`snakemj.engine.analytic_backend.step_plan`). ``compiled``: the
+    model's compiled kernel (:func:`snakemj.physics.coulomb.kinematic_rhs`).
 
     Returns:
         xi at the unit's end (B, 3), and the unit's mean input power (B,) W and peak
@@ -128,7 +129,7 @@ def _half_map(gaits, robot, xi, dt, half, v_reg):
         rows = rows[half[rows] > k]
         g = gaits[rows]
         z[rows], s = rk4_step(
-            lambda tt, zz, g=g: coulomb.kinematic_rhs(tt, zz, g, robot, v_reg),
+            lambda tt, zz, g=g: coulomb.kinematic_rhs(tt, zz, g, robot, v_reg, compiled),
             t[rows], z[rows], dt[rows])
         t[rows] += dt[rows]
         total[rows] += s["power"]
@@ -171,8 +172,8 @@ def orbit_guess(gaits: np.ndarray, robot: Robot, *, unit: float | None = None
 
 
 def mirror_jacobian(gaits: np.ndarray, robot: Robot, x: np.ndarray, F: np.ndarray,
-                    max_dt: np.ndarray, v_reg: float, *, unit: float | None = None
-                    ) -> np.ndarray:
+                    max_dt: np.ndarray, v_reg: float, *, unit: float | None = None,
+                    compiled: bool = False) -> np.ndarray:
     """Jacobian of the unit's map by forward differences: F(x) = MIRROR xi(T/2) - x, or
     xi(T) - x where the unit is the whole cycle.
 
@@ -185,6 +186,7 @@ def mirror_jacobian(gaits: np.ndarray, robot: Robot, x: np.ndarray, F: np.ndarra
         gaits: (B, 3). x: (B, 3) xi scaled by (1, 1, l) (m/s, m/s, m/s). F: (B, 3) the map
             at x, m/s. max_dt: (B,) largest RK4 step, s. v_reg: the law's regularisation, m/s.
         unit: cycles per map, 0.5 or 1 (default the batch's :func:`measure_unit`).
+        compiled: the model's compiled kernel (:func:`_half_map`).
 
     Returns:
         (B, 3, 3) dF/dx, dimensionless.
@@ -196,7 +198,7 @@ def mirror_jacobian(gaits: np.ndarray, robot: Robot, x: np.ndarray, F: np.ndarra
     h = GUESS_DIFF * np.maximum(np.abs(x).max(axis=1), 1e-3)
     X = np.concatenate([x + h[:, None] * np.eye(3)[k] for k in range(3)])
     end, _, _ = _half_map(np.tile(gaits, (3, 1)), robot, X / scale, np.tile(dt, 3),
-                          np.tile(half, 3), v_reg)
+                          np.tile(half, 3), v_reg, compiled)
     moved = (unit_mirror(unit) * end * scale - X).reshape(3, B, 3)
     return np.stack([(moved[k] - F) / h[:, None] for k in range(3)], axis=2)
 
@@ -209,6 +211,7 @@ def kinematic_orbit(
     iterations: int = ORBIT_ITERATIONS,
     *,
     unit: float | None = None,
+    compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The periodic orbit of the perfect-tracking model on the Coulomb ground.
 
@@ -225,6 +228,8 @@ def kinematic_orbit(
         gaits: (B, 3). sim: its time step and steady_rtol. v_reg: m/s.
         iterations: Newton steps at most, per solve.
         unit: cycles per map, 0.5 or 1 (default the batch's :func:`measure_unit`).
+        compiled: the model's compiled kernel (:func:`_half_map`): the ``kinematic``
+            backend's, whose results are keyed as its; the PD loop's start keeps numpy.
 
     Returns:
         xi (B, 3) at t = 0 (m/s, m/s, rad/s), the residual max |F| (B,) m/s (the rate
@@ -239,17 +244,17 @@ def kinematic_orbit(
     H = np.broadcast_to(-np.eye(3), (B, 3, 3)).copy()
     x, _, _, H = damped_newton(gaits, robot, viscous_guess(gaits, robot) * scale, H,
                                dt_coarse, coarse, COARSE_TOL, iterations, differenced=True,
-                               unit=unit)
+                               unit=unit, compiled=compiled)
     x, residual, ratio, _ = damped_newton(gaits, robot, x, H, max_steps(gaits, robot, sim, v_reg),
                                           v_reg, ORBIT_TOL * sim.steady_rtol, iterations,
-                                          unit=unit)
+                                          unit=unit, compiled=compiled)
     return x / scale, residual, ratio
 
 
-def _mirror_residual(gaits, robot, x, dt, half, v_reg, scale, mirror):
+def _mirror_residual(gaits, robot, x, dt, half, v_reg, scale, mirror, compiled=False):
     """F(x) = mirror xi(unit's end) - x (B, 3) in xi scaled by ``scale``, and peak / mean
     power (B,)."""
-    end, power, peak = _half_map(gaits, robot, x / scale, dt, half, v_reg)
+    end, power, peak = _half_map(gaits, robot, x / scale, dt, half, v_reg, compiled)
     return mirror * end * scale - x, peak / np.maximum(np.abs(power), 1e-300)
 
 
@@ -274,6 +279,7 @@ def damped_newton(
     *,
     differenced: bool = False,
     unit: float | None = None,
+    compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A damped (quasi-)Newton method on the unit's map F, in xi scaled by (1, 1, l).
 
@@ -291,6 +297,7 @@ def damped_newton(
         max_dt: (B,) largest RK4 step, s. v_reg: m/s. rtol: relative tolerance.
         iterations: trial maps at most (the start's map and Jacobian come first).
         unit: cycles per map, 0.5 or 1 (default the batch's :func:`measure_unit`).
+        compiled: the model's compiled kernel (:func:`_half_map`).
 
     Returns:
         x (B, 3), its max |F| (B,) m/s, the peak / mean power (B,) of its unit,
@@ -301,9 +308,10 @@ def damped_newton(
     dt, half, _ = step_plan(gaits, Simulation(), max_dt, unit=unit)
     scale = np.array([1.0, 1.0, robot.half_length])
     x, H = x.copy(), H.copy()
-    F, ratio = _mirror_residual(gaits, robot, x, dt, half, v_reg, scale, mirror)
+    F, ratio = _mirror_residual(gaits, robot, x, dt, half, v_reg, scale, mirror, compiled)
     if differenced:
-        H = _inverse(mirror_jacobian(gaits, robot, x, F, max_dt, v_reg, unit=unit), H)
+        H = _inverse(mirror_jacobian(gaits, robot, x, F, max_dt, v_reg, unit=unit,
+                                     compiled=compiled), H)
     lam = np.ones(len(gaits))
     live = np.flatnonzero(~_converged(x, F, H, rtol))
     for _ in range(iterations):
@@ -315,7 +323,7 @@ def damped_newton(
         lam[live[plain]] = 1.0
         trial = x[live] + lam[live, None] * s
         F_t, ratio_t = _mirror_residual(gaits[live], robot, trial, dt[live], half[live], v_reg,
-                                        scale, mirror)
+                                        scale, mirror, compiled)
         norm = np.linalg.norm(F[live], axis=1)
         finite = np.isfinite(F_t).all(axis=1)
         accept = finite & (plain | (np.linalg.norm(F_t, axis=1)
@@ -330,7 +338,7 @@ def damped_newton(
         rows = np.intersect1d(rows, live)
         if differenced and rows.size:
             J = mirror_jacobian(gaits[rows], robot, x[rows], F[rows], max_dt[rows], v_reg,
-                                unit=unit)
+                                unit=unit, compiled=compiled)
             H[rows] = _inverse(J, H[rows])
     return x, np.abs(F).max(axis=1), ratio, H
 
@@ -411,13 +419,13 @@ def _keep_best(live, x, F, residual, best, H):
 
 def refine_orbit(
     gaits: np.ndarray, robot: Robot, sim: Simulation, xi: np.ndarray,
-    v_reg: float = coulomb.V_REG, *, unit: float | None = None,
+    v_reg: float = coulomb.V_REG, *, unit: float | None = None, compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The orbit of a gait whose first solve fell short, solved on the model's own law.
 
     :func:`damped_newton` from xi (B, 3) at v_reg, the Jacobian differenced at every
     accepted point, for RETRY_ITERATIONS steps at most, on the map of ``unit`` (default
-    the batch's :func:`measure_unit`).
+    the batch's :func:`measure_unit`); ``compiled`` as for :func:`kinematic_orbit`.
 
     Returns:
         xi (B, 3) at t = 0 (m/s, m/s, rad/s) and the residual max |F| (B,) m/s.
@@ -427,5 +435,5 @@ def refine_orbit(
     x, residual, _, _ = damped_newton(gaits, robot, xi * scale, H,
                                       max_steps(gaits, robot, sim, v_reg), v_reg,
                                       ORBIT_TOL * sim.steady_rtol, RETRY_ITERATIONS,
-                                      differenced=True, unit=unit)
+                                      differenced=True, unit=unit, compiled=compiled)
     return x / scale, residual

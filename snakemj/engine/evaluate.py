@@ -38,7 +38,7 @@ RESULTS_REVISION = 7
 # analytic), COULOMB_TRACKING_REVISION for the perfect-tracking one, so that a change to
 # the loop leaves the perfect-tracking results their keys.
 COULOMB_REVISION = 9
-COULOMB_TRACKING_REVISION = 7
+COULOMB_TRACKING_REVISION = 8
 Progress = Callable[[int], None]
 DEFAULT_BATCH = 256  # gaits per batch (mujoco, analytic)
 KINEMATIC_BATCH = 4096  # the perfect-tracking model's cost per gait falls with the batch

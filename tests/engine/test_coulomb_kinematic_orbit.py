@@ -76,13 +76,13 @@ def test_a_gait_left_unsettled_is_retried_before_it_is_flagged(monkeypatch):
     off = xi + np.array([0.0, 0.02, 0.0]) * np.hypot(xi[:, 0], xi[:, 1])[:, None]
     retried = []
 
-    def refine(gaits, robot, sim, xi, v_reg=coulomb.V_REG):
+    def refine(gaits, robot, sim, xi, v_reg=coulomb.V_REG, **options):
         retried.append(np.abs(xi - off).max())
-        return real_refine(gaits, robot, sim, xi, v_reg)
+        return real_refine(gaits, robot, sim, xi, v_reg, **options)
 
     real_refine = coulomb_backend.refine_orbit
     monkeypatch.setattr(coulomb_backend, "kinematic_orbit",
-                        lambda gaits, *args: (off, np.full(len(gaits), np.inf), None))
+                        lambda gaits, *args, **options: (off, np.full(len(gaits), np.inf), None))
     monkeypatch.setattr(coulomb_backend, "refine_orbit", refine)
     out = coulomb_backend.simulate_kinematic(G, robot, sim)
     assert retried == [0.0]  # once, from where the first solve left it
