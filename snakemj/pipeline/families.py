@@ -101,8 +101,8 @@ class FamiliesConfig:
 
     ``families`` lists the families in the order they are computed; each is seeded with
     the fronts of those before it that it contains, so the serpenoid comes first. On the
-    coulomb ground only those also in ``coulomb_families`` are studied: its orbit search needs the
-    half-wave symmetry, and each of its searches costs far more.
+    coulomb ground only those also in ``coulomb_families`` are studied: each of its searches
+    costs far more.
     """
 
     robot: Robot = Robot()
@@ -120,9 +120,8 @@ class FamiliesConfig:
     cmaes_rounds: int = CMAES_ROUNDS
     polish: DensifySettings = VISCOUS_POLISH
     coulomb_polish: DensifySettings = COULOMB_POLISH
-    # On the coulomb ground: the families with the half-wave symmetry its orbit search needs,
-    # and by default those of few parameters (each fourier1 front costs about 15 minutes
-    # of a core there); add "fourier1" to study it.
+    # On the coulomb ground by default the families of few parameters and no even harmonic
+    # (a gait with one costs 2.4x a serpenoid gait there, measured over whole cycles).
     coulomb_families: tuple[str, ...] = COULOMB_FAMILIES
     validate: bool = True  # the best gaits re-simulated on MuJoCo
 
@@ -133,9 +132,7 @@ class FamiliesConfig:
             raise ParameterError("the families study starts with the serpenoid, which every "
                                  f"family is compared with; got {self.families!r}")
         for name in self.coulomb_families:
-            if not family(name).symmetric:
-                raise ParameterError(f"the coulomb ground needs half-wave symmetric families; "
-                                     f"{name} has even harmonics")
+            family(name)  # raises for an unknown name
         if isinstance(self.cmaes_rounds, bool) or not isinstance(self.cmaes_rounds, int) \
                 or self.cmaes_rounds < 1:
             raise ParameterError(f"cmaes_rounds must be a positive integer, "

@@ -197,8 +197,10 @@ def test_the_study_refuses_a_list_without_the_serpenoid_first():
         FamiliesConfig(families=("taper", "serpenoid"))
     assert "harmonic2" not in FamiliesConfig().families_on("coulomb")
     assert FamiliesConfig().families_on("coulomb") == ("serpenoid", "taper", "harmonic")
-    with pytest.raises(ValueError, match="even harmonics"):
-        FamiliesConfig(coulomb_families=("serpenoid", "fourier2"))
+    assert FamiliesConfig(coulomb_families=("serpenoid", "harmonic2")).families_on(
+        "coulomb") == ("serpenoid", "harmonic2")
+    with pytest.raises(ValueError, match="gait family must be one of"):
+        FamiliesConfig(coulomb_families=("serpenoid", "harmonic4"))
     assert "harmonic2" in FamiliesConfig().families_on("viscous")
     assert FamiliesConfig(robot=Robot(n_links=4)).limits == LIMITS
 
