@@ -77,7 +77,7 @@ COULOMB_SETTINGS = FamilySettings(
 CMAES_FRACTIONS: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 VISCOUS_CMAES = CmaesSettings(fractions=CMAES_FRACTIONS)
 COULOMB_CMAES = CmaesSettings(fractions=CMAES_FRACTIONS, popsize=24, iterations=10)
-CMAES_ROUNDS = 3  # CMA-ES runs per front at most, a fold of the gaits found between two
+CMAES_ROUNDS = 3  # CMA-ES runs per front at most, with a fold between each two
 # A front whose own check failed is densified further before it is reported (seeds of the
 # check from 100 on: none of its earlier checks' samples).
 VISCOUS_POLISH = dataclasses.replace(VISCOUS_SETTINGS.densify, max_rounds=4,
@@ -88,7 +88,9 @@ COULOMB_POLISH = dataclasses.replace(COULOMB_SETTINGS.densify, max_rounds=6, max
 # The densification after CMA-ES's gaits are folded in: the polish's, with check seeds from
 # 200 on (none of the earlier checks' samples), and on the coulomb ground at most three rounds.
 FOLD_SEED = 200
-ROUND_SEED_OFFSET = 100  # round k's CMA-ES seeds: the first's plus k times this; its fold's
+# Round k's CMA-ES seeds are the first's plus k times this, and the dense-check seeds of
+# the fold before it FOLD_SEED plus (k - 1) times this: no round reuses a sample.
+ROUND_SEED_OFFSET = 100
 FOLD_FORM = "envelope"  # how a fold joins its parts (in the fold stages' keys)
 
 
