@@ -123,7 +123,7 @@ class FamiliesConfig:
     polish: DensifySettings = VISCOUS_POLISH
     coulomb_polish: DensifySettings = COULOMB_POLISH
     # On the coulomb ground by default the families of few parameters and no even harmonic
-    # (a gait with one costs 2.4x a serpenoid gait there, measured over whole cycles).
+    # (a gait with one costs 2.5-2.9x a serpenoid gait there, measured over whole cycles).
     coulomb_families: tuple[str, ...] = COULOMB_FAMILIES
     validate: bool = True  # the best gaits re-simulated on MuJoCo
 
