@@ -19,7 +19,8 @@ from matplotlib.figure import Figure
 
 from snakemj.files import atomic_write_text, jsonable
 from snakemj.physics.families import family
-from snakemj.pipeline.families import MUJOCO_GROUND, FamiliesResult
+from snakemj.pipeline.families import FamiliesResult
+from snakemj.pipeline.families_validate import MUJOCO_GROUND
 from snakemj.study.families import cmaes_passed
 from snakemj.study.indicators import reference_power
 

@@ -17,12 +17,10 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from snakemj.engine.evaluate import evaluate
 from snakemj.engine.evaluators import Evaluator
 from snakemj.engine.setup import Setup
 from snakemj.files import jsonable
@@ -35,6 +33,7 @@ from snakemj.pipeline.cache import (
     read_stage,
     stage_is_cached,
 )
+from snakemj.pipeline.families_validate import validate_fronts
 from snakemj.pipeline.parallel import parallel_map
 from snakemj.pipeline.reference_study import cores
 from snakemj.study.families import (
@@ -57,8 +56,6 @@ from snakemj.study.optimality import CheckSettings, DensifySettings
 from snakemj.study.reference import RefineSettings, union_front
 
 GROUNDS: tuple[str, ...] = ("viscous", "coulomb")  # the perfect-tracking model's grounds
-MUJOCO_GROUND = {"viscous": "contact", "coulomb": "coulomb"}  # where each is validated
-VALIDATE_FRACTIONS: tuple[float, ...] = (0.25, 0.5, 0.75)  # of the serpenoid's top speed
 
 # The Coulomb law's perfect-tracking model costs about as much for a batch of 8 gaits as for 128
 # (its orbit search steps the batch's longest period at the stiff law's step): there the
@@ -298,8 +295,8 @@ def run_families(config: FamiliesConfig, out: Path | str, *, progress: Progress 
                 saved[ground, friction, name] = savings(done["serpenoid"].front, front.front)
         if config.validate:
             robot = dataclasses.replace(config.robot, friction=friction)
-            validation[ground, friction] = _validate(config, cache, ground, robot, done,
-                                                     timings, report, evaluator)
+            validation[ground, friction] = validate_fronts(config.space, cache, ground, robot,
+                                                           done, timings, report, evaluator)
     timings["total"] = StageTiming(time.perf_counter() - t0,
                                    sum(t.computed_seconds for t in timings.values()), False)
     return FamiliesResult(config=config, fronts=fronts, rounds=rounds,
@@ -472,40 +469,3 @@ def _key(config: FamiliesConfig, setup: Setup, name: str, ground: str,
             "search": dataclasses.asdict(config.settings_for(ground)),
             "seeds": {src: settings_key(jsonable(done[src].X))
                       for src in CONTAINS[name] if src in done}}
-
-
-def best_gaits(front: FamilyFront, top: float, fractions=VALIDATE_FRACTIONS) -> list[int]:
-    """Indices of the front points nearest to ``fractions`` of the speed ``top``."""
-    return [int(np.argmin(np.abs(front.speed - f * top))) for f in fractions]
-
-
-def _validate(config: FamiliesConfig, cache: Path, ground: str, robot: Robot,
-              done: dict[str, FamilyFront], timings: dict, report: Callable,
-              evaluator: Evaluator | None) -> list[dict]:
-    """Each family's optima at 25/50/75 % of the serpenoid's top speed, on MuJoCo."""
-    setup = Setup(robot=robot, backend="mujoco", ground=MUJOCO_GROUND[ground])
-    top = float(done["serpenoid"].speed.max())
-    n = robot.n_links
-
-    def compute() -> dict:
-        rows = []
-        for name, front in done.items():
-            fam = family(name, n_links=n, space=config.space)
-            pick = best_gaits(front, top)
-            W = front.X[pick] if name == "serpenoid" else fam.waveforms(front.X[pick], n)
-            e = (evaluate if evaluator is None else evaluator)(W, setup=setup)
-            for f, i, p, v, status in zip(VALIDATE_FRACTIONS, pick, e.power, e.speed,
-                                          e.status):
-                rows.append({"family": name, "fraction": f, "x": front.X[i].tolist(),
-                             "kinematic_power": float(front.power[i]),
-                             "kinematic_speed": float(front.speed[i]),
-                             "mujoco_power": float(p), "mujoco_speed": float(v),
-                             "status": str(status)})
-        return {"rows": rows}
-
-    key = {"stage": "family-validate", "model": setup.settings(),
-           "fronts": {k: settings_key(jsonable(f.X)) for k, f in done.items()},
-           "fractions": list(VALIDATE_FRACTIONS)}
-    label = f"MuJoCo {robot.friction} {ground}"
-    return cached_stage(cache, "family-validate", key, compute, timings, label, report,
-                        0)["rows"]
