@@ -66,6 +66,20 @@ def test_taper_is_a_linear_envelope_from_head_to_tail():
     np.testing.assert_allclose(amplitude, np.radians(40) * np.linspace(0.5, 1.5, n - 1))
 
 
+def test_added_harmonics_are_travelling_sine_and_cosine_terms():
+    """harmonic2's phi_j against the formula written out, with every coefficient non-zero."""
+    n = 5
+    fam = family("harmonic2", n_links=n)
+    assert fam.names == ("alpha", "beta", "omega", "s3", "c3", "s2", "c2")
+    alpha, beta, omega, s3, c3, s2, c2 = 0.6, 0.9, 2.5, 0.11, -0.07, 0.05, 0.13
+    t = np.array([[0.23, 1.9]])
+    phi = joint_reference(fam.waveforms([[alpha, beta, omega, s3, c3, s2, c2]], n), t, n)[0][0]
+    x = omega * t[0][:, None] + np.arange(n - 1) * beta  # (times, joints)
+    want = (alpha * np.sin(x) + s3 * np.sin(3 * x) + c3 * np.cos(3 * x)
+            + s2 * np.sin(2 * x) + c2 * np.cos(2 * x))
+    np.testing.assert_allclose(phi, want, rtol=1e-13, atol=1e-15)
+
+
 def test_fourier_coefficients_are_per_joint_sine_and_cosine():
     n = 3
     fam = family("fourier2", n_links=n)
